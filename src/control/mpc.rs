@@ -1,0 +1,304 @@
+//! Condensed linear MPC (MODELS.md §6): prediction over N_p controller periods from θ,
+//! N_c free moves, terminal cost variants, box / rate / mixer constraints in actuator space,
+//! condensed into a `QpLaw` (and, unconstrained, an `AffineLaw`).
+//!
+//! Prediction: x_{i+1} = A x_i + B u_i + Bw w with the disturbance/reference channels held
+//! at their current value (no preview yet), x_0 = x̂. Cost
+//! Σ_{i=1..N_p} (x_i − x_ref)ᵀ W_i (x_i − x_ref) + Σ_{i=0..N_p−1} u_iᵀ R u_i with W_i = Q and a
+//! terminal W_{N_p} chosen by [`Terminal`]. Moves after N_c follow [`AfterHorizon`].
+//! Constraints apply to the N_c free moves (held moves equal the last one, so holding keeps
+//! them feasible; an LQ tail is not constrained).
+
+use nalgebra::{DMatrix, DVector};
+
+use super::DesignError;
+use super::law::{AffineLaw, QpLaw, ThetaLayout};
+use crate::linalg;
+use crate::model::{Actuation, StateSpace};
+
+/// Terminal weight W_N.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Terminal {
+    /// Traditional MPC: W_N = Q (no extra terminal term).
+    None,
+    /// MPC_IH: W_N = P with AᵀPA − P + Q = 0 (infinite horizon with u = 0 after N; needs a
+    /// Schur-stable internal model).
+    Lyapunov,
+    /// MPC_LQG: W_N = the DARE solution (the LQ law continues after N).
+    Lqr,
+}
+
+/// What the inputs do after the control horizon.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AfterHorizon {
+    /// Hold the last free move.
+    Hold,
+    /// Zero (trim).
+    Zero,
+    /// Follow the LQR gain u = −K_r (x − x_ref).
+    Lqr,
+}
+
+/// MPC design parameters.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MpcSettings {
+    /// Prediction horizon N_p (controller periods).
+    pub prediction_horizon: usize,
+    /// Control horizon N_c ≤ N_p.
+    pub control_horizon: usize,
+    /// State weight (nx × nx).
+    pub q: DMatrix<f64>,
+    /// Input weight (nu × nu).
+    pub r: DMatrix<f64>,
+    /// Terminal weight variant.
+    pub terminal: Terminal,
+    /// Moves after N_c.
+    pub after: AfterHorizon,
+    /// Whether to impose the actuator limits (position, rate, mixer) in the QP.
+    pub constrained: bool,
+}
+
+/// Affine map m ↦ P m + T θ.
+struct Affine {
+    p: DMatrix<f64>,
+    t: DMatrix<f64>,
+}
+
+/// A condensed MPC: the QP, its sizes, and whether any constraint was imposed.
+#[derive(Debug, Clone)]
+pub struct Condensed {
+    /// The QP law (its `unconstrained` field is the affine law without constraints).
+    pub qp: QpLaw,
+    /// Whether constraints were generated (false ⇒ the law is exactly `qp.unconstrained`).
+    pub has_constraints: bool,
+}
+
+/// Builds the condensed MPC QP for `internal` (discrete, at the controller period) and the
+/// nominal actuation.
+pub fn condense(
+    name: &str,
+    internal: &StateSpace,
+    actuation: &Actuation,
+    s: &MpcSettings,
+) -> Result<Condensed, DesignError> {
+    let invalid = |message: String| DesignError::Invalid { controller: name.into(), message };
+    let (nx, nu, nw) = (internal.nx(), internal.nu(), internal.nw());
+    let (np, nc) = (s.prediction_horizon, s.control_horizon);
+    if np == 0 || nc == 0 || nc > np {
+        return Err(invalid(format!(
+            "horizons must satisfy 1 ≤ control_horizon ≤ prediction_horizon, got N_c = {nc}, N_p = {np}"
+        )));
+    }
+    let dt = internal.dt_s.ok_or_else(|| invalid("internal model must be discrete".into()))?;
+    let layout = ThetaLayout { nx, nw, nu };
+    let nm = nc * nu;
+    let nt = layout.len();
+    let (a, b, bw) = (&internal.a, &internal.b, &internal.bw);
+    let needs_lqr = s.terminal == Terminal::Lqr || s.after == AfterHorizon::Lqr;
+    let (k_lqr, p_lqr) = if needs_lqr {
+        let (k, p) = linalg::dlqr_gain(a, b, &s.q, &s.r)
+            .map_err(|e| DesignError::Riccati { controller: name.into(), source: e })?;
+        (Some(k), Some(p))
+    } else {
+        (None, None)
+    };
+    let w_terminal = match s.terminal {
+        Terminal::None => s.q.clone(),
+        Terminal::Lqr => p_lqr.clone().expect("computed above"),
+        Terminal::Lyapunov => {
+            let rho = linalg::spectral_radius(a);
+            if !(rho < 1.0) {
+                return Err(invalid(format!(
+                    "terminal = \"lyapunov\" needs a Schur-stable internal model; its spectral \
+                     radius is {rho:.6} (use terminal = \"lqr\")"
+                )));
+            }
+            // dlyap solves A X Aᵀ − X + Q = 0; the terminal cost needs Aᵀ P A − P + Q = 0.
+            linalg::dlyap(&a.transpose(), &s.q)
+                .map_err(|e| DesignError::Riccati { controller: name.into(), source: e })?
+        }
+    };
+    let sel_x = layout.selector(layout.x(), nx);
+    let sel_r = layout.selector(layout.x_ref(), nx);
+    let sel_w = layout.selector(layout.w(), nw);
+    let sel_up = layout.selector(layout.u_prev(), nu);
+    let move_sel = |i: usize| {
+        let mut e = DMatrix::zeros(nu, nm);
+        for j in 0..nu {
+            e[(j, i * nu + j)] = 1.0;
+        }
+        e
+    };
+
+    let mut h = DMatrix::zeros(nm, nm);
+    let mut f = DMatrix::zeros(nm, nt);
+    let mut x = Affine { p: DMatrix::zeros(nx, nm), t: sel_x.clone() };
+    let mut last_u = Affine { p: DMatrix::zeros(nu, nm), t: DMatrix::zeros(nu, nt) };
+    for i in 0..np {
+        let u = if i < nc {
+            Affine { p: move_sel(i), t: DMatrix::zeros(nu, nt) }
+        } else {
+            match s.after {
+                AfterHorizon::Hold => Affine { p: last_u.p.clone(), t: last_u.t.clone() },
+                AfterHorizon::Zero => {
+                    Affine { p: DMatrix::zeros(nu, nm), t: DMatrix::zeros(nu, nt) }
+                }
+                AfterHorizon::Lqr => {
+                    let k = k_lqr.as_ref().expect("computed above");
+                    Affine { p: -(k * &x.p), t: -(k * (&x.t - &sel_r)) }
+                }
+            }
+        };
+        h += 2.0 * u.p.transpose() * &s.r * &u.p;
+        f += 2.0 * u.p.transpose() * &s.r * &u.t;
+        x = Affine { p: a * &x.p + b * &u.p, t: a * &x.t + b * &u.t + bw * &sel_w };
+        let wi = if i + 1 == np { &w_terminal } else { &s.q };
+        let et = &x.t - &sel_r;
+        h += 2.0 * x.p.transpose() * wi * &x.p;
+        f += 2.0 * x.p.transpose() * wi * &et;
+        last_u = u;
+    }
+    h = (&h + h.transpose()) * 0.5;
+    let chol = h.clone().cholesky().ok_or_else(|| {
+        invalid("the MPC Hessian is not positive definite (is R positive definite?)".into())
+    })?;
+    let m_of_theta = -chol.solve(&f);
+    let unconstrained =
+        AffineLaw { k: m_of_theta.rows(0, nu).into_owned(), k0: DVector::zeros(nu) };
+
+    // Constraints in actuator space: a_i = M u_i + trim within [lower, upper], and
+    // |M (u_i − u_{i−1})| ≤ rate · T_c, for the N_c free moves.
+    let mut g_rows: Vec<DVector<f64>> = Vec::new();
+    let mut w_rows: Vec<f64> = Vec::new();
+    let mut s_rows: Vec<DVector<f64>> = Vec::new();
+    if s.constrained {
+        let mx = &actuation.to_actuator;
+        let na = actuation.len();
+        let zero_t = DVector::zeros(nt);
+        for i in 0..nc {
+            let ai = mx * move_sel(i);
+            let prev = if i == 0 { None } else { Some(mx * move_sel(i - 1)) };
+            for j in 0..na {
+                let row: DVector<f64> = ai.row(j).transpose();
+                if actuation.upper[j].is_finite() {
+                    g_rows.push(row.clone());
+                    w_rows.push(actuation.upper[j] - actuation.trim[j]);
+                    s_rows.push(zero_t.clone());
+                }
+                if actuation.lower[j].is_finite() {
+                    g_rows.push(-row.clone());
+                    w_rows.push(actuation.trim[j] - actuation.lower[j]);
+                    s_rows.push(zero_t.clone());
+                }
+                let rate = actuation.rate_limit_per_s[j];
+                if rate.is_finite() {
+                    let bound = rate * dt;
+                    let (drow, srow) = match &prev {
+                        Some(p) => (&row - p.row(j).transpose(), zero_t.clone()),
+                        None => (row.clone(), (mx * &sel_up).row(j).transpose()),
+                    };
+                    g_rows.push(drow.clone());
+                    w_rows.push(bound);
+                    s_rows.push(srow.clone());
+                    g_rows.push(-drow);
+                    w_rows.push(bound);
+                    s_rows.push(-srow);
+                }
+            }
+        }
+    }
+    let ncons = g_rows.len();
+    let g = DMatrix::from_fn(ncons, nm, |i, j| g_rows[i][j]);
+    let s_mat = DMatrix::from_fn(ncons, nt, |i, j| s_rows[i][j]);
+    Ok(Condensed {
+        qp: QpLaw { h, f, g, w: DVector::from_vec(w_rows), s: s_mat, nu, unconstrained },
+        has_constraints: ncons > 0,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::state_space::matrix;
+
+    fn scalar_plant(a: f64, b: f64) -> StateSpace {
+        StateSpace {
+            a: matrix(&[&[a]]),
+            b: matrix(&[&[b]]),
+            bw: DMatrix::zeros(1, 0),
+            c: matrix(&[&[1.0]]),
+            d: DMatrix::zeros(1, 1),
+            dw: DMatrix::zeros(1, 0),
+            dt_s: Some(1.0),
+            states: vec!["x".into()],
+            inputs: vec!["u".into()],
+            disturbances: vec![],
+            outputs: vec!["x".into()],
+        }
+    }
+
+    fn settings(np: usize, nc: usize, terminal: Terminal, after: AfterHorizon) -> MpcSettings {
+        MpcSettings {
+            prediction_horizon: np,
+            control_horizon: nc,
+            q: matrix(&[&[1.0]]),
+            r: matrix(&[&[0.5]]),
+            terminal,
+            after,
+            constrained: false,
+        }
+    }
+
+    #[test]
+    fn one_step_mpc_matches_hand_solution() {
+        // N = 1: minimise q (a x + b u)² + r u² ⇒ u = −q a b x / (q b² + r).
+        // With a = 1.2, b = 0.5, q = 1, r = 0.5: u = −0.6 x / 0.75 = −0.8 x.
+        let p = scalar_plant(1.2, 0.5);
+        let act = Actuation::direct(&p.inputs);
+        let c = condense("t", &p, &act, &settings(1, 1, Terminal::None, AfterHorizon::Hold))
+            .expect("condense");
+        assert!((c.qp.unconstrained.k[(0, 0)] + 0.8).abs() < 1e-12);
+        // The reference enters with the opposite sign (x_ref is a fixed point: a x_ref ≠ x_ref
+        // here, so only the x̂ coefficient is checked against the closed form).
+        assert!(!c.has_constraints);
+    }
+
+    #[test]
+    fn lqr_terminal_and_tail_reproduce_the_lqr_gain() {
+        // With W_N = P (DARE) and the LQ law after the horizon, the MPC is the LQR for any N.
+        let p = scalar_plant(1.1, 1.0);
+        let act = Actuation::direct(&p.inputs);
+        let (k, _) =
+            linalg::dlqr_gain(&p.a, &p.b, &matrix(&[&[1.0]]), &matrix(&[&[0.5]])).expect("dare");
+        for (np, nc) in [(1, 1), (5, 2), (10, 10)] {
+            let c = condense("t", &p, &act, &settings(np, nc, Terminal::Lqr, AfterHorizon::Lqr))
+                .expect("condense");
+            assert!((c.qp.unconstrained.k[(0, 0)] + k[(0, 0)]).abs() < 1e-9, "np={np} nc={nc}");
+        }
+    }
+
+    #[test]
+    fn box_and_rate_constraints_are_generated_per_free_move() {
+        let p = scalar_plant(0.9, 1.0);
+        let mut act = Actuation::direct(&p.inputs);
+        act.lower = vec![-1.0];
+        act.upper = vec![2.0];
+        act.rate_limit_per_s = vec![0.5];
+        let mut s = settings(4, 2, Terminal::None, AfterHorizon::Hold);
+        s.constrained = true;
+        let c = condense("t", &p, &act, &s).expect("condense");
+        // 2 moves × (upper, lower, ±rate) = 8 rows; first rate row involves u_prev.
+        assert_eq!(c.qp.g.nrows(), 8);
+        let up = ThetaLayout { nx: 1, nw: 0, nu: 1 }.u_prev();
+        assert!(c.qp.s.column(up).iter().any(|v| (v - 1.0).abs() < 1e-15));
+        assert!(c.qp.w.iter().any(|v| (v - 2.0).abs() < 1e-15));
+    }
+
+    #[test]
+    fn lyapunov_terminal_rejects_unstable_internal_model() {
+        let p = scalar_plant(1.1, 1.0);
+        let act = Actuation::direct(&p.inputs);
+        let e = condense("t", &p, &act, &settings(3, 3, Terminal::Lyapunov, AfterHorizon::Zero));
+        assert!(e.is_err());
+    }
+}

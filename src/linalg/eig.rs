@@ -1,0 +1,526 @@
+//! Eigenvalues of a general real matrix and its spectral radius.
+//!
+//! Pipeline: diagonal balancing by powers of two (Parlett–Reinsch, as LAPACK `dgebal` without
+//! permutations) → orthogonal Hessenberg reduction (nalgebra's Householder `Hessenberg`) →
+//! Francis implicit double-shift QR on the Hessenberg matrix (the EISPACK `hqr` algorithm, with
+//! its exceptional shifts). Balancing matters for flight-dynamics models, whose entries span many
+//! orders of magnitude: it reduces ‖A‖ without changing eigenvalues, and the QR errors scale
+//! with ‖A‖.
+//!
+//! nalgebra's own `Schur` is not used because it has no exceptional shifts, so it can cycle on
+//! matrices such as permutations; here every loop has an explicit iteration cap, so the routines
+//! never hang and never panic (failure shows up as an error or as NaN).
+
+use std::cmp::Ordering;
+
+use nalgebra::{DMatrix, Hessenberg};
+
+use super::{LinalgError, all_finite};
+
+/// Eigenvalues of a square matrix as `(re, im)` pairs, in a deterministic order: descending
+/// modulus, then descending real part, then descending imaginary part (so a complex-conjugate
+/// pair appears as `(re, +im)` followed by `(re, −im)`).
+///
+/// Errors: [`LinalgError::Dimension`] if `A` is not square; [`LinalgError::NotConverged`] if
+/// `A` contains NaN/infinity (reported with 0 iterations) or the QR iteration exceeds its
+/// cap of 30·max(n, 10) iterations (which does not happen in practice for finite input).
+pub fn try_eigenvalues(a: &DMatrix<f64>) -> Result<Vec<(f64, f64)>, LinalgError> {
+    if !a.is_square() {
+        return Err(LinalgError::Dimension {
+            what: "eigenvalues",
+            detail: format!("matrix must be square, got {}x{}", a.nrows(), a.ncols()),
+        });
+    }
+    let n = a.nrows();
+    if n == 0 {
+        return Ok(Vec::new());
+    }
+    if !all_finite(a) {
+        return Err(LinalgError::NotConverged {
+            what: "eigenvalues (input contains NaN or infinity)",
+            iterations: 0,
+            residual: f64::NAN,
+        });
+    }
+    let mut m = a.clone();
+    balance(&mut m);
+    let mut h = if n > 2 { Hessenberg::new(m).unpack_h() } else { m };
+    let mut eigs = hqr(&mut h, None).map_err(|iterations| LinalgError::NotConverged {
+        what: "eigenvalues (Hessenberg QR)",
+        iterations,
+        residual: f64::NAN,
+    })?;
+    sort_eigenvalues(&mut eigs);
+    Ok(eigs)
+}
+
+/// Eigenvalues of a square matrix as `(re, im)` pairs, sorted as in [`try_eigenvalues`].
+///
+/// Never panics: if the eigenvalues cannot be computed (non-square or non-finite input, QR not
+/// converged) the result is `nrows` pairs of `(NaN, NaN)`.
+pub fn eigenvalues(a: &DMatrix<f64>) -> Vec<(f64, f64)> {
+    try_eigenvalues(a).unwrap_or_else(|_| vec![(f64::NAN, f64::NAN); a.nrows()])
+}
+
+/// Spectral radius max |λᵢ| of a square matrix (0 for an empty matrix).
+///
+/// Returns NaN if the eigenvalues cannot be computed (see [`eigenvalues`]); callers testing
+/// stability with `rho < 1.0` therefore treat that case as "not stable".
+pub fn spectral_radius(a: &DMatrix<f64>) -> f64 {
+    match try_eigenvalues(a) {
+        Ok(e) => e.iter().map(|&(re, im)| re.hypot(im)).fold(0.0, f64::max),
+        Err(_) => f64::NAN,
+    }
+}
+
+/// Real Schur decomposition `A = Z T Zᵀ` (Z orthogonal, T quasi-upper-triangular with 1×1 and
+/// 2×2 diagonal blocks; below the first subdiagonal T is exactly zero, and a zero subdiagonal
+/// entry separates blocks). No balancing, since that would make the transformation
+/// non-orthogonal. Returns `(Z, T)`.
+pub(crate) fn real_schur(a: &DMatrix<f64>) -> Result<(DMatrix<f64>, DMatrix<f64>), LinalgError> {
+    let n = a.nrows();
+    if !a.is_square() || !all_finite(a) {
+        return Err(LinalgError::NotConverged {
+            what: "real Schur",
+            iterations: 0,
+            residual: f64::NAN,
+        });
+    }
+    let (mut z, mut t) = if n > 2 {
+        let (p, h) = Hessenberg::new(a.clone()).unpack();
+        (p, h)
+    } else {
+        (DMatrix::identity(n, n), a.clone())
+    };
+    hqr(&mut t, Some(&mut z)).map_err(|iterations| LinalgError::NotConverged {
+        what: "real Schur (Hessenberg QR)",
+        iterations,
+        residual: f64::NAN,
+    })?;
+    for j in 0..n {
+        for i in (j + 2)..n {
+            t[(i, j)] = 0.0;
+        }
+    }
+    Ok((z, t))
+}
+
+/// Sorts by descending modulus, then descending real part, then descending imaginary part.
+/// `total_cmp` keeps the order total even if NaN ever slipped in.
+pub(crate) fn sort_eigenvalues(e: &mut [(f64, f64)]) {
+    e.sort_by(|x, y| {
+        let mx = x.0.hypot(x.1);
+        let my = y.0.hypot(y.1);
+        my.total_cmp(&mx)
+            .then_with(|| y.0.total_cmp(&x.0))
+            .then_with(|| y.1.total_cmp(&x.1))
+            .then(Ordering::Equal)
+    });
+}
+
+/// In-place diagonal similarity scaling D⁻¹ A D with D a power-of-two diagonal, so that each row
+/// and column pair has comparable 1-norms (Parlett & Reinsch 1969; EISPACK `balanc`). Powers of
+/// two make the scaling exact, so eigenvalues are unchanged. The sweep count is capped; the
+/// classical algorithm converges in a handful of sweeps.
+fn balance(a: &mut DMatrix<f64>) {
+    const RADIX: f64 = 2.0;
+    const MAX_SWEEPS: usize = 100;
+    let n = a.nrows();
+    for _ in 0..MAX_SWEEPS {
+        let mut done = true;
+        for i in 0..n {
+            let mut c = 0.0;
+            let mut r = 0.0;
+            for j in 0..n {
+                if j != i {
+                    c += a[(j, i)].abs();
+                    r += a[(i, j)].abs();
+                }
+            }
+            // Zero: nothing to balance. Non-finite (sums overflowing for entries near f64::MAX):
+            // the scaling loops below would never end, so leave such a row unbalanced.
+            if c == 0.0 || r == 0.0 || !(c + r).is_finite() {
+                continue;
+            }
+            let s = c + r;
+            let mut f = 1.0;
+            // Both loops terminate for finite positive c, r: c moves by RADIX² towards r.
+            let g = r / RADIX;
+            while c < g {
+                f *= RADIX;
+                c *= RADIX * RADIX;
+            }
+            let g = r * RADIX;
+            while c > g {
+                f /= RADIX;
+                c /= RADIX * RADIX;
+            }
+            // Only rescale if it reduces the row+column norm by a worthwhile 5 %.
+            if (c + r) / f < 0.95 * s {
+                done = false;
+                let inv = 1.0 / f;
+                for j in 0..n {
+                    a[(i, j)] *= inv;
+                }
+                for j in 0..n {
+                    a[(j, i)] *= f;
+                }
+            }
+        }
+        if done {
+            break;
+        }
+    }
+}
+
+/// `|a|` with the sign of `b` (Fortran `SIGN`), treating `b = 0` as positive.
+fn sign(a: f64, b: f64) -> f64 {
+    if b >= 0.0 { a.abs() } else { -a.abs() }
+}
+
+/// Eigenvalues of an upper Hessenberg matrix by the Francis double-shift QR algorithm
+/// (EISPACK `hqr`, as in Numerical Recipes §11.6), destroying `h`.
+///
+/// Deflation uses the strict test `|h[l][l-1]| + s == s` with s the adjacent diagonal
+/// magnitudes, so eigenvalues are as accurate as the backward-stable QR allows. Exceptional
+/// shifts every 10 iterations on one eigenvalue break cycles. Returns `Err(iterations)` after
+/// 30·max(n, 10) iterations in total (the LAPACK `dlahqr` budget).
+///
+/// With `acc = Some(z)` the transformations are applied to the whole matrix and accumulated
+/// into `z` (the update ranges of EISPACK `hqr2`), so that on return `h` holds a real Schur
+/// form T (quasi-upper-triangular, 1×1 and 2×2 diagonal blocks) with `H_in = Z T Zᵀ` for
+/// `Z = z_in · (accumulated rotations)`. Without it only the active window is updated, which
+/// is all the eigenvalues need.
+#[allow(clippy::float_cmp)] // Exact comparisons are the deflation tests; see above.
+fn hqr(h: &mut DMatrix<f64>, mut acc: Option<&mut DMatrix<f64>>) -> Result<Vec<(f64, f64)>, usize> {
+    let schur = acc.is_some();
+    let n = h.nrows();
+    let mut out = Vec::with_capacity(n);
+    if n == 0 {
+        return Ok(out);
+    }
+    let mut anorm = 0.0;
+    for i in 0..n {
+        for j in i.saturating_sub(1)..n {
+            anorm += h[(i, j)].abs();
+        }
+    }
+    let max_total = 30 * n.max(10);
+    let mut total = 0usize;
+    // Accumulated exceptional shift.
+    let mut t = 0.0;
+    // `nn` is the last row of the active (not yet deflated) block; `active` is false once every
+    // eigenvalue has been found.
+    let mut nn = n - 1;
+    let mut active = true;
+    while active {
+        let mut its = 0usize;
+        loop {
+            // Find l: the start of the unreduced block ending at nn.
+            let mut l = nn;
+            while l >= 1 {
+                let mut s = h[(l - 1, l - 1)].abs() + h[(l, l)].abs();
+                if s == 0.0 {
+                    s = anorm;
+                }
+                if h[(l, l - 1)].abs() + s == s {
+                    h[(l, l - 1)] = 0.0;
+                    break;
+                }
+                l -= 1;
+            }
+            let mut x = h[(nn, nn)];
+            if l == nn {
+                // One real root.
+                out.push((x + t, 0.0));
+                if schur {
+                    h[(nn, nn)] = x + t;
+                }
+                if nn == 0 {
+                    active = false;
+                } else {
+                    nn -= 1;
+                }
+                break;
+            }
+            let mut y = h[(nn - 1, nn - 1)];
+            let mut w = h[(nn, nn - 1)] * h[(nn - 1, nn)];
+            if l == nn - 1 {
+                // A 2x2 block: two real roots or a complex pair.
+                let p = 0.5 * (y - x);
+                let q = p * p + w;
+                let z = q.abs().sqrt();
+                if schur {
+                    // Undo the accumulated exceptional shift on the block's diagonal; the block
+                    // itself is left as computed (its eigenvalues are the pair pushed below).
+                    h[(nn, nn)] = x + t;
+                    h[(nn - 1, nn - 1)] = y + t;
+                }
+                x += t;
+                if q >= 0.0 {
+                    let z = p + sign(z, p);
+                    let r1 = x + z;
+                    // The smaller root from the product (avoids cancellation).
+                    let r2 = if z != 0.0 { x - w / z } else { r1 };
+                    out.push((r1, 0.0));
+                    out.push((r2, 0.0));
+                } else {
+                    out.push((x + p, z));
+                    out.push((x + p, -z));
+                }
+                if nn < 2 {
+                    active = false;
+                } else {
+                    nn -= 2;
+                }
+                break;
+            }
+            // No deflation yet: one double-shift QR sweep on rows/columns l..=nn.
+            if total >= max_total {
+                return Err(total);
+            }
+            if its > 0 && its.is_multiple_of(10) {
+                // Exceptional (ad hoc) shift, as EISPACK.
+                t += x;
+                for i in 0..=nn {
+                    h[(i, i)] -= x;
+                }
+                let s = h[(nn, nn - 1)].abs() + h[(nn - 1, nn - 2)].abs();
+                x = 0.75 * s;
+                y = x;
+                w = -0.4375 * s * s;
+            }
+            its += 1;
+            total += 1;
+
+            // Look for two consecutive small sub-diagonal elements, to start the bulge at m.
+            let mut m = nn - 2;
+            let (mut p, mut q, mut r);
+            loop {
+                let z = h[(m, m)];
+                let r0 = x - z;
+                let s0 = y - z;
+                p = (r0 * s0 - w) / h[(m + 1, m)] + h[(m, m + 1)];
+                q = h[(m + 1, m + 1)] - z - r0 - s0;
+                r = h[(m + 2, m + 1)];
+                let s = p.abs() + q.abs() + r.abs();
+                p /= s;
+                q /= s;
+                r /= s;
+                if m == l {
+                    break;
+                }
+                let u = h[(m, m - 1)].abs() * (q.abs() + r.abs());
+                let v = p.abs() * (h[(m - 1, m - 1)].abs() + z.abs() + h[(m + 1, m + 1)].abs());
+                if u + v == v {
+                    break;
+                }
+                m -= 1;
+            }
+            for i in (m + 2)..=nn {
+                h[(i, i - 2)] = 0.0;
+                if i != m + 2 {
+                    h[(i, i - 3)] = 0.0;
+                }
+            }
+            // Chase the bulge down with 3x3 Householder reflections.
+            for k in m..nn {
+                if k != m {
+                    p = h[(k, k - 1)];
+                    q = h[(k + 1, k - 1)];
+                    r = if k != nn - 1 { h[(k + 2, k - 1)] } else { 0.0 };
+                    x = p.abs() + q.abs() + r.abs();
+                    if x != 0.0 {
+                        p /= x;
+                        q /= x;
+                        r /= x;
+                    }
+                }
+                let s = sign((p * p + q * q + r * r).sqrt(), p);
+                if s != 0.0 {
+                    if k == m {
+                        if l != m {
+                            h[(k, k - 1)] = -h[(k, k - 1)];
+                        }
+                    } else {
+                        h[(k, k - 1)] = -s * x;
+                    }
+                    p += s;
+                    x = p / s;
+                    y = q / s;
+                    let zz = r / s;
+                    q /= p;
+                    r /= p;
+                    // Row updates: the active window only, or through the last column for the
+                    // Schur form.
+                    let j_end = if schur { n - 1 } else { nn };
+                    for j in k..=j_end {
+                        let mut pp = h[(k, j)] + q * h[(k + 1, j)];
+                        if k != nn - 1 {
+                            pp += r * h[(k + 2, j)];
+                            h[(k + 2, j)] -= pp * zz;
+                        }
+                        h[(k + 1, j)] -= pp * y;
+                        h[(k, j)] -= pp * x;
+                    }
+                    let mmin = nn.min(k + 3);
+                    let i_start = if schur { 0 } else { l };
+                    for i in i_start..=mmin {
+                        let mut pp = x * h[(i, k)] + y * h[(i, k + 1)];
+                        if k != nn - 1 {
+                            pp += zz * h[(i, k + 2)];
+                            h[(i, k + 2)] -= pp * r;
+                        }
+                        h[(i, k + 1)] -= pp * q;
+                        h[(i, k)] -= pp;
+                    }
+                    if let Some(zm) = acc.as_deref_mut() {
+                        for i in 0..n {
+                            let mut pp = x * zm[(i, k)] + y * zm[(i, k + 1)];
+                            if k != nn - 1 {
+                                pp += zz * zm[(i, k + 2)];
+                                zm[(i, k + 2)] -= pp * r;
+                            }
+                            zm[(i, k + 1)] -= pp * q;
+                            zm[(i, k)] -= pp;
+                        }
+                    }
+                }
+            }
+        }
+    }
+    Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn assert_close(got: &[(f64, f64)], want: &[(f64, f64)], tol: f64) {
+        assert_eq!(got.len(), want.len());
+        for (g, w) in got.iter().zip(want) {
+            assert!((g.0 - w.0).abs() < tol && (g.1 - w.1).abs() < tol, "{got:?} vs {want:?}");
+        }
+    }
+
+    #[test]
+    fn triangular_and_ordering() {
+        // Eigenvalues of a triangular matrix are its diagonal; sorted by descending modulus,
+        // ties (|-3| = |3|) by descending real part.
+        let a = DMatrix::from_row_slice(
+            4,
+            4,
+            &[-3.0, 1.0, 2.0, 0.5, 0.0, 3.0, -1.0, 4.0, 0.0, 0.0, 0.5, 7.0, 0.0, 0.0, 0.0, 1.0],
+        );
+        assert_close(&eigenvalues(&a), &[(3.0, 0.0), (-3.0, 0.0), (1.0, 0.0), (0.5, 0.0)], 1e-14);
+        assert!((spectral_radius(&a) - 3.0).abs() < 1e-14);
+    }
+
+    #[test]
+    fn rotation_block_complex_pair() {
+        // r [[cos t, -sin t], [sin t, cos t]] has eigenvalues r e^{±it}.
+        let (r, t) = (0.999f64, 0.01f64);
+        let a =
+            DMatrix::from_row_slice(2, 2, &[r * t.cos(), -r * t.sin(), r * t.sin(), r * t.cos()]);
+        let e = eigenvalues(&a);
+        assert_close(&e, &[(r * t.cos(), r * t.sin()), (r * t.cos(), -r * t.sin())], 1e-15);
+        assert!((spectral_radius(&a) - r).abs() < 1e-15);
+    }
+
+    /// Order-independent comparison, for spectra with ties in modulus that rounding may break
+    /// either way.
+    fn assert_same_set(got: &[(f64, f64)], want: &[(f64, f64)], tol: f64) {
+        assert_eq!(got.len(), want.len());
+        let mut used = vec![false; got.len()];
+        for w in want {
+            let hit = (0..got.len()).find(|&i| {
+                !used[i] && (got[i].0 - w.0).abs() < tol && (got[i].1 - w.1).abs() < tol
+            });
+            match hit {
+                Some(i) => used[i] = true,
+                None => panic!("{w:?} not in {got:?}"),
+            }
+        }
+    }
+
+    #[test]
+    fn companion_matrix() {
+        // (z-1)(z+2)(z-3) = z^3 - 2z^2 - 5z + 6; times (z^2 + 1) gives
+        // z^5 - 2z^4 - 4z^3 + 4z^2 - 5z + 6. Its companion matrix (ones on the subdiagonal,
+        // last column -c_0..-c_4 for z^5 + c_4 z^4 + ... + c_0) has the roots 3, -2, 1, ±i.
+        let c = [6.0, -5.0, 4.0, -4.0, -2.0];
+        let mut a = DMatrix::zeros(5, 5);
+        for i in 1..5 {
+            a[(i, i - 1)] = 1.0;
+        }
+        for (k, ck) in c.iter().enumerate() {
+            a[(k, 4)] = -ck;
+        }
+        let e = eigenvalues(&a);
+        assert_same_set(&e, &[(3.0, 0.0), (-2.0, 0.0), (1.0, 0.0), (0.0, 1.0), (0.0, -1.0)], 1e-12);
+        // Descending modulus regardless of the tie between 1 and ±i.
+        assert!(e.windows(2).all(|w| w[0].0.hypot(w[0].1) >= w[1].0.hypot(w[1].1)));
+    }
+
+    #[test]
+    fn permutation_matrix_does_not_cycle() {
+        // The cyclic shift is a classic case where unshifted/standard-shift QR stalls; its
+        // eigenvalues are the 6th roots of unity.
+        let n = 6;
+        let mut a = DMatrix::zeros(n, n);
+        for i in 0..n {
+            a[((i + 1) % n, i)] = 1.0;
+        }
+        let e = try_eigenvalues(&a).expect("converges with exceptional shifts");
+        for &(re, im) in &e {
+            assert!((re.hypot(im) - 1.0).abs() < 1e-13);
+        }
+        let sum: f64 = e.iter().map(|p| p.0).sum();
+        assert!(sum.abs() < 1e-13);
+    }
+
+    #[test]
+    fn badly_scaled_matrix_is_balanced() {
+        // Similar to diag(1, 2) through D = diag(1, 1e8): entries span 16 orders of magnitude.
+        let a = DMatrix::from_row_slice(2, 2, &[1.0, 1e8, 0.0, 2.0]);
+        let a = &a + DMatrix::from_row_slice(2, 2, &[0.0, 0.0, 1e-12, 0.0]);
+        // Exact eigenvalues: 1.5 ± sqrt(0.25 + 1e-4).
+        let d = (0.25f64 + 1e-4).sqrt();
+        assert_close(&eigenvalues(&a), &[(1.5 + d, 0.0), (1.5 - d, 0.0)], 1e-12);
+    }
+
+    #[test]
+    fn degenerate_inputs_do_not_panic() {
+        assert!(eigenvalues(&DMatrix::zeros(0, 0)).is_empty());
+        assert!(spectral_radius(&DMatrix::zeros(0, 0)).abs() < f64::MIN_POSITIVE);
+        assert!(eigenvalues(&DMatrix::zeros(3, 3)).iter().all(|p| p.0.abs() + p.1.abs() == 0.0));
+        let mut a = DMatrix::identity(3, 3);
+        a[(1, 2)] = f64::NAN;
+        assert!(spectral_radius(&a).is_nan());
+        assert!(eigenvalues(&a).iter().all(|p| p.0.is_nan()));
+        assert!(matches!(
+            try_eigenvalues(&DMatrix::zeros(2, 3)),
+            Err(LinalgError::Dimension { .. })
+        ));
+        assert_eq!(eigenvalues(&DMatrix::zeros(2, 3)).len(), 2);
+        assert!(spectral_radius(&DMatrix::zeros(2, 3)).is_nan());
+    }
+
+    #[test]
+    fn extreme_magnitudes_terminate() {
+        // Row/column sums overflow to infinity: balancing must skip rather than loop, and the
+        // QR iteration must stop (converged or capped) rather than hang.
+        let a = DMatrix::from_row_slice(
+            3,
+            3,
+            &[1e308, 1e308, 0.0, 1e308, -1e308, 1e-300, 0.0, 1.0, 1e-300],
+        );
+        let _ = eigenvalues(&a);
+        let _ = spectral_radius(&a);
+        // Widely spread but representable: diag(1e150, 1, 1e-150) under a similarity.
+        let d = DMatrix::from_row_slice(3, 3, &[1e150, 1.0, 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 1e-150]);
+        let e = eigenvalues(&d);
+        assert!((e[0].0 - 1e150).abs() <= 1e136 && (e[1].0 - 1.0).abs() < 1e-15);
+        assert!((e[2].0 - 1e-150).abs() <= 1e-164);
+    }
+}

@@ -1,0 +1,231 @@
+//! `summary.json`, `design.json` and `run.json` (schema 1), rendered from [`Results`].
+//! Non-finite numbers are written as `null`.
+
+use nalgebra::DMatrix;
+use serde_json::{Map, Value, json};
+
+use crate::control::Law;
+use crate::run::{CheckResult, Results};
+use crate::stats::MetricSummary;
+
+/// Schema version of the JSON outputs.
+pub const SCHEMA: u32 = 1;
+
+fn num(v: f64) -> Value {
+    if v.is_finite() { json!(v) } else { Value::Null }
+}
+
+fn rows(m: &DMatrix<f64>) -> Value {
+    Value::Array(
+        (0..m.nrows())
+            .map(|i| Value::Array((0..m.ncols()).map(|j| num(m[(i, j)])).collect()))
+            .collect(),
+    )
+}
+
+fn summary_value(
+    s: &MetricSummary,
+    worst_params: &[(String, f64)],
+    spearman: &[(String, Option<f64>)],
+) -> Value {
+    let params: Map<String, Value> =
+        worst_params.iter().map(|(n, v)| (n.clone(), num(*v))).collect();
+    let rho: Map<String, Value> =
+        spearman.iter().map(|(n, v)| (n.clone(), v.map_or(Value::Null, num))).collect();
+    json!({
+        "count": s.count, "skipped": s.skipped,
+        "mean": num(s.mean), "std": num(s.std), "min": num(s.min), "max": num(s.max),
+        "p05": num(s.p05), "p50": num(s.p50), "p95": num(s.p95), "p99": num(s.p99),
+        "worst": {"sample": s.worst_index, "value": num(s.worst_value), "params": params},
+        "spearman": rho,
+    })
+}
+
+fn check_value(c: &CheckResult, r: &Results) -> Value {
+    json!({
+        "text": c.check.text,
+        "controller": r.controllers[c.check.controller].name,
+        "metric": c.check.metric.map_or("p_fail".to_string(), |m| r.metrics[m].name.clone()),
+        "statistic": c.check.statistic.label(),
+        "relative_to": c.check.relative_to.map(|i| r.controllers[i].name.clone()),
+        "op": c.check.op.symbol(), "value": num(c.check.value),
+        "measured": num(c.measured), "holds": c.holds,
+    })
+}
+
+/// `summary.json`.
+pub fn summary(r: &Results) -> Value {
+    let controllers: Vec<Value> = r
+        .controllers
+        .iter()
+        .map(|c| {
+            let metrics: Map<String, Value> = r
+                .metrics
+                .iter()
+                .zip(&c.metrics)
+                .map(|(m, mr)| {
+                    (m.name.clone(), summary_value(&mr.summary, &mr.worst_params, &mr.spearman))
+                })
+                .collect();
+            let by_status: Map<String, Value> = c
+                .stability
+                .by_status
+                .iter()
+                .map(|(s, n)| (s.as_str().to_string(), json!(n)))
+                .collect();
+            let nominal: Map<String, Value> = c
+                .nominal
+                .iter()
+                .map(|run| {
+                    let mut m: Map<String, Value> = r
+                        .metrics
+                        .iter()
+                        .zip(&run.outcome.metrics)
+                        .map(|(spec, v)| (spec.name.clone(), num(*v)))
+                        .collect();
+                    m.insert("status".into(), json!(run.outcome.status.as_str()));
+                    m.insert("spectral_radius".into(), num(run.outcome.spectral_radius));
+                    (run.scenario.clone(), Value::Object(m))
+                })
+                .collect();
+            let mut v = json!({
+                "name": c.name, "kind": c.kind, "metrics": metrics,
+                "stability": {
+                    "samples": c.stability.samples, "unstable": c.stability.unstable,
+                    "p_fail": num(c.stability.p_fail),
+                    "ci95": [num(c.stability.ci95.0), num(c.stability.ci95.1)],
+                    "by_status": by_status,
+                    "spectral_radius": [num(c.stability.rho_range.0), num(c.stability.rho_range.1)],
+                },
+                "nominal": nominal,
+            });
+            if let Some(q) = &c.qp {
+                v["qp"] = json!({
+                    "solves": q.solves, "median_us": num(q.median_us), "p99_us": num(q.p99_us),
+                    "max_us": num(q.max_us), "failures": q.failures,
+                    "mean_iterations": num(q.mean_iterations),
+                    "variables": q.size.0, "constraints": q.size.1,
+                });
+            }
+            v
+        })
+        .collect();
+    json!({
+        "schema": SCHEMA,
+        "study": r.study.name,
+        "backend": r.backend,
+        "samples": r.plan.samples.len(),
+        "seed": r.seed,
+        "design": crate::run::design_name(r.study.design),
+        "parameters": r.param_names,
+        "controllers": controllers,
+        "claims": r.claims.iter().map(|c| check_value(c, r)).collect::<Vec<_>>(),
+        "criteria": r.criteria.iter().map(|c| check_value(c, r)).collect::<Vec<_>>(),
+        "criteria_met": r.criteria_met(),
+    })
+}
+
+/// `design.json`: nominal plant (discrete, as simulated) and each controller's design.
+pub fn design(r: &Results) -> Value {
+    let plant = &r.study.nominal_plant;
+    let d = plant.model.discretise(r.study.sim.dt_s);
+    let plant_v = match d {
+        Ok(p) => json!({
+            "A": rows(&p.a), "B": rows(&p.b), "Bw": rows(&p.bw), "C": rows(&p.c), "D": rows(&p.d),
+            "Dw": rows(&p.dw), "dt": num(r.study.sim.dt_s),
+            "states": p.states, "inputs": p.inputs, "disturbances": p.disturbances,
+            "outputs": p.outputs, "notes": plant.notes,
+        }),
+        Err(e) => json!({"error": e.to_string()}),
+    };
+    let controllers: Vec<Value> = r
+        .controllers
+        .iter()
+        .map(|c| {
+            let des = &c.design;
+            let lay = des.layout;
+            let lin = des.law.linear_part(lay);
+            let gain = -lin.k.columns(lay.x(), lay.nx).into_owned();
+            let mut v = json!({
+                "name": c.name, "kind": c.kind,
+                "period_s": num(des.period_steps as f64 * r.study.sim.dt_s),
+                "gain": rows(&gain),
+                "gain_note": "u = −gain·x̂ + (reference, disturbance and previous-input terms); for MPC the unconstrained law",
+                "closed_loop_eigenvalues": c.eigenvalues.iter().map(|(re, im)| json!([num(*re), num(*im)])).collect::<Vec<_>>(),
+                "eigenvalues_note": "discrete-time, of the loop over one controller period (monodromy), nominal plant",
+                "law": match &des.law { Law::Zero => "zero", Law::Affine(_) => "affine", Law::Qp(_) => "qp" },
+            });
+            if let Some(k) = &des.state_gain {
+                v["state_gain"] = rows(k);
+            }
+            if let Some((nv, nc)) = des.qp_size {
+                v["qp"] = json!({"variables": nv, "constraints": nc});
+            }
+            v
+        })
+        .collect();
+    json!({"schema": SCHEMA, "plant": plant_v, "controllers": controllers})
+}
+
+/// Provenance known only at the edge (CLI).
+#[derive(Debug, Clone, Default)]
+pub struct Provenance {
+    /// Git revision of the squall checkout, if known.
+    pub git_revision: Option<String>,
+    /// FNV-1a 64 hash of the study file's bytes (hex).
+    pub study_hash: String,
+    /// Study file path.
+    pub study_path: String,
+    /// Worker threads.
+    pub threads: usize,
+    /// Total wall time (s).
+    pub wall_s: f64,
+    /// Command line.
+    pub command: String,
+}
+
+/// `run.json`.
+pub fn run_info(r: &Results, p: &Provenance) -> Value {
+    let stages: Map<String, Value> = r.timings.iter().map(|(n, t)| (n.clone(), num(*t))).collect();
+    json!({
+        "schema": SCHEMA,
+        "squall_version": env!("CARGO_PKG_VERSION"),
+        "git_revision": p.git_revision,
+        "study": r.study.name, "study_path": p.study_path, "study_hash_fnv1a64": p.study_hash,
+        "seed": r.seed, "backend": r.backend, "adapter": Value::Null, "precision": "f64",
+        "threads": p.threads, "wall_s": num(p.wall_s), "stages_s": stages,
+        "samples": r.plan.samples.len(), "controllers": r.controllers.len(),
+        "steps": r.study.sim.steps, "dt_s": r.study.sim.dt_s,
+        "sample_steps": r.plan.sample_steps(),
+        "command": p.command,
+    })
+}
+
+/// FNV-1a 64-bit hash (hex) — provenance, not security.
+pub fn fnv1a64(bytes: &[u8]) -> String {
+    let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+    for b in bytes {
+        h ^= u64::from(*b);
+        h = h.wrapping_mul(0x0000_0100_0000_01b3);
+    }
+    format!("{h:016x}")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fnv1a64_matches_published_vectors() {
+        // FNV-1a 64 test vectors: "" → cbf29ce484222325, "a" → af63dc4c8601ec8c.
+        assert_eq!(fnv1a64(b""), "cbf29ce484222325");
+        assert_eq!(fnv1a64(b"a"), "af63dc4c8601ec8c");
+    }
+
+    #[test]
+    fn non_finite_numbers_become_null() {
+        assert_eq!(num(f64::NAN), Value::Null);
+        assert_eq!(num(f64::INFINITY), Value::Null);
+        assert_eq!(num(1.5), json!(1.5));
+    }
+}

@@ -1,0 +1,274 @@
+//! `report.md`: what a reader wants first — the seed's claims beside squall's numbers,
+//! nominal results, Monte Carlo statistics, stability with intervals, QP timing, the
+//! parameters that drive the worst case, and links to the figures.
+
+use std::fmt::Write;
+
+use super::figures::slug;
+use crate::run::{Results, design_name};
+use crate::stats::samples_needed;
+
+/// Compact number formatting for tables.
+pub fn fmt(v: f64) -> String {
+    if !v.is_finite() {
+        return "—".into();
+    }
+    let a = v.abs();
+    if a == 0.0 {
+        "0".into()
+    } else if !(1e-3..1e5).contains(&a) {
+        format!("{v:.3e}")
+    } else if a >= 100.0 {
+        format!("{v:.1}")
+    } else {
+        format!("{v:.4}")
+    }
+}
+
+/// Renders `report.md`.
+pub fn report(r: &Results) -> String {
+    let s = &r.study;
+    let mut o = String::new();
+    let _ = writeln!(o, "# {}\n", s.name);
+    if !s.description.is_empty() {
+        let _ = writeln!(o, "{}\n", s.description);
+    }
+    if let Some(rf) = &s.reference {
+        let _ = writeln!(o, "Seed: {rf}\n");
+    }
+    let _ = writeln!(
+        o,
+        "Model `{}`; {} samples ({} design, seed {}), {} steps of {} s per run, backend `{}`.\n",
+        s.model.name(),
+        r.plan.samples.len(),
+        design_name(s.design),
+        r.seed,
+        s.sim.steps,
+        s.sim.dt_s,
+        r.backend
+    );
+    if !s.nominal_plant.notes.is_empty() {
+        let _ = writeln!(o, "## Model notes\n");
+        for n in &s.nominal_plant.notes {
+            let _ = writeln!(o, "- {n}");
+        }
+        o.push('\n');
+    }
+
+    if !r.claims.is_empty() {
+        let _ = writeln!(o, "## The seed's claims and what squall measured\n");
+        let _ = writeln!(
+            o,
+            "| claim | quantity | squall measured | test | holds |\n|---|---|---|---|---|"
+        );
+        for c in &r.claims {
+            let ch = &c.check;
+            let metric = ch.metric.map_or("p_fail".to_string(), |m| r.metrics[m].name.clone());
+            let stat = match ch.statistic {
+                crate::study::Statistic::Nominal(j) => format!("nominal ({})", s.scenarios[j].name),
+                other => format!("Monte Carlo {}", other.label()),
+            };
+            let qty = match ch.relative_to {
+                Some(rt) => format!(
+                    "{stat} `{metric}` of {} ÷ {}",
+                    r.controllers[ch.controller].name, r.controllers[rt].name
+                ),
+                None => format!("{stat} `{metric}` of {}", r.controllers[ch.controller].name),
+            };
+            let _ = writeln!(
+                o,
+                "| {} | {qty} | {} | {} {} | {} |",
+                ch.text,
+                fmt(c.measured),
+                ch.op.symbol(),
+                fmt(ch.value),
+                if c.holds { "yes" } else { "**no**" }
+            );
+        }
+        o.push('\n');
+    }
+    if !r.criteria.is_empty() {
+        let _ = writeln!(o, "## Criteria\n");
+        for c in &r.criteria {
+            let _ = writeln!(
+                o,
+                "- {} — measured {} (needs {} {}): {}",
+                c.check.text,
+                fmt(c.measured),
+                c.check.op.symbol(),
+                fmt(c.check.value),
+                if c.holds { "pass" } else { "**FAIL**" }
+            );
+        }
+        o.push('\n');
+    }
+
+    let _ = writeln!(o, "## Nominal runs\n");
+    for (j, sc) in s.scenarios.iter().enumerate() {
+        let _ = writeln!(o, "Scenario `{}`:\n", sc.name);
+        let mut head = "| controller | status | ρ |".to_string();
+        let mut rule = "|---|---|---|".to_string();
+        for m in &r.metrics {
+            let _ = write!(head, " {} |", m.name);
+            rule.push_str("---|");
+        }
+        let _ = writeln!(o, "{head}\n{rule}");
+        for c in &r.controllers {
+            let run = &c.nominal[j];
+            let _ = write!(
+                o,
+                "| {} | {} | {} |",
+                c.name,
+                run.outcome.status.as_str(),
+                fmt(run.outcome.spectral_radius)
+            );
+            for v in &run.outcome.metrics {
+                let _ = write!(o, " {} |", fmt(*v));
+            }
+            o.push('\n');
+        }
+        o.push('\n');
+        for &sig in &s.plot {
+            let _ = writeln!(
+                o,
+                "![{}](figures/nominal_{}_{}.svg)",
+                r.plan.signals.names[sig],
+                slug(&sc.name),
+                slug(&r.plan.signals.names[sig])
+            );
+        }
+        o.push('\n');
+    }
+
+    let _ = writeln!(o, "## Monte Carlo ({} samples)\n", r.plan.samples.len());
+    if !s.uncertain.is_empty() {
+        let _ = writeln!(
+            o,
+            "Uncertain parameters:\n\n| parameter | distribution | relative | acts on |\n|---|---|---|---|"
+        );
+        for u in &s.uncertain {
+            let _ = writeln!(
+                o,
+                "| {} | {:?}{} | {} | {:?} |",
+                u.name,
+                u.distribution,
+                u.grid.as_ref().map_or(String::new(), |g| format!(" grid of {}", g.len())),
+                u.relative,
+                u.acts_on
+            );
+        }
+        o.push('\n');
+    }
+    for (mi, m) in r.metrics.iter().enumerate() {
+        let _ = writeln!(o, "### `{}`\n", m.name);
+        let _ = writeln!(
+            o,
+            "| controller | mean | std | p05 | p50 | p95 | p99 | max | worst sample | strongest driver (Spearman) |\n|---|---|---|---|---|---|---|---|---|---|"
+        );
+        for c in &r.controllers {
+            let mr = &c.metrics[mi];
+            let sm = &mr.summary;
+            let driver = mr
+                .spearman
+                .iter()
+                .filter_map(|(n, v)| v.map(|v| (n, v)))
+                .max_by(|a, b| a.1.abs().total_cmp(&b.1.abs()))
+                .map_or("—".into(), |(n, v)| format!("{n} ({v:+.2})"));
+            let worst = sm.worst_index.map_or("—".into(), |w| {
+                let params: Vec<String> =
+                    mr.worst_params.iter().map(|(n, v)| format!("{n}={}", fmt(*v))).collect();
+                format!("#{w} = {} ({})", fmt(sm.worst_value), params.join(", "))
+            });
+            let _ = writeln!(
+                o,
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                c.name,
+                fmt(sm.mean),
+                fmt(sm.std),
+                fmt(sm.p05),
+                fmt(sm.p50),
+                fmt(sm.p95),
+                fmt(sm.p99),
+                fmt(sm.max),
+                worst,
+                driver
+            );
+        }
+        let _ = writeln!(o, "\n![histogram](figures/hist_{}.svg)\n", slug(&m.name));
+    }
+
+    let _ = writeln!(o, "## Stability\n");
+    let _ = writeln!(
+        o,
+        "Linear loops without an active limiter are judged exactly by the spectral radius ρ of the loop over one controller period (stable iff ρ < 1). Loops where a limiter acted, and QP laws, are judged by simulation: *diverged* (non-finite or |x|∞ > {}), *settled* (every state within {}% of its excursion of its final value over the last {}% of the window), else *not settled*. Failures = unstable + diverged.\n",
+        fmt(s.sim.divergence_bound),
+        s.sim.settle_tolerance * 100.0,
+        s.sim.settle_window * 100.0
+    );
+    let _ = writeln!(
+        o,
+        "| controller | samples | failures | p_fail | 95% CI (Clopper–Pearson) | statuses | ρ range |\n|---|---|---|---|---|---|---|"
+    );
+    for c in &r.controllers {
+        let st = &c.stability;
+        let statuses: Vec<String> =
+            st.by_status.iter().map(|(s, n)| format!("{} {n}", s.as_str())).collect();
+        let _ = writeln!(
+            o,
+            "| {} | {} | {} | {} | [{}, {}] | {} | {} – {} |",
+            c.name,
+            st.samples,
+            st.unstable,
+            fmt(st.p_fail),
+            fmt(st.ci95.0),
+            fmt(st.ci95.1),
+            statuses.join(", "),
+            fmt(st.rho_range.0),
+            fmt(st.rho_range.1)
+        );
+    }
+    let _ = writeln!(
+        o,
+        "\nTo claim P_fail < 1e-3 at 95% confidence takes {} failure-free samples.\n",
+        samples_needed(1e-3, 0.95)
+    );
+
+    let qps: Vec<_> = r.controllers.iter().filter_map(|c| c.qp.as_ref().map(|q| (c, q))).collect();
+    if !qps.is_empty() {
+        let _ = writeln!(o, "## QP solves (Clarabel, solver reused per worker)\n");
+        let _ = writeln!(
+            o,
+            "| controller | variables | constraints | solves | median µs | p99 µs | max µs | mean iterations | failures |\n|---|---|---|---|---|---|---|---|---|"
+        );
+        for (c, q) in qps {
+            let _ = writeln!(
+                o,
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                c.name,
+                q.size.0,
+                q.size.1,
+                q.solves,
+                fmt(q.median_us),
+                fmt(q.p99_us),
+                fmt(q.max_us),
+                fmt(q.mean_iterations),
+                q.failures
+            );
+        }
+        o.push('\n');
+    }
+    let worst: Vec<_> = r.controllers.iter().filter(|c| c.worst.is_some()).collect();
+    if !worst.is_empty() {
+        let _ = writeln!(o, "## Worst cases (by `{}`)\n", r.metrics[0].name);
+        for c in worst {
+            let _ = writeln!(o, "![{}](figures/worst_{}.svg)", c.name, slug(&c.name));
+        }
+        o.push('\n');
+    }
+    let _ = writeln!(
+        o,
+        "Timings: {}.",
+        r.timings.iter().map(|(n, t)| format!("{n} {t:.2} s")).collect::<Vec<_>>().join(", ")
+    );
+    o
+}

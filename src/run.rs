@@ -1,0 +1,723 @@
+//! The main job: a validated [`Study`] → nominal designs → seeded samples → [`Plan`] →
+//! backend → reductions, statistics, checks → [`Results`] (what the report writers render).
+//! No files and no printing here; progress goes through [`Progress`].
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use nalgebra::DVector;
+
+use crate::control::{self, Controller, ControllerSpec, EstimatorSpec, LawSpec};
+use crate::model::gust::{GustDesign, OneMinusCosine};
+use crate::sampling::{self, Design};
+use crate::sim::cpu::CpuBackend;
+use crate::sim::cpu::closed_loop::Trajectory;
+use crate::sim::{
+    Backend, ControllerSet, GustInput, MetricKind, MetricSpec, Outcomes, Plan, Progress,
+    ReferenceStep, Sample, SampleOutcome, SampleStatus, Scenario, Variant, stability,
+};
+use crate::stats::{self, MetricSummary, Worst};
+use crate::study::{ActsOn, Check, ScenarioSpec, Statistic, Study, UncertainTarget};
+
+/// Options that override the study file (CLI flags).
+#[derive(Debug, Clone, Default)]
+pub struct RunOptions {
+    /// Override `[study] samples`.
+    pub samples: Option<usize>,
+    /// Override `[study] seed`.
+    pub seed: Option<u64>,
+}
+
+/// Stage progress: the CLI draws one bar per stage.
+pub trait StageProgress: Sync {
+    /// A stage starts with `total` units.
+    fn stage(&self, name: &str, total: u64) -> Box<dyn Progress + '_>;
+}
+
+/// No progress display.
+pub struct Quiet;
+
+impl StageProgress for Quiet {
+    fn stage(&self, _name: &str, _total: u64) -> Box<dyn Progress + '_> {
+        Box::new(crate::sim::NoProgress)
+    }
+}
+
+/// Summary of one metric for one controller.
+#[derive(Debug, Clone)]
+pub struct MetricResult {
+    /// Statistics over the Monte Carlo samples.
+    pub summary: MetricSummary,
+    /// Uncertain-parameter values of the worst sample.
+    pub worst_params: Vec<(String, f64)>,
+    /// Spearman rank correlation of each uncertain parameter with this metric.
+    pub spearman: Vec<(String, Option<f64>)>,
+}
+
+/// Stability counts of one controller over the Monte Carlo.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StabilityResult {
+    /// Samples.
+    pub samples: u64,
+    /// Failures (unstable or diverged).
+    pub unstable: u64,
+    /// Counts per status.
+    pub by_status: Vec<(SampleStatus, u64)>,
+    /// Failure probability estimate.
+    pub p_fail: f64,
+    /// 95% Clopper–Pearson interval.
+    pub ci95: (f64, f64),
+    /// Smallest and largest spectral radius of the linear(ised) loop.
+    pub rho_range: (f64, f64),
+}
+
+/// QP solve statistics of one controller.
+#[derive(Debug, Clone, PartialEq)]
+pub struct QpResult {
+    /// Solves.
+    pub solves: u64,
+    /// Median per-solve time (µs).
+    pub median_us: f64,
+    /// 99th percentile (µs).
+    pub p99_us: f64,
+    /// Largest (µs).
+    pub max_us: f64,
+    /// Failed solves.
+    pub failures: u64,
+    /// Mean interior-point iterations.
+    pub mean_iterations: f64,
+    /// Variables and constraints.
+    pub size: (usize, usize),
+}
+
+/// The nominal run of one scenario under one controller.
+#[derive(Debug, Clone)]
+pub struct NominalRun {
+    /// Scenario name.
+    pub scenario: String,
+    /// Outcome.
+    pub outcome: SampleOutcome,
+    /// Signal histories.
+    pub trajectory: Trajectory,
+}
+
+/// Everything about one controller.
+#[derive(Debug, Clone)]
+pub struct ControllerResult {
+    /// Name.
+    pub name: String,
+    /// Kind.
+    pub kind: String,
+    /// Per metric, in `Results::metrics` order.
+    pub metrics: Vec<MetricResult>,
+    /// Stability over the Monte Carlo.
+    pub stability: StabilityResult,
+    /// QP statistics (Qp laws).
+    pub qp: Option<QpResult>,
+    /// Nominal runs, one per scenario.
+    pub nominal: Vec<NominalRun>,
+    /// Worst sample (by the first metric) re-run with its trajectory.
+    pub worst: Option<(usize, Trajectory)>,
+    /// Nominal design.
+    pub design: Arc<Controller>,
+    /// Closed-loop eigenvalues of the nominal loop (discrete, per controller period).
+    pub eigenvalues: Vec<(f64, f64)>,
+}
+
+/// A checked claim or criterion.
+#[derive(Debug, Clone)]
+pub struct CheckResult {
+    /// The check.
+    pub check: Check,
+    /// Measured value (ratio when relative).
+    pub measured: f64,
+    /// Whether it holds.
+    pub holds: bool,
+}
+
+/// Results of a run.
+pub struct Results {
+    /// The study.
+    pub study: Arc<Study>,
+    /// Backend name.
+    pub backend: String,
+    /// Seed used.
+    pub seed: u64,
+    /// The Monte Carlo plan (variants, scenarios, samples).
+    pub plan: Plan,
+    /// Metric specs (study metrics plus any base metrics reductions needed).
+    pub metrics: Vec<MetricSpec>,
+    /// Names of the uncertain parameters.
+    pub param_names: Vec<String>,
+    /// Uncertain parameter values per sample.
+    pub sample_params: Vec<Vec<f64>>,
+    /// Outcomes\[controller\]\[sample\].
+    pub outcomes: Outcomes,
+    /// Per controller.
+    pub controllers: Vec<ControllerResult>,
+    /// Claims.
+    pub claims: Vec<CheckResult>,
+    /// Criteria.
+    pub criteria: Vec<CheckResult>,
+    /// Wall time per stage (s).
+    pub timings: Vec<(String, f64)>,
+}
+
+impl Results {
+    /// Whether every criterion holds.
+    pub fn criteria_met(&self) -> bool {
+        self.criteria.iter().all(|c| c.holds)
+    }
+}
+
+/// Size of the Monte Carlo (for `squall check`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct PlanSize {
+    /// Parameter samples (incl. grid cells).
+    pub parameter_samples: usize,
+    /// Monte Carlo scenarios per parameter sample.
+    pub scenarios: usize,
+    /// Samples = parameter samples × scenarios.
+    pub samples: usize,
+    /// Controllers (incl. an added open loop).
+    pub controllers: usize,
+    /// Steps per run.
+    pub steps: usize,
+    /// Bytes of per-sample results kept.
+    pub result_bytes: u64,
+}
+
+fn with_open_loop(study: &Study) -> (Vec<ControllerSpec>, Vec<MetricSpec>) {
+    let mut specs = study.controllers.clone();
+    let mut metrics = study.metrics.clone();
+    let needs = metrics
+        .iter()
+        .any(|m| matches!(m.kind, MetricKind::ReductionPeak | MetricKind::ReductionRms));
+    if needs {
+        if !specs.iter().any(|s| s.law == LawSpec::OpenLoop) {
+            specs.push(ControllerSpec {
+                name: "open_loop".into(),
+                period_steps: 1,
+                estimator: EstimatorSpec::FullState,
+                law: LawSpec::OpenLoop,
+            });
+        }
+        for m in study.metrics.iter() {
+            let base = match m.kind {
+                MetricKind::ReductionPeak => MetricKind::Peak,
+                MetricKind::ReductionRms => MetricKind::Rms,
+                _ => continue,
+            };
+            let prefix = if base == MetricKind::Peak { "peak" } else { "rms" };
+            let name = format!("{prefix}:{}", study.signals.names[m.signal]);
+            if !metrics.iter().any(|x| x.name == name) {
+                metrics.push(MetricSpec { name, kind: base, signal: m.signal, limits: None });
+            }
+        }
+    }
+    (specs, metrics)
+}
+
+/// The plan size without running.
+pub fn plan_size(study: &Study, opts: &RunOptions) -> PlanSize {
+    let (specs, metrics) = with_open_loop(study);
+    let cells: usize =
+        study.uncertain.iter().filter_map(|u| u.grid.as_ref().map(|g| g.len())).product();
+    let parameter_samples = opts.samples.unwrap_or(study.samples) * cells;
+    let scenarios = study.scenarios.iter().filter(|s| s.monte_carlo).count();
+    let samples = parameter_samples * scenarios;
+    PlanSize {
+        parameter_samples,
+        scenarios,
+        samples,
+        controllers: specs.len(),
+        steps: study.sim.steps,
+        result_bytes: (samples * specs.len() * (metrics.len() * 8 + 48)) as u64,
+    }
+}
+
+/// Uncertain parameter values of parameter sample `i` (actual values, factor × nominal for
+/// relative ones).
+fn draw(study: &Study, seed: u64, count: usize, i: usize) -> Vec<f64> {
+    let grids: Vec<&Vec<f64>> = study.uncertain.iter().filter_map(|u| u.grid.as_ref()).collect();
+    let cells: usize = grids.iter().map(|g| g.len()).product();
+    let per_cell = count / cells.max(1);
+    let (cell, rep) = (i / per_cell.max(1), i % per_cell.max(1));
+    let random_dims = study.uncertain.iter().filter(|u| u.grid.is_none()).count();
+    let unit = sampling::unit_sample(
+        study.design,
+        seed,
+        random_dims,
+        per_cell * cells,
+        rep + cell * per_cell,
+    );
+    let mut rest = cell;
+    let mut grid_values = vec![0.0; grids.len()];
+    for (gi, g) in grids.iter().enumerate().rev() {
+        grid_values[gi] = g[rest % g.len()];
+        rest /= g.len();
+    }
+    let (mut ri, mut gi) = (0, 0);
+    study
+        .uncertain
+        .iter()
+        .map(|u| {
+            let raw = if u.grid.is_some() {
+                gi += 1;
+                grid_values[gi - 1]
+            } else {
+                ri += 1;
+                u.distribution.quantile(unit[ri - 1])
+            };
+            let nominal = match u.target {
+                UncertainTarget::Param(p) => study.nominal[p],
+                UncertainTarget::GustGradient => 1.0,
+            };
+            if u.relative { raw * nominal } else { raw }
+        })
+        .collect()
+}
+
+fn scenario_instance(
+    study: &Study,
+    spec: &ScenarioSpec,
+    gust_gradient: Option<f64>,
+) -> Result<Scenario, crate::Error> {
+    let nx = study.nominal_plant.model.nx();
+    let mut x0 = DVector::zeros(nx);
+    for &(i, v) in &spec.initial {
+        x0[i] = v;
+    }
+    let gust = match &spec.gust {
+        None => None,
+        Some(g) => {
+            let h = gust_gradient.unwrap_or(g.gradient_m);
+            let amplitude = match g.amplitude_m_s {
+                Some(a) => a,
+                None => GustDesign::new(g.altitude_m).design_amplitude_tas(h).map_err(|e| {
+                    crate::study::StudyError::Invalid {
+                        file: study.file.clone(),
+                        key: format!("scenario.{}.gust", spec.name),
+                        line: None,
+                        message: e,
+                    }
+                })?,
+            };
+            Some(GustInput {
+                channel: g.channel,
+                gust: OneMinusCosine { gradient_m: h, amplitude_m_s: amplitude },
+                airspeed_m_s: g.airspeed_m_s,
+                start_s: g.start_s,
+            })
+        }
+    };
+    Ok(Scenario {
+        name: spec.name.clone(),
+        x0,
+        reference: spec
+            .steps
+            .iter()
+            .map(|&(time_s, state, value)| ReferenceStep { time_s, state, value })
+            .collect(),
+        gust,
+    })
+}
+
+fn design_all(
+    specs: &[ControllerSpec],
+    study: &Study,
+    internal: &[f64],
+) -> Result<Vec<Arc<Controller>>, crate::Error> {
+    let plant = study.model.build(internal)?;
+    specs.iter().map(|s| Ok(Arc::new(control::design(s, &plant, study.sim.dt_s)?))).collect()
+}
+
+fn make_variant(study: &Study, params: Vec<f64>, design: usize) -> Result<Variant, crate::Error> {
+    let plant = study.model.build(&params)?;
+    let discrete = plant.model.discretise(study.sim.dt_s)?;
+    Ok(Variant {
+        params,
+        plant: discrete,
+        actuation: plant.actuation,
+        reference_inputs: plant.reference_inputs,
+        design,
+    })
+}
+
+/// Runs the study on the CPU backend.
+pub fn run(
+    study: Arc<Study>,
+    opts: &RunOptions,
+    progress: &dyn StageProgress,
+) -> Result<Results, crate::Error> {
+    let backend = CpuBackend::default();
+    let mut timings = Vec::new();
+    let seed = opts.seed.unwrap_or(study.seed);
+    let size = plan_size(&study, opts);
+    let (specs, metrics) = with_open_loop(&study);
+
+    // Design on the internal model.
+    let t0 = Instant::now();
+    let p = progress.stage("design", specs.len() as u64);
+    let nominal_designs = design_all(&specs, &study, &study.internal)?;
+    p.inc(specs.len() as u64);
+    drop(p);
+
+    // Samples.
+    let count = size.parameter_samples;
+    let param_values: Vec<Vec<f64>> = (0..count).map(|i| draw(&study, seed, count, i)).collect();
+    let plant_varies =
+        study.uncertain.iter().any(|u| matches!(u.target, UncertainTarget::Param(_)));
+    let redesign = study.uncertain.iter().any(|u| u.acts_on == ActsOn::Both);
+    let gust_idx = study.uncertain.iter().position(|u| u.target == UncertainTarget::GustGradient);
+    let mc_scen: Vec<&ScenarioSpec> = study.scenarios.iter().filter(|s| s.monte_carlo).collect();
+
+    let true_params = |vals: &[f64], internal: bool| {
+        let mut p = if internal { study.internal.clone() } else { study.nominal.clone() };
+        for (u, v) in study.uncertain.iter().zip(vals) {
+            if let UncertainTarget::Param(i) = u.target {
+                if !internal || u.acts_on == ActsOn::Both {
+                    p[i] = *v;
+                }
+            }
+        }
+        p
+    };
+    let mut designs_per_variant: Vec<Vec<Arc<Controller>>> = vec![nominal_designs.clone()];
+    let mut variants = Vec::new();
+    if plant_varies {
+        for (i, vals) in param_values.iter().enumerate() {
+            let design = if redesign {
+                designs_per_variant.push(design_all(&specs, &study, &true_params(vals, true))?);
+                i + 1
+            } else {
+                0
+            };
+            variants.push(make_variant(&study, true_params(vals, false), design)?);
+        }
+    } else {
+        variants.push(make_variant(&study, study.nominal.clone(), 0)?);
+    }
+    timings.push(("design".into(), t0.elapsed().as_secs_f64()));
+
+    let mut scenarios = Vec::new();
+    let mut samples = Vec::new();
+    let mut sample_params = Vec::new();
+    for (i, vals) in param_values.iter().enumerate() {
+        for (j, spec) in mc_scen.iter().enumerate() {
+            let scenario = if let Some(g) = gust_idx {
+                scenarios.push(scenario_instance(&study, spec, Some(vals[g]))?);
+                scenarios.len() - 1
+            } else {
+                if i == 0 {
+                    scenarios.push(scenario_instance(&study, spec, None)?);
+                }
+                j
+            };
+            samples.push(Sample { variant: if plant_varies { i } else { 0 }, scenario });
+            sample_params.push(vals.clone());
+        }
+    }
+    let controllers: Vec<ControllerSet> = specs
+        .iter()
+        .enumerate()
+        .map(|(ci, s)| ControllerSet {
+            name: s.name.clone(),
+            designs: designs_per_variant.iter().map(|d| d[ci].clone()).collect(),
+        })
+        .collect();
+    let plan = Plan {
+        settings: study.sim.clone(),
+        variants,
+        scenarios,
+        samples,
+        controllers,
+        signals: study.signals.clone(),
+        metrics: metrics.clone(),
+    };
+
+    // Simulate.
+    let t1 = Instant::now();
+    let p = progress.stage("simulate", plan.runs() as u64);
+    let mut outcomes = backend.simulate(&plan, p.as_ref())?;
+    drop(p);
+    timings.push(("simulate".into(), t1.elapsed().as_secs_f64()));
+
+    // Reductions versus the same sample's open loop.
+    let ol = specs.iter().position(|s| s.law == LawSpec::OpenLoop);
+    if let Some(ol) = ol {
+        let ol_runs = outcomes.runs[ol].clone();
+        for (mi, m) in metrics.iter().enumerate() {
+            let prefix = match m.kind {
+                MetricKind::ReductionPeak => "peak",
+                MetricKind::ReductionRms => "rms",
+                _ => continue,
+            };
+            let base = format!("{prefix}:{}", plan.signals.names[m.signal]);
+            let bi = metrics.iter().position(|x| x.name == base).expect("base metric added");
+            for runs in outcomes.runs.iter_mut() {
+                for (o, olo) in runs.iter_mut().zip(&ol_runs) {
+                    let open = olo.metrics[bi];
+                    o.metrics[mi] =
+                        if open > 0.0 { 100.0 * (1.0 - o.metrics[bi] / open) } else { f64::NAN };
+                }
+            }
+        }
+    }
+
+    // Statistics, nominal runs, worst cases.
+    let t2 = Instant::now();
+    let p = progress.stage("statistics", specs.len() as u64);
+    let param_names: Vec<String> = study.uncertain.iter().map(|u| u.name.clone()).collect();
+    let nominal_plan = Plan {
+        variants: vec![make_variant(&study, study.nominal.clone(), 0)?],
+        scenarios: study
+            .scenarios
+            .iter()
+            .map(|s| scenario_instance(&study, s, None))
+            .collect::<Result<_, _>>()?,
+        samples: (0..study.scenarios.len()).map(|j| Sample { variant: 0, scenario: j }).collect(),
+        controllers: plan
+            .controllers
+            .iter()
+            .map(|c| ControllerSet { name: c.name.clone(), designs: vec![c.designs[0].clone()] })
+            .collect(),
+        ..plan.clone()
+    };
+    let mut controllers = Vec::new();
+    for (ci, spec) in specs.iter().enumerate() {
+        let runs = &outcomes.runs[ci];
+        let mut mres = Vec::new();
+        for (mi, m) in metrics.iter().enumerate() {
+            let values: Vec<f64> = runs.iter().map(|o| o.metrics[mi]).collect();
+            let summary = stats::summarise(
+                &values,
+                if m.kind.larger_is_worse() { Worst::Max } else { Worst::Min },
+            );
+            let worst_params = summary
+                .worst_index
+                .map(|w| {
+                    param_names.iter().cloned().zip(sample_params[w].iter().copied()).collect()
+                })
+                .unwrap_or_default();
+            let spearman = param_names
+                .iter()
+                .enumerate()
+                .map(|(pi, n)| {
+                    let x: Vec<f64> = sample_params.iter().map(|v| v[pi]).collect();
+                    (n.clone(), stats::spearman(&x, &values))
+                })
+                .collect();
+            mres.push(MetricResult { summary, worst_params, spearman });
+        }
+        let n = runs.len() as u64;
+        let unstable = runs.iter().filter(|o| o.status.is_failure()).count() as u64;
+        let mut by_status: Vec<(SampleStatus, u64)> = Vec::new();
+        for o in runs {
+            match by_status.iter_mut().find(|(s, _)| *s == o.status) {
+                Some((_, c)) => *c += 1,
+                None => by_status.push((o.status, 1)),
+            }
+        }
+        by_status.sort();
+        let rhos = runs.iter().map(|o| o.spectral_radius).filter(|r| r.is_finite());
+        let rho_range =
+            rhos.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| (lo.min(r), hi.max(r)));
+        let stability = StabilityResult {
+            samples: n,
+            unstable,
+            by_status,
+            p_fail: if n > 0 { unstable as f64 / n as f64 } else { f64::NAN },
+            ci95: stats::clopper_pearson(unstable, n, 0.95),
+            rho_range,
+        };
+        let design = nominal_designs[ci].clone();
+        let qp = design.qp_size.filter(|_| matches!(design.law, control::Law::Qp(_))).map(|size| {
+            let t = &outcomes.solve_times[ci];
+            let solves: u64 = runs.iter().map(|o| o.qp.solves).sum();
+            let iters: u64 = runs.iter().map(|o| o.qp.iterations).sum();
+            QpResult {
+                solves,
+                median_us: t.quantile_us(0.5),
+                p99_us: t.quantile_us(0.99),
+                max_us: t.max_us,
+                failures: runs.iter().map(|o| o.qp.failures).sum(),
+                mean_iterations: if solves > 0 { iters as f64 / solves as f64 } else { f64::NAN },
+                size,
+            }
+        });
+        let mut nominal = Vec::new();
+        for (j, s) in study.scenarios.iter().enumerate() {
+            let (outcome, trajectory) = backend.trajectory(&nominal_plan, j, ci)?;
+            nominal.push(NominalRun { scenario: s.name.clone(), outcome, trajectory });
+        }
+        let worst = match mres.first().and_then(|m| m.summary.worst_index) {
+            Some(w) => Some((w, backend.trajectory(&plan, w, ci)?.1)),
+            None => None,
+        };
+        let eigenvalues = crate::linalg::eigenvalues(&stability::monodromy(
+            &nominal_plan.variants[0],
+            &design,
+            study.sim.delay_steps,
+        ));
+        controllers.push(ControllerResult {
+            name: spec.name.clone(),
+            kind: design.kind.to_string(),
+            metrics: mres,
+            stability,
+            qp,
+            nominal,
+            worst,
+            design,
+            eigenvalues,
+        });
+        p.inc(1);
+    }
+    drop(p);
+    // Nominal reductions for the nominal runs (same definition as the Monte Carlo).
+    if let Some(ol) = ol {
+        let ol_nom: Vec<Vec<f64>> =
+            controllers[ol].nominal.iter().map(|r| r.outcome.metrics.clone()).collect();
+        for c in controllers.iter_mut() {
+            for (j, run) in c.nominal.iter_mut().enumerate() {
+                for (mi, m) in metrics.iter().enumerate() {
+                    let prefix = match m.kind {
+                        MetricKind::ReductionPeak => "peak",
+                        MetricKind::ReductionRms => "rms",
+                        _ => continue,
+                    };
+                    let base = format!("{prefix}:{}", plan.signals.names[m.signal]);
+                    let bi =
+                        metrics.iter().position(|x| x.name == base).expect("base metric added");
+                    let open = ol_nom[j][bi];
+                    run.outcome.metrics[mi] = if open > 0.0 {
+                        100.0 * (1.0 - run.outcome.metrics[bi] / open)
+                    } else {
+                        f64::NAN
+                    };
+                }
+            }
+        }
+    }
+    timings.push(("statistics".into(), t2.elapsed().as_secs_f64()));
+
+    let evaluate = |c: &Check| -> CheckResult {
+        let stat = |ci: usize| -> f64 {
+            let cr: &ControllerResult = &controllers[ci];
+            match c.metric {
+                None => cr.stability.p_fail,
+                Some(mi) => {
+                    let s = &cr.metrics[mi].summary;
+                    match c.statistic {
+                        Statistic::Nominal(j) => cr.nominal[j].outcome.metrics[mi],
+                        Statistic::Mean => s.mean,
+                        Statistic::Min => s.min,
+                        Statistic::Max => s.max,
+                        Statistic::P05 => s.p05,
+                        Statistic::P50 => s.p50,
+                        Statistic::P95 => s.p95,
+                        Statistic::P99 => s.p99,
+                    }
+                }
+            }
+        };
+        let mut measured = stat(c.controller);
+        if let Some(r) = c.relative_to {
+            measured /= stat(r);
+        }
+        CheckResult {
+            check: c.clone(),
+            measured,
+            holds: measured.is_finite() && c.op.holds(measured, c.value),
+        }
+    };
+    let claims = study.claims.iter().map(evaluate).collect();
+    let criteria = study.criteria.iter().map(evaluate).collect();
+
+    Ok(Results {
+        study: study.clone(),
+        backend: backend.name().into(),
+        seed,
+        plan,
+        metrics,
+        param_names,
+        sample_params,
+        outcomes,
+        controllers,
+        claims,
+        criteria,
+        timings,
+    })
+}
+
+/// The sampling design's name.
+pub fn design_name(d: Design) -> &'static str {
+    match d {
+        Design::Random => "random",
+        Design::LatinHypercube => "latin_hypercube",
+        Design::Sobol => "sobol",
+    }
+}
+
+/// Designs every controller of the study on its internal model (what `run` does first);
+/// `squall check` and the parser property test use it to surface design errors.
+pub fn design_nominal(study: &Study) -> Result<Vec<Arc<Controller>>, crate::Error> {
+    let (specs, _) = with_open_loop(study);
+    design_all(&specs, study, &study.internal)
+}
+
+/// Measures the CPU step rate on the nominal plant (sample-steps per second per thread), for
+/// the time estimate of `squall check`.
+pub fn estimate_rate(study: &Study) -> Result<f64, crate::Error> {
+    let (specs, metrics) = with_open_loop(study);
+    let designs = design_all(&specs, study, &study.internal)?;
+    let plan = Plan {
+        settings: study.sim.clone(),
+        variants: vec![make_variant(study, study.nominal.clone(), 0)?],
+        scenarios: vec![scenario_instance(study, &study.scenarios[0], None)?],
+        samples: vec![Sample { variant: 0, scenario: 0 }],
+        controllers: specs
+            .iter()
+            .zip(&designs)
+            .map(|(s, d)| ControllerSet { name: s.name.clone(), designs: vec![d.clone()] })
+            .collect(),
+        signals: study.signals.clone(),
+        metrics,
+    };
+    let start = Instant::now();
+    crate::rayon_single(|| CpuBackend::default().simulate(&plan, &crate::sim::NoProgress))?;
+    Ok(plan.sample_steps() as f64 / start.elapsed().as_secs_f64().max(1e-9))
+}
+
+/// QP-in-the-loop benchmark: each constrained MPC of the study alone on `samples` Monte
+/// Carlo samples; one JSON line per controller with per-solve times and loop throughput.
+pub fn bench_qp(study: Arc<Study>, samples: usize) -> Result<Vec<serde_json::Value>, crate::Error> {
+    let mut lines = Vec::new();
+    for spec in study.controllers.iter().filter(|c| matches!(c.law, LawSpec::Mpc(_))) {
+        let mut one = (*study).clone();
+        one.controllers = vec![spec.clone()];
+        one.claims.clear();
+        one.criteria.clear();
+        one.metrics
+            .retain(|m| !matches!(m.kind, MetricKind::ReductionPeak | MetricKind::ReductionRms));
+        if one.metrics.is_empty() {
+            continue;
+        }
+        let r = run(Arc::new(one), &RunOptions { samples: Some(samples), seed: None }, &Quiet)?;
+        let sim_s = r.timings.iter().find(|(n, _)| n == "simulate").map_or(f64::NAN, |t| t.1);
+        let c = &r.controllers[0];
+        let Some(q) = &c.qp else { continue };
+        lines.push(serde_json::json!({
+            "bench": format!("qp/{}/{}", study.name, c.name),
+            "threads": rayon::current_num_threads(),
+            "samples": r.plan.samples.len(),
+            "variables": q.size.0, "constraints": q.size.1,
+            "solves": q.solves, "failures": q.failures,
+            "median_us": q.median_us, "p99_us": q.p99_us, "max_us": q.max_us,
+            "mean_iterations": q.mean_iterations,
+            "qp_steps_per_s": q.solves as f64 / sim_s,
+            "sample_steps_per_s": r.plan.sample_steps() as f64 / sim_s,
+        }));
+    }
+    Ok(lines)
+}

@@ -1,0 +1,373 @@
+//! The f64 closed-loop step function of the CPU backend: one (sample, controller) run from
+//! t = 0 to the end of the window, with the metrics accumulated on the fly (memory O(steps)
+//! only for the signals whose settling time is asked, and only while the run lasts).
+//!
+//! Order within simulation step k (t = k·dt), shared with `sim::stability`:
+//! 1. references x_ref(t) and disturbances w(t) from the scenario;
+//! 2. at the first step of each controller period: θ = [x̂; x_ref; w; u_prev], the law gives
+//!    the command u_hold (QP failure ⇒ the previous command is held);
+//! 3. actuators: the controller's allocation demands a_cmd = to_actuator·u_hold + trim (its
+//!    nominal trim); the variant's actuators give a = clip(rate_limit(a_cmd)) and
+//!    u_app = to_input·(a − trim_true) (a trim mismatch acts as a constant disturbance);
+//! 4. transport delay: u_plant = u_app from `delay_steps` steps ago (zero before);
+//! 5. outputs y = C x + D u_plant + Dw w; at a period start the Kalman predictor updates from
+//!    the measured outputs with the input it applied (u_app);
+//! 6. metrics on the signal vector [y; u_plant; u_hold; a; a_cmd];
+//! 7. x ← A x + B u_plant + Bw w; divergence check.
+
+use nalgebra::DVector;
+
+use super::super::plan::{Plan, Sample};
+use super::super::qp::QpSolver;
+use super::super::signal::{LimiterChannel, MetricKind};
+use super::super::{QpCounters, SampleOutcome, SampleStatus, SolveTimes};
+use crate::control::{Controller, Estimator, Law};
+
+/// Signal histories of one run (for figures).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trajectory {
+    /// Time of each step (s).
+    pub time_s: Vec<f64>,
+    /// One history per signal, in `Plan::signals` order.
+    pub signals: Vec<Vec<f64>>,
+}
+
+/// Per-metric accumulator.
+#[derive(Debug, Clone)]
+struct Acc {
+    peak: f64,
+    peak_t: f64,
+    sum_sq: f64,
+    max: f64,
+    min: f64,
+    count: u64,
+    first: f64,
+    reference: f64,
+    err_max: f64,
+    err_min: f64,
+    errors: Vec<f64>,
+}
+
+impl Acc {
+    fn new(reference: f64, keep_errors: bool, steps: usize) -> Self {
+        Acc {
+            peak: 0.0,
+            peak_t: 0.0,
+            sum_sq: 0.0,
+            max: f64::NEG_INFINITY,
+            min: f64::INFINITY,
+            count: 0,
+            first: f64::NAN,
+            reference,
+            err_max: f64::NEG_INFINITY,
+            err_min: f64::INFINITY,
+            errors: if keep_errors { Vec::with_capacity(steps) } else { Vec::new() },
+        }
+    }
+}
+
+/// Runs sample `sample` of `plan` with controller `ci`; `qp` must be a solver for that
+/// controller's design when its law is `Qp`. `rho` is the precomputed linear spectral radius.
+#[allow(clippy::too_many_arguments, reason = "one run's inputs; grouped by the caller")]
+pub fn run(
+    plan: &Plan,
+    sample: Sample,
+    ci: usize,
+    rho: f64,
+    mut qp: Option<&mut QpSolver>,
+    solve_times: &mut SolveTimes,
+    record: bool,
+) -> (SampleOutcome, Option<Trajectory>) {
+    let set = &plan.settings;
+    let variant = &plan.variants[sample.variant];
+    let scenario = &plan.scenarios[sample.scenario];
+    let ctrl: &Controller = &plan.controllers[ci].designs[variant.design];
+    let p = &variant.plant;
+    let act = &variant.actuation;
+    let (nx, nu, nw, ny) = (p.nx(), p.nu(), p.nw(), p.ny());
+    let na = act.len();
+    let lay = ctrl.layout;
+    let dt = set.dt_s;
+
+    let mut x = scenario.x0.clone();
+    let mut xe = match &ctrl.estimator {
+        Estimator::Kalman(_) => scenario.x0.clone(),
+        Estimator::FullState => DVector::zeros(0),
+    };
+    let mut x_ref = DVector::zeros(nx);
+    let mut w = DVector::zeros(nw);
+    let mut theta = DVector::zeros(lay.len());
+    let mut u_hold = DVector::zeros(nu);
+    let mut a_cmd = DVector::zeros(na);
+    let mut a = act.trim.clone();
+    let mut a_dev = DVector::zeros(na);
+    let mut u_app = DVector::zeros(nu);
+    let mut fifo: Vec<DVector<f64>> = vec![DVector::zeros(nu); set.delay_steps];
+    let mut fifo_pos = 0usize;
+    let mut u_plant = DVector::zeros(nu);
+    let mut y = DVector::zeros(ny);
+    let mut x_next = DVector::zeros(nx);
+    let mut sig = vec![0.0; plan.signals.len()];
+    let mut clipped = vec![false; na];
+    let mut sat_counts = vec![0u64; na];
+    let mut any_sat_steps = 0u64;
+    let mut limited = false;
+    let mut qp_counters = QpCounters::default();
+
+    let final_ref = scenario.final_reference(nx);
+    let y_ref = &p.c * &final_ref;
+    let mut accs: Vec<Acc> = plan
+        .metrics
+        .iter()
+        .map(|m| {
+            let r = if plan.signals.is_output(m.signal) { y_ref[m.signal] } else { 0.0 };
+            Acc::new(r, m.kind == MetricKind::SettlingTime, set.steps)
+        })
+        .collect();
+    let mut exceed_counts = vec![0u64; plan.metrics.len()];
+
+    let window =
+        ((set.settle_window * set.steps as f64).ceil() as usize).clamp(1, set.steps.max(1));
+    let mut tail: Vec<f64> = Vec::with_capacity(window * nx);
+    let mut excursion = vec![0.0f64; nx];
+    let x0 = scenario.x0.clone();
+    let mut diverged = false;
+    let mut traj = record.then(|| Trajectory {
+        time_s: Vec::with_capacity(set.steps),
+        signals: vec![Vec::with_capacity(set.steps); plan.signals.len()],
+    });
+    let (io, co, ao) =
+        (plan.signals.input_offset(), plan.signals.cmd_offset(), plan.signals.actuator_offset());
+    let n_act_sig = plan.signals.actuators;
+
+    for k in 0..set.steps {
+        let t = k as f64 * dt;
+        scenario.x_ref_into(t, &mut x_ref);
+        scenario.w_into(t, &x_ref, &variant.reference_inputs, &mut w);
+        let tick = k % ctrl.period_steps == 0;
+        if tick {
+            let est = if matches!(ctrl.estimator, Estimator::Kalman(_)) { &xe } else { &x };
+            theta.rows_mut(lay.x(), nx).copy_from(est);
+            theta.rows_mut(lay.x_ref(), nx).copy_from(&x_ref);
+            theta.rows_mut(lay.w(), nw).copy_from(&w);
+            theta.rows_mut(lay.u_prev(), nu).copy_from(&u_hold);
+            match &ctrl.law {
+                Law::Zero => u_hold.fill(0.0),
+                Law::Affine(l) => {
+                    u_hold.copy_from(&l.k0);
+                    u_hold.gemv(1.0, &l.k, &theta, 1.0);
+                }
+                Law::Qp(_) => {
+                    if let Some(solver) = qp.as_deref_mut() {
+                        let r = solver.solve(&theta, &mut u_hold);
+                        qp_counters.solves += 1;
+                        qp_counters.iterations += u64::from(r.iterations);
+                        if !r.solved {
+                            qp_counters.failures += 1;
+                        }
+                        solve_times.add(r.time_us);
+                    }
+                }
+            }
+        }
+        // Actuators: rate limit, then position limit, in actuator space.
+        // The controller's allocation (nominal trim) demands; the true actuators respond.
+        a_cmd.copy_from(&ctrl.actuation.trim);
+        a_cmd.gemv(1.0, &ctrl.actuation.to_actuator, &u_hold, 1.0);
+        let mut any = false;
+        for j in 0..na {
+            let step = act.rate_limit_per_s[j] * dt;
+            let mut v = a_cmd[j];
+            if step.is_finite() {
+                v = v.clamp(a[j] - step, a[j] + step);
+            }
+            v = v.clamp(act.lower[j], act.upper[j]);
+            // Exact comparison on purpose: any change by the limiter counts as clipping.
+            #[allow(clippy::float_cmp, reason = "detects whether the limiter changed the value")]
+            let c = v != a_cmd[j];
+            clipped[j] = c;
+            if c {
+                sat_counts[j] += 1;
+                any = true;
+            }
+            a[j] = v;
+        }
+        if any {
+            any_sat_steps += 1;
+            limited = true;
+        }
+        if act.mixer {
+            for j in 0..na {
+                a_dev[j] = a[j] - act.trim[j];
+            }
+            u_app.gemv(1.0, &act.to_input, &a_dev, 0.0);
+        } else {
+            u_app.copy_from(&a);
+        }
+        if set.delay_steps == 0 {
+            u_plant.copy_from(&u_app);
+        } else {
+            u_plant.copy_from(&fifo[fifo_pos]);
+            fifo[fifo_pos].copy_from(&u_app);
+            fifo_pos = (fifo_pos + 1) % set.delay_steps;
+        }
+        y.gemv(1.0, &p.c, &x, 0.0);
+        y.gemv(1.0, &p.d, &u_plant, 1.0);
+        y.gemv(1.0, &p.dw, &w, 1.0);
+        if tick {
+            if let Estimator::Kalman(kf) = &ctrl.estimator {
+                let im = &kf.model;
+                let mut innov = DVector::zeros(kf.measured.len());
+                for (r, &oi) in kf.measured.iter().enumerate() {
+                    let pred = im.c.row(oi).transpose().dot(&xe)
+                        + im.d.row(oi).transpose().dot(&u_app)
+                        + im.dw.row(oi).transpose().dot(&w);
+                    innov[r] = y[oi] - pred;
+                }
+                let mut xn = &im.a * &xe + &im.b * &u_app + &im.bw * &w;
+                xn.gemv(1.0, &kf.l, &innov, 1.0);
+                xe = xn;
+            }
+        }
+        // Signal vector.
+        sig[..ny].copy_from_slice(y.as_slice());
+        sig[io..io + nu].copy_from_slice(u_plant.as_slice());
+        sig[co..co + nu].copy_from_slice(u_hold.as_slice());
+        if n_act_sig > 0 {
+            sig[ao..ao + na].copy_from_slice(a.as_slice());
+            sig[ao + na..ao + 2 * na].copy_from_slice(a_cmd.as_slice());
+            let eo = plan.signals.extremes_offset();
+            sig[eo] = a.max();
+            sig[eo + 1] = a.min();
+            sig[eo + 2] = a_cmd.max();
+            sig[eo + 3] = a_cmd.min();
+        }
+        let mut excess = 0.0f64;
+        for j in 0..na {
+            excess = excess.max(act.lower[j] - a_cmd[j]).max(a_cmd[j] - act.upper[j]);
+        }
+        sig[plan.signals.excess_index()] = excess;
+        for (mi, m) in plan.metrics.iter().enumerate() {
+            let s = sig[m.signal];
+            let acc = &mut accs[mi];
+            if k == 0 {
+                acc.first = s;
+            }
+            let mag = s.abs();
+            if mag > acc.peak {
+                acc.peak = mag;
+                acc.peak_t = t;
+            }
+            acc.sum_sq += s * s;
+            acc.max = acc.max.max(s);
+            acc.min = acc.min.min(s);
+            acc.count += 1;
+            let e = s - acc.reference;
+            acc.err_max = acc.err_max.max(e);
+            acc.err_min = acc.err_min.min(e);
+            if m.kind == MetricKind::SettlingTime {
+                acc.errors.push(e.abs());
+            }
+            if let Some((lo, hi)) = m.limits {
+                if s < lo || s > hi {
+                    exceed_counts[mi] += 1;
+                }
+            }
+        }
+        if let Some(tr) = traj.as_mut() {
+            tr.time_s.push(t);
+            for (h, v) in tr.signals.iter_mut().zip(&sig) {
+                h.push(*v);
+            }
+        }
+        // Plant update.
+        x_next.gemv(1.0, &p.a, &x, 0.0);
+        x_next.gemv(1.0, &p.b, &u_plant, 1.0);
+        x_next.gemv(1.0, &p.bw, &w, 1.0);
+        std::mem::swap(&mut x, &mut x_next);
+        let norm = x.amax();
+        if !norm.is_finite() || norm > set.divergence_bound {
+            diverged = true;
+            break;
+        }
+        for j in 0..nx {
+            excursion[j] = excursion[j].max((x[j] - x0[j]).abs());
+        }
+        if k + window >= set.steps {
+            tail.extend(x.iter());
+        }
+    }
+
+    let status = if diverged {
+        SampleStatus::Diverged
+    } else if qp_counters.failures > 0 {
+        SampleStatus::SolverFailed
+    } else if !limited && !matches!(ctrl.law, Law::Qp(_)) {
+        if rho < 1.0 { SampleStatus::Stable } else { SampleStatus::Unstable }
+    } else {
+        let rows = tail.len() / nx.max(1);
+        let settled = (0..nx).all(|j| {
+            let last = x[j];
+            let dev = (0..rows).map(|r| (tail[r * nx + j] - last).abs()).fold(0.0, f64::max);
+            dev <= set.settle_tolerance * excursion[j] + 1e-9 * (1.0 + last.abs())
+        });
+        if settled { SampleStatus::Settled } else { SampleStatus::NotSettled }
+    };
+
+    let metrics = plan
+        .metrics
+        .iter()
+        .zip(&accs)
+        .enumerate()
+        .map(|(mi, (m, acc))| {
+            if diverged || acc.count == 0 {
+                return f64::NAN;
+            }
+            let n = acc.count as f64;
+            match m.kind {
+                MetricKind::Peak => acc.peak,
+                MetricKind::Rms => (acc.sum_sq / n).sqrt(),
+                MetricKind::Max => acc.max,
+                MetricKind::Min => acc.min,
+                MetricKind::PeakTime => acc.peak_t,
+                MetricKind::Overshoot => {
+                    let step = acc.reference - acc.first;
+                    if step.abs() > 1e-12 * acc.reference.abs().max(1.0) {
+                        if step > 0.0 { acc.err_max.max(0.0) } else { (-acc.err_min).max(0.0) }
+                    } else {
+                        acc.err_max.abs().max(acc.err_min.abs())
+                    }
+                }
+                MetricKind::SettlingTime => {
+                    let step = (acc.reference - acc.first).abs();
+                    let peak_err = acc.err_max.abs().max(acc.err_min.abs());
+                    let band = if step > 1e-12 * acc.reference.abs().max(1.0) {
+                        0.02 * step
+                    } else {
+                        0.02 * peak_err
+                    };
+                    match acc.errors.iter().rposition(|&e| e > band) {
+                        None => 0.0,
+                        Some(last) if last + 1 >= acc.errors.len() => f64::NAN,
+                        Some(last) => (last + 1) as f64 * dt,
+                    }
+                }
+                MetricKind::SaturationFraction => match plan.signals.limiter_channel(m.signal) {
+                    Some(LimiterChannel::Actuator(j)) => sat_counts[j] as f64 / n,
+                    Some(LimiterChannel::Input(_)) => {
+                        if act.mixer {
+                            any_sat_steps as f64 / n
+                        } else {
+                            let j = m.signal - io;
+                            sat_counts[j] as f64 / n
+                        }
+                    }
+                    None => f64::NAN,
+                },
+                MetricKind::Exceedance => exceed_counts[mi] as f64 / n,
+                MetricKind::ReductionPeak | MetricKind::ReductionRms => f64::NAN,
+            }
+        })
+        .collect();
+    (SampleOutcome { status, spectral_radius: rho, limited, metrics, qp: qp_counters }, traj)
+}

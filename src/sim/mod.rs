@@ -1,0 +1,208 @@
+//! Simulation: the [`Plan`], per-sample outcomes, the [`Backend`] trait and the backends
+//! (the CPU reference in [`cpu`]; the Clarabel runner for QP laws in [`qp`]; exact linear
+//! stability in [`stability`]).
+
+pub mod cpu;
+pub mod plan;
+pub mod qp;
+pub mod signal;
+pub mod stability;
+
+pub use plan::{
+    ControllerSet, GustInput, Plan, ReferenceStep, Sample, Scenario, SimSettings, Variant,
+};
+pub use signal::{MetricKind, MetricSpec, SignalSet};
+
+/// Per-sample outcome of one closed loop: data, never an error.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum SampleStatus {
+    /// Linear loop (no limiter active), spectral radius < 1.
+    Stable,
+    /// Linear loop (no limiter active), spectral radius ≥ 1.
+    Unstable,
+    /// Nonlinear loop (limiter active or QP law) that settled by the end of the window.
+    Settled,
+    /// Nonlinear loop still moving at the end of the window (bounded).
+    NotSettled,
+    /// Non-finite or beyond the divergence bound.
+    Diverged,
+    /// At least one QP solve did not return a solution (the previous command was held).
+    SolverFailed,
+}
+
+impl SampleStatus {
+    /// Name used in files.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            SampleStatus::Stable => "stable",
+            SampleStatus::Unstable => "unstable",
+            SampleStatus::Settled => "settled",
+            SampleStatus::NotSettled => "not_settled",
+            SampleStatus::Diverged => "diverged",
+            SampleStatus::SolverFailed => "solver_failed",
+        }
+    }
+    /// Whether this counts as a stability failure.
+    pub fn is_failure(&self) -> bool {
+        matches!(self, SampleStatus::Unstable | SampleStatus::Diverged)
+    }
+}
+
+/// QP statistics of one run.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct QpCounters {
+    /// Solves.
+    pub solves: u64,
+    /// Solves that did not return `Solved`/`AlmostSolved`.
+    pub failures: u64,
+    /// Interior-point iterations, summed.
+    pub iterations: u64,
+}
+
+/// Outcome of one (sample, controller) run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SampleOutcome {
+    /// Status.
+    pub status: SampleStatus,
+    /// Spectral radius of the linear(ised) loop over one controller period (monodromy).
+    pub spectral_radius: f64,
+    /// Whether any limiter clipped during the run.
+    pub limited: bool,
+    /// Metric values, in `Plan::metrics` order (NaN where undefined).
+    pub metrics: Vec<f64>,
+    /// QP counters (zero for non-QP laws).
+    pub qp: QpCounters,
+}
+
+/// Per-solve wall-time histogram (log-spaced bins, so memory stays O(1) per run).
+#[derive(Debug, Clone, PartialEq)]
+pub struct SolveTimes {
+    /// Counts per bin.
+    pub bins: Vec<u64>,
+    /// Largest time seen (µs).
+    pub max_us: f64,
+}
+
+impl SolveTimes {
+    const BINS: usize = 1200;
+    const LO_US: f64 = 0.1;
+    const DECADES: f64 = 6.0;
+
+    /// Empty histogram.
+    pub fn new() -> Self {
+        SolveTimes { bins: vec![0; Self::BINS], max_us: 0.0 }
+    }
+    /// Adds one time.
+    pub fn add(&mut self, us: f64) {
+        let pos = ((us.max(Self::LO_US) / Self::LO_US).log10() / Self::DECADES * Self::BINS as f64)
+            as usize;
+        self.bins[pos.min(Self::BINS - 1)] += 1;
+        self.max_us = self.max_us.max(us);
+    }
+    /// Merges another histogram.
+    pub fn merge(&mut self, other: &SolveTimes) {
+        for (a, b) in self.bins.iter_mut().zip(&other.bins) {
+            *a += b;
+        }
+        self.max_us = self.max_us.max(other.max_us);
+    }
+    /// Number of times recorded.
+    pub fn count(&self) -> u64 {
+        self.bins.iter().sum()
+    }
+    /// Quantile (bin centre; resolution 1.2% of the value).
+    pub fn quantile_us(&self, p: f64) -> f64 {
+        let n = self.count();
+        if n == 0 {
+            return f64::NAN;
+        }
+        let target = (p * n as f64).ceil().max(1.0) as u64;
+        let mut acc = 0;
+        for (i, c) in self.bins.iter().enumerate() {
+            acc += c;
+            if acc >= target {
+                let centre = (i as f64 + 0.5) / Self::BINS as f64 * Self::DECADES;
+                return (Self::LO_US * 10f64.powf(centre)).min(self.max_us);
+            }
+        }
+        self.max_us
+    }
+}
+
+impl Default for SolveTimes {
+    fn default() -> Self {
+        Self::new()
+    }
+}
+
+/// What a backend returns: outcomes\[controller\]\[sample\], and QP timings per controller.
+#[derive(Debug, Clone)]
+pub struct Outcomes {
+    /// Outcomes by controller, then sample.
+    pub runs: Vec<Vec<SampleOutcome>>,
+    /// Per-solve times per controller (empty for non-QP laws).
+    pub solve_times: Vec<SolveTimes>,
+}
+
+/// Numeric precision of a backend.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Precision {
+    /// 64-bit.
+    F64,
+    /// 32-bit.
+    F32,
+}
+
+/// Why a backend cannot run a plan.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{0}")]
+pub struct Unsupported(pub String);
+
+/// Simulation errors (setup problems only; per-sample trouble is a `SampleStatus`).
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    /// The backend cannot run this plan.
+    #[error("backend `{backend}` cannot run this plan: {reason}")]
+    Unsupported {
+        /// Backend name.
+        backend: String,
+        /// Why.
+        reason: Unsupported,
+    },
+    /// A QP could not be set up.
+    #[error("controller `{controller}`: QP setup failed: {message}")]
+    QpSetup {
+        /// Controller name.
+        controller: String,
+        /// Solver message.
+        message: String,
+    },
+    /// The plan is inconsistent (internal invariant or a bad plan built by a caller).
+    #[error("invalid plan: {0}")]
+    InvalidPlan(String),
+}
+
+/// Progress reporting (the CLI draws a bar; the library only counts).
+pub trait Progress: Sync {
+    /// `n` more units done.
+    fn inc(&self, n: u64);
+}
+
+/// No progress reporting.
+pub struct NoProgress;
+
+impl Progress for NoProgress {
+    fn inc(&self, _n: u64) {}
+}
+
+/// A simulation backend.
+pub trait Backend {
+    /// Name ("cpu", "gpu").
+    fn name(&self) -> &str;
+    /// Precision.
+    fn precision(&self) -> Precision;
+    /// Whether this backend can run `plan`.
+    fn supports(&self, plan: &Plan) -> Result<(), Unsupported>;
+    /// Simulates every (sample, controller) of `plan`; progress counts runs.
+    fn simulate(&self, plan: &Plan, progress: &dyn Progress) -> Result<Outcomes, SimError>;
+}

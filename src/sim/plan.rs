@@ -1,0 +1,176 @@
+//! The `Plan`: plant variants × scenarios × controllers, with the metrics to compute.
+//! Everything a backend needs, and nothing about files or studies.
+
+use std::sync::Arc;
+
+use nalgebra::DVector;
+
+use super::signal::{MetricSpec, SignalSet};
+use crate::control::Controller;
+use crate::model::gust::OneMinusCosine;
+use crate::model::{Actuation, StateSpace};
+
+/// One plant variant: the discrete plant at the simulation step for one parameter set.
+#[derive(Debug, Clone)]
+pub struct Variant {
+    /// The full parameter vector of the model family (true plant).
+    pub params: Vec<f64>,
+    /// Discrete plant at the simulation step.
+    pub plant: StateSpace,
+    /// Actuators of this variant (limits may depend on parameters).
+    pub actuation: Actuation,
+    /// Disturbance channels driven by state references: (state, disturbance).
+    pub reference_inputs: Vec<(usize, usize)>,
+    /// Index of the controller design (internal model) this variant is closed with.
+    pub design: usize,
+}
+
+/// A step in a state reference at `time_s`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ReferenceStep {
+    /// When the step happens (s).
+    pub time_s: f64,
+    /// State index.
+    pub state: usize,
+    /// New reference value (absolute, deviation coordinates).
+    pub value: f64,
+}
+
+/// A discrete gust on one disturbance channel.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GustInput {
+    /// Disturbance channel.
+    pub channel: usize,
+    /// The gust shape.
+    pub gust: OneMinusCosine,
+    /// True airspeed used to penetrate the frozen field (m/s).
+    pub airspeed_m_s: f64,
+    /// Time the gust front reaches the aircraft (s).
+    pub start_s: f64,
+}
+
+/// Exogenous inputs that do not change the plant matrices.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    /// Name (reports).
+    pub name: String,
+    /// Initial state.
+    pub x0: DVector<f64>,
+    /// Reference steps, in time order.
+    pub reference: Vec<ReferenceStep>,
+    /// Optional gust.
+    pub gust: Option<GustInput>,
+}
+
+impl Scenario {
+    /// The state reference at time `t` (piecewise constant).
+    pub fn x_ref_into(&self, t: f64, out: &mut DVector<f64>) {
+        out.fill(0.0);
+        for s in &self.reference {
+            if t + 1e-12 >= s.time_s {
+                out[s.state] = s.value;
+            }
+        }
+    }
+    /// The reference at the end of the window (for overshoot and settling).
+    pub fn final_reference(&self, nx: usize) -> DVector<f64> {
+        let mut r = DVector::zeros(nx);
+        self.x_ref_into(f64::INFINITY, &mut r);
+        r
+    }
+    /// Disturbance vector at time `t`: the gust plus the reference channels.
+    pub fn w_into(
+        &self,
+        t: f64,
+        x_ref: &DVector<f64>,
+        wiring: &[(usize, usize)],
+        out: &mut DVector<f64>,
+    ) {
+        out.fill(0.0);
+        if let Some(g) = &self.gust {
+            out[g.channel] += g.gust.at_time(t, g.airspeed_m_s, g.start_s);
+        }
+        for &(state, channel) in wiring {
+            out[channel] += x_ref[state];
+        }
+    }
+}
+
+/// One Monte Carlo sample: a variant under a scenario.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Sample {
+    /// Variant index.
+    pub variant: usize,
+    /// Scenario index.
+    pub scenario: usize,
+}
+
+/// A controller and its designs (one per internal model; usually one).
+#[derive(Debug, Clone)]
+pub struct ControllerSet {
+    /// Name.
+    pub name: String,
+    /// One design per internal model, indexed by `Variant::design`.
+    pub designs: Vec<Arc<Controller>>,
+}
+
+/// Simulation knobs.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SimSettings {
+    /// Simulation step (s).
+    pub dt_s: f64,
+    /// Number of steps.
+    pub steps: usize,
+    /// Transport delay between limiter and plant, in whole steps.
+    pub delay_steps: usize,
+    /// A state beyond this magnitude (∞-norm) marks the sample `Diverged`.
+    pub divergence_bound: f64,
+    /// Fraction of the window at its end over which settling is judged.
+    pub settle_window: f64,
+    /// Tolerance of the settling judgement, as a fraction of each state's excursion.
+    pub settle_tolerance: f64,
+}
+
+impl Default for SimSettings {
+    fn default() -> Self {
+        SimSettings {
+            dt_s: 0.01,
+            steps: 1000,
+            delay_steps: 0,
+            divergence_bound: 1e8,
+            settle_window: 0.1,
+            settle_tolerance: 0.02,
+        }
+    }
+}
+
+/// Everything a backend simulates.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    /// Simulation settings.
+    pub settings: SimSettings,
+    /// Plant variants.
+    pub variants: Vec<Variant>,
+    /// Scenarios.
+    pub scenarios: Vec<Scenario>,
+    /// Samples (each is run with every controller).
+    pub samples: Vec<Sample>,
+    /// Controllers.
+    pub controllers: Vec<ControllerSet>,
+    /// Signals of the plant.
+    pub signals: SignalSet,
+    /// Metrics computed per (sample, controller). Reduction metrics are filled in by the
+    /// caller from the open-loop controller's outcomes; backends leave them NaN.
+    pub metrics: Vec<MetricSpec>,
+}
+
+impl Plan {
+    /// Number of (sample, controller) runs.
+    pub fn runs(&self) -> usize {
+        self.samples.len() * self.controllers.len()
+    }
+    /// Total sample-steps.
+    pub fn sample_steps(&self) -> u64 {
+        self.runs() as u64 * self.settings.steps as u64
+    }
+}

@@ -1,0 +1,281 @@
+//! The raw serde mirror of a study file (TOML). Every table denies unknown keys, so a
+//! misspelt key is an error naming the key and its line. Nothing here is checked beyond
+//! types; `validate` turns this into a `Study`.
+
+use std::collections::BTreeMap;
+
+use serde::Deserialize;
+
+/// The whole file.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StudyFile {
+    /// `[study]`.
+    pub study: StudySection,
+    /// `[plant]`.
+    pub plant: PlantSection,
+    /// `[simulation]` (optional).
+    #[serde(default)]
+    pub simulation: Option<SimulationSection>,
+    /// `[uncertainty.<parameter>]`.
+    #[serde(default)]
+    pub uncertainty: BTreeMap<String, UncertaintySection>,
+    /// `[[scenario]]`.
+    #[serde(default)]
+    pub scenario: Vec<ScenarioSection>,
+    /// `[[controller]]`.
+    #[serde(default)]
+    pub controller: Vec<ControllerSection>,
+    /// `[metrics]`.
+    #[serde(default)]
+    pub metrics: Option<MetricsSection>,
+    /// `[[claim]]`: a seed's claim, checked and reported (does not change the exit code).
+    #[serde(default)]
+    pub claim: Vec<CheckSection>,
+    /// `[[criterion]]`: a pass/fail criterion (exit code 1 when it fails).
+    #[serde(default)]
+    pub criterion: Vec<CheckSection>,
+}
+
+/// `[study]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StudySection {
+    /// Study name (output folder).
+    pub name: String,
+    /// One-line description.
+    #[serde(default)]
+    pub description: Option<String>,
+    /// The seed paper, for reports.
+    #[serde(default)]
+    pub reference: Option<String>,
+    /// Random seed.
+    #[serde(default)]
+    pub seed: Option<u64>,
+    /// Monte Carlo samples (per grid cell when grids are given).
+    #[serde(default)]
+    pub samples: Option<i64>,
+    /// Sampling design: random | latin_hypercube | sobol.
+    #[serde(default)]
+    pub design: Option<String>,
+    /// Simulated time (s).
+    pub duration_s: f64,
+    /// Simulation step (s).
+    pub dt_s: f64,
+}
+
+/// `[plant]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PlantSection {
+    /// Built-in model name.
+    #[serde(default)]
+    pub model: Option<String>,
+    /// Model file (JSON), relative to the study file.
+    #[serde(default)]
+    pub file: Option<String>,
+    /// Nominal parameter overrides.
+    #[serde(default)]
+    pub parameters: BTreeMap<String, f64>,
+    /// Parameter values of the controllers' internal model (default: the nominal values).
+    #[serde(default)]
+    pub internal: BTreeMap<String, f64>,
+}
+
+/// `[simulation]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct SimulationSection {
+    /// Transport delay between actuator and plant (whole steps).
+    #[serde(default)]
+    pub delay_steps: Option<i64>,
+    /// State magnitude that marks divergence.
+    #[serde(default)]
+    pub divergence_bound: Option<f64>,
+    /// Fraction of the window at its end over which settling is judged (default 0.1).
+    #[serde(default)]
+    pub settle_window: Option<f64>,
+    /// Tolerance of the settling judgement (fraction of excursion, default 0.02).
+    #[serde(default)]
+    pub settle_tolerance: Option<f64>,
+}
+
+/// `[uncertainty.<parameter>]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct UncertaintySection {
+    /// uniform | normal | discrete | grid.
+    pub distribution: String,
+    /// Values multiply the nominal value (default false: absolute values).
+    #[serde(default)]
+    pub relative: bool,
+    /// plant (default: the controller keeps the nominal internal model) | both.
+    #[serde(default)]
+    pub acts_on: Option<String>,
+    /// Uniform/grid lower bound; normal clip lower bound.
+    #[serde(default)]
+    pub lo: Option<f64>,
+    /// Uniform/grid upper bound; normal clip upper bound.
+    #[serde(default)]
+    pub hi: Option<f64>,
+    /// Normal mean (default: 1 if relative, else the nominal value).
+    #[serde(default)]
+    pub mean: Option<f64>,
+    /// Normal standard deviation.
+    #[serde(default)]
+    pub std: Option<f64>,
+    /// Discrete values.
+    #[serde(default)]
+    pub values: Option<Vec<f64>>,
+    /// Grid points.
+    #[serde(default)]
+    pub points: Option<i64>,
+}
+
+/// `[[scenario]]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ScenarioSection {
+    /// Name.
+    pub name: String,
+    /// State references from t = `reference_time_s` on.
+    #[serde(default)]
+    pub reference: BTreeMap<String, f64>,
+    /// When `reference` applies (s, default 0).
+    #[serde(default)]
+    pub reference_time_s: Option<f64>,
+    /// Further reference steps.
+    #[serde(default)]
+    pub step: Vec<StepSection>,
+    /// Initial state offsets.
+    #[serde(default)]
+    pub initial: BTreeMap<String, f64>,
+    /// A discrete 1-cos gust.
+    #[serde(default)]
+    pub gust: Option<GustSection>,
+    /// Whether the Monte Carlo uses this scenario (default true; false = nominal run only).
+    #[serde(default)]
+    pub monte_carlo: Option<bool>,
+}
+
+/// `[[scenario.step]]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StepSection {
+    /// Time (s).
+    pub time_s: f64,
+    /// State name.
+    pub state: String,
+    /// New reference value.
+    pub value: f64,
+}
+
+/// `[scenario.gust]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GustSection {
+    /// Disturbance channel name.
+    pub channel: String,
+    /// Gust gradient H (m), 9–107.
+    pub gradient_m: f64,
+    /// Design velocity U_ds (TAS, m/s); default from CS-25.341(a) at `altitude_m`.
+    #[serde(default)]
+    pub amplitude_m_s: Option<f64>,
+    /// Altitude for the CS-25 amplitude (m).
+    #[serde(default)]
+    pub altitude_m: Option<f64>,
+    /// True airspeed (m/s).
+    pub airspeed_m_s: f64,
+    /// Time the gust starts (s).
+    #[serde(default)]
+    pub start_s: Option<f64>,
+}
+
+/// `[[controller]]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ControllerSection {
+    /// Name.
+    pub name: String,
+    /// open_loop | lqr | lqg | mpc.
+    pub kind: String,
+    /// Controller sample time (s); default the simulation step. Must be a whole multiple.
+    #[serde(default)]
+    pub sample_time_s: Option<f64>,
+    /// Diagonal state weight.
+    #[serde(default)]
+    pub q: Option<Vec<f64>>,
+    /// Diagonal input weight.
+    #[serde(default)]
+    pub r: Option<Vec<f64>>,
+    /// LQR weights: continuous | discrete (default continuous for lqr, discrete for lqg).
+    #[serde(default)]
+    pub time: Option<String>,
+    /// MPC prediction horizon (controller periods).
+    #[serde(default)]
+    pub prediction_horizon: Option<i64>,
+    /// MPC control horizon (default = prediction horizon).
+    #[serde(default)]
+    pub control_horizon: Option<i64>,
+    /// MPC terminal cost: none | lyapunov | lqr.
+    #[serde(default)]
+    pub terminal: Option<String>,
+    /// MPC inputs after the control horizon: hold | zero | lqr.
+    #[serde(default)]
+    pub after_control_horizon: Option<String>,
+    /// MPC: impose actuator limits as constraints (default true).
+    #[serde(default)]
+    pub constrained: Option<bool>,
+    /// Kalman: measured outputs (lqg, or mpc with an estimator).
+    #[serde(default)]
+    pub measured: Option<Vec<String>>,
+    /// Kalman: disturbance process-noise variance.
+    #[serde(default)]
+    pub disturbance_noise: Option<f64>,
+    /// Kalman: fictitious state process-noise variance.
+    #[serde(default)]
+    pub state_noise: Option<f64>,
+    /// Kalman: sensor-noise variance.
+    #[serde(default)]
+    pub sensor_noise: Option<f64>,
+}
+
+/// `[metrics]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct MetricsSection {
+    /// Metric names `<kind>:<signal>`.
+    #[serde(default)]
+    pub list: Vec<String>,
+    /// Limits per signal for `exceedance:` metrics and figure lines: [lower, upper].
+    #[serde(default)]
+    pub limits: BTreeMap<String, [f64; 2]>,
+    /// Signals drawn in the time-history figures (default: the metrics' signals).
+    #[serde(default)]
+    pub plot: Option<Vec<String>>,
+}
+
+/// `[[claim]]` / `[[criterion]]`.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct CheckSection {
+    /// What is claimed, in words (the seed's wording).
+    pub text: String,
+    /// Controller name.
+    pub controller: String,
+    /// Metric name, or `p_fail`.
+    pub metric: String,
+    /// nominal | mean | min | max | p05 | p50 | p95 | p99 (default nominal).
+    #[serde(default)]
+    pub statistic: Option<String>,
+    /// Scenario for `nominal` (default the first).
+    #[serde(default)]
+    pub scenario: Option<String>,
+    /// Compare the ratio to this controller's same statistic.
+    #[serde(default)]
+    pub relative_to: Option<String>,
+    /// One of < <= > >=.
+    pub op: String,
+    /// Threshold.
+    pub value: f64,
+}

@@ -1,0 +1,1044 @@
+//! Validation: the raw [`StudyFile`] becomes a checked [`Study`] (model resolved, names
+//! resolved to indices, ranges checked), or an error naming the key and its line.
+
+use std::collections::BTreeMap;
+use std::path::Path;
+use std::sync::Arc;
+
+use nalgebra::DMatrix;
+
+use super::file::{CheckSection, ControllerSection, StudyFile, UncertaintySection};
+use super::{Seg, StudyError, locate, path_string};
+use crate::control::{
+    AfterHorizon, ControllerSpec, EstimatorSpec, KalmanSettings, LawSpec, LqrTime, MpcSettings,
+    Terminal,
+};
+use crate::model::file::FileModel;
+use crate::model::{self, ModelFamily, Plant};
+use crate::sampling::{Design, Distribution};
+use crate::sim::{MetricKind, MetricSpec, SignalSet, SimSettings};
+
+/// Which model an uncertain parameter perturbs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ActsOn {
+    /// The true plant only; controllers keep the nominal internal model.
+    Plant,
+    /// Plant and internal model (controllers are redesigned per sample).
+    Both,
+}
+
+/// What an uncertain parameter sets.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum UncertainTarget {
+    /// A model parameter (index into the model family's parameters).
+    Param(usize),
+    /// The gust gradient H (m) of every gust scenario.
+    GustGradient,
+}
+
+/// One uncertain parameter.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Uncertain {
+    /// Name as in the study.
+    pub name: String,
+    /// What it sets.
+    pub target: UncertainTarget,
+    /// Its distribution (of the factor when `relative`).
+    pub distribution: Distribution,
+    /// Grid points for `distribution = "grid"` (full factorial with the other grids).
+    pub grid: Option<Vec<f64>>,
+    /// Whether values multiply the nominal value.
+    pub relative: bool,
+    /// Which models it perturbs.
+    pub acts_on: ActsOn,
+}
+
+/// A gust of a scenario.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GustSpec {
+    /// Disturbance channel index.
+    pub channel: usize,
+    /// Gradient H (m).
+    pub gradient_m: f64,
+    /// U_ds (TAS); None = CS-25 design value at `altitude_m`.
+    pub amplitude_m_s: Option<f64>,
+    /// Altitude for the design amplitude (m).
+    pub altitude_m: f64,
+    /// True airspeed (m/s).
+    pub airspeed_m_s: f64,
+    /// Start time (s).
+    pub start_s: f64,
+}
+
+/// A scenario.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScenarioSpec {
+    /// Name.
+    pub name: String,
+    /// Reference steps (time, state, value), sorted by time.
+    pub steps: Vec<(f64, usize, f64)>,
+    /// Initial state offsets.
+    pub initial: Vec<(usize, f64)>,
+    /// Gust.
+    pub gust: Option<GustSpec>,
+    /// Used by the Monte Carlo (otherwise nominal run only).
+    pub monte_carlo: bool,
+}
+
+/// A statistic a check reads.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Statistic {
+    /// The nominal run of a scenario.
+    Nominal(usize),
+    /// Monte Carlo mean.
+    Mean,
+    /// Monte Carlo min.
+    Min,
+    /// Monte Carlo max.
+    Max,
+    /// Quantiles.
+    P05,
+    /// Median.
+    P50,
+    /// 95th percentile.
+    P95,
+    /// 99th percentile.
+    P99,
+}
+
+impl Statistic {
+    /// Name as in study files.
+    pub fn label(&self) -> String {
+        match self {
+            Statistic::Nominal(_) => "nominal".into(),
+            Statistic::Mean => "mean".into(),
+            Statistic::Min => "min".into(),
+            Statistic::Max => "max".into(),
+            Statistic::P05 => "p05".into(),
+            Statistic::P50 => "p50".into(),
+            Statistic::P95 => "p95".into(),
+            Statistic::P99 => "p99".into(),
+        }
+    }
+}
+
+/// Comparison of a check.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CheckOp {
+    /// <
+    Lt,
+    /// <=
+    Le,
+    /// >
+    Gt,
+    /// >=
+    Ge,
+}
+
+impl CheckOp {
+    /// Whether `a op b`.
+    pub fn holds(&self, a: f64, b: f64) -> bool {
+        match self {
+            CheckOp::Lt => a < b,
+            CheckOp::Le => a <= b,
+            CheckOp::Gt => a > b,
+            CheckOp::Ge => a >= b,
+        }
+    }
+    /// Symbol.
+    pub fn symbol(&self) -> &'static str {
+        match self {
+            CheckOp::Lt => "<",
+            CheckOp::Le => "≤",
+            CheckOp::Gt => ">",
+            CheckOp::Ge => "≥",
+        }
+    }
+}
+
+/// A claim or criterion: `statistic(metric of controller) [/ same of relative_to] op value`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Check {
+    /// Wording.
+    pub text: String,
+    /// Controller index.
+    pub controller: usize,
+    /// Metric index, or None for the failure probability `p_fail`.
+    pub metric: Option<usize>,
+    /// Statistic.
+    pub statistic: Statistic,
+    /// Ratio to this controller's same statistic.
+    pub relative_to: Option<usize>,
+    /// Comparison.
+    pub op: CheckOp,
+    /// Threshold.
+    pub value: f64,
+}
+
+/// A checked study.
+#[derive(Clone)]
+pub struct Study {
+    /// Study file path (messages).
+    pub file: String,
+    /// Name.
+    pub name: String,
+    /// Description.
+    pub description: String,
+    /// The seed paper.
+    pub reference: Option<String>,
+    /// Seed.
+    pub seed: u64,
+    /// Monte Carlo samples (per grid cell when grids are given).
+    pub samples: usize,
+    /// Sampling design.
+    pub design: Design,
+    /// Model family.
+    pub model: Arc<dyn ModelFamily>,
+    /// Nominal parameter vector (with overrides).
+    pub nominal: Vec<f64>,
+    /// Internal-model parameter vector.
+    pub internal: Vec<f64>,
+    /// Nominal plant.
+    pub nominal_plant: Plant,
+    /// Uncertain parameters.
+    pub uncertain: Vec<Uncertain>,
+    /// Scenarios.
+    pub scenarios: Vec<ScenarioSpec>,
+    /// Controllers.
+    pub controllers: Vec<ControllerSpec>,
+    /// Signals.
+    pub signals: SignalSet,
+    /// Metrics.
+    pub metrics: Vec<MetricSpec>,
+    /// Signals drawn in time-history figures.
+    pub plot: Vec<usize>,
+    /// Limits per signal (exceedance metrics, figure lines).
+    pub limits: BTreeMap<String, (f64, f64)>,
+    /// Simulation settings.
+    pub sim: SimSettings,
+    /// Seed claims.
+    pub claims: Vec<Check>,
+    /// Pass/fail criteria.
+    pub criteria: Vec<Check>,
+}
+
+struct Ctx<'a> {
+    file: &'a str,
+    src: &'a str,
+}
+
+impl Ctx<'_> {
+    fn err(&self, path: &[Seg], message: impl Into<String>) -> crate::Error {
+        StudyError::Invalid {
+            file: self.file.into(),
+            key: path_string(path),
+            line: locate(self.src, path),
+            message: message.into(),
+        }
+        .into()
+    }
+}
+
+fn k(s: &str) -> Seg {
+    Seg::Key(s.into())
+}
+
+fn positive(ctx: &Ctx, path: &[Seg], v: f64) -> Result<f64, crate::Error> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(ctx.err(path, format!("must be a positive number, got {v}")))
+    }
+}
+
+/// Validates a parsed study file.
+pub fn validate(
+    file: &str,
+    src: &str,
+    raw: &StudyFile,
+    base_dir: &Path,
+) -> Result<Study, crate::Error> {
+    let ctx = Ctx { file, src };
+    let st = &raw.study;
+    if st.name.is_empty()
+        || !st.name.chars().all(|c| c.is_ascii_alphanumeric() || c == '_' || c == '-')
+    {
+        return Err(ctx.err(&[k("study"), k("name")], "must be non-empty and use only letters, digits, '_' and '-' (it names the output folder)"));
+    }
+    let dt_s = positive(&ctx, &[k("study"), k("dt_s")], st.dt_s)?;
+    let duration_s = positive(&ctx, &[k("study"), k("duration_s")], st.duration_s)?;
+    let steps_f = (duration_s / dt_s).round();
+    if steps_f > 5e7 {
+        return Err(ctx.err(
+            &[k("study"), k("duration_s")],
+            format!("{steps_f} steps is more than 5e7; raise dt_s"),
+        ));
+    }
+    let steps = (steps_f as usize).max(1);
+    let samples = match st.samples {
+        None => 100,
+        Some(n) if n >= 1 && n <= 100_000_000 => n as usize,
+        Some(n) => {
+            return Err(
+                ctx.err(&[k("study"), k("samples")], format!("must be between 1 and 1e8, got {n}"))
+            );
+        }
+    };
+    let design = match st.design.as_deref() {
+        None | Some("latin_hypercube") => Design::LatinHypercube,
+        Some("random") => Design::Random,
+        Some("sobol") => Design::Sobol,
+        Some(other) => {
+            return Err(ctx.err(
+                &[k("study"), k("design")],
+                format!("unknown design `{other}`; use random, latin_hypercube or sobol"),
+            ));
+        }
+    };
+
+    // Model.
+    let model: Arc<dyn ModelFamily> = match (&raw.plant.model, &raw.plant.file) {
+        (Some(name), None) => Arc::from(
+            model::builtin(name).map_err(|e| ctx.err(&[k("plant"), k("model")], e.to_string()))?,
+        ),
+        (None, Some(f)) => {
+            let path = base_dir.join(f);
+            let text = std::fs::read_to_string(&path).map_err(|e| {
+                ctx.err(&[k("plant"), k("file")], format!("cannot read {}: {e}", path.display()))
+            })?;
+            Arc::new(
+                FileModel::from_json(&path.display().to_string(), &text)
+                    .map_err(|e| ctx.err(&[k("plant"), k("file")], e.to_string()))?,
+            )
+        }
+        _ => {
+            return Err(ctx.err(
+                &[k("plant")],
+                "give exactly one of `model` (built-in) or `file` (model file)",
+            ));
+        }
+    };
+    let param_names =
+        || model.parameters().iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(", ");
+    let mut nominal = model.nominal();
+    for (name, v) in &raw.plant.parameters {
+        let i = model.parameter_index(name).ok_or_else(|| {
+            ctx.err(
+                &[k("plant"), k("parameters"), k(name)],
+                format!(
+                    "model `{}` has no parameter `{name}`; it has: {}",
+                    model.name(),
+                    param_names()
+                ),
+            )
+        })?;
+        if !v.is_finite() {
+            return Err(ctx.err(&[k("plant"), k("parameters"), k(name)], "must be finite"));
+        }
+        nominal[i] = *v;
+    }
+    let mut internal = nominal.clone();
+    for (name, v) in &raw.plant.internal {
+        let i = model.parameter_index(name).ok_or_else(|| {
+            ctx.err(
+                &[k("plant"), k("internal"), k(name)],
+                format!(
+                    "model `{}` has no parameter `{name}`; it has: {}",
+                    model.name(),
+                    param_names()
+                ),
+            )
+        })?;
+        internal[i] = *v;
+    }
+    let nominal_plant = model.build(&nominal).map_err(|e| ctx.err(&[k("plant")], e.to_string()))?;
+    model.build(&internal).map_err(|e| ctx.err(&[k("plant"), k("internal")], e.to_string()))?;
+    let m = &nominal_plant.model;
+    let (nx, nu) = (m.nx(), m.nu());
+
+    // Simulation.
+    let mut sim = SimSettings { dt_s, steps, ..SimSettings::default() };
+    if let Some(s) = &raw.simulation {
+        if let Some(d) = s.delay_steps {
+            if !(0..=10_000).contains(&d) {
+                return Err(ctx.err(
+                    &[k("simulation"), k("delay_steps")],
+                    format!("must be between 0 and 10000, got {d}"),
+                ));
+            }
+            sim.delay_steps = d as usize;
+        }
+        if let Some(b) = s.divergence_bound {
+            sim.divergence_bound = positive(&ctx, &[k("simulation"), k("divergence_bound")], b)?;
+        }
+        if let Some(w) = s.settle_window {
+            if !(w > 0.0 && w <= 1.0) {
+                return Err(ctx.err(
+                    &[k("simulation"), k("settle_window")],
+                    format!("must be in (0, 1], got {w}"),
+                ));
+            }
+            sim.settle_window = w;
+        }
+        if let Some(t) = s.settle_tolerance {
+            sim.settle_tolerance = positive(&ctx, &[k("simulation"), k("settle_tolerance")], t)?;
+        }
+    }
+
+    // Uncertainty.
+    let mut uncertain = Vec::new();
+    for (name, u) in &raw.uncertainty {
+        uncertain.push(validate_uncertain(&ctx, name, u, model.as_ref(), &nominal)?);
+    }
+    let grid_cells: usize =
+        uncertain.iter().filter_map(|u| u.grid.as_ref().map(|g| g.len())).product();
+    if samples.saturating_mul(grid_cells) > 100_000_000 {
+        return Err(ctx.err(&[k("study"), k("samples")], "samples × grid cells exceeds 1e8"));
+    }
+
+    // Scenarios.
+    if raw.scenario.is_empty() {
+        return Err(ctx.err(&[k("scenario")], "at least one [[scenario]] is needed"));
+    }
+    let mut scenarios = Vec::new();
+    for (si, s) in raw.scenario.iter().enumerate() {
+        let base = [k("scenario"), Seg::Index(si)];
+        let at = |rest: &[Seg]| [&base[..], rest].concat();
+        if scenarios.iter().any(|x: &ScenarioSpec| x.name == s.name) {
+            return Err(ctx.err(&at(&[k("name")]), format!("duplicate scenario name `{}`", s.name)));
+        }
+        let state = |key: &[Seg], n: &str| {
+            m.state_index(n).ok_or_else(|| {
+                ctx.err(key, format!("`{n}` is not a state; states are: {}", m.states.join(", ")))
+            })
+        };
+        let t0 = s.reference_time_s.unwrap_or(0.0);
+        if !(t0 >= 0.0 && t0.is_finite()) {
+            return Err(ctx.err(&at(&[k("reference_time_s")]), "must be ≥ 0"));
+        }
+        let mut steps_v = Vec::new();
+        for (n, v) in &s.reference {
+            steps_v.push((t0, state(&at(&[k("reference"), k(n)]), n)?, *v));
+        }
+        for (j, st) in s.step.iter().enumerate() {
+            let p = at(&[k("step"), Seg::Index(j)]);
+            if !(st.time_s >= 0.0 && st.time_s.is_finite()) {
+                return Err(ctx.err(&[&p[..], &[k("time_s")]].concat(), "must be ≥ 0"));
+            }
+            steps_v.push((
+                st.time_s,
+                state(&[&p[..], &[k("state")]].concat(), &st.state)?,
+                st.value,
+            ));
+        }
+        steps_v.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let mut initial = Vec::new();
+        for (n, v) in &s.initial {
+            initial.push((state(&at(&[k("initial"), k(n)]), n)?, *v));
+        }
+        let gust = match &s.gust {
+            None => None,
+            Some(g) => {
+                let gp = at(&[k("gust")]);
+                let channel =
+                    m.disturbances.iter().position(|d| d == &g.channel).ok_or_else(|| {
+                        ctx.err(
+                            &[&gp[..], &[k("channel")]].concat(),
+                            format!(
+                                "`{}` is not a disturbance input; the model has: {}",
+                                g.channel,
+                                m.disturbances.join(", ")
+                            ),
+                        )
+                    })?;
+                if !(9.0..=107.0).contains(&g.gradient_m) {
+                    return Err(ctx.err(
+                        &[&gp[..], &[k("gradient_m")]].concat(),
+                        format!("CS-25 gust gradients are 9–107 m, got {}", g.gradient_m),
+                    ));
+                }
+                positive(&ctx, &[&gp[..], &[k("airspeed_m_s")]].concat(), g.airspeed_m_s)?;
+                Some(GustSpec {
+                    channel,
+                    gradient_m: g.gradient_m,
+                    amplitude_m_s: g.amplitude_m_s,
+                    altitude_m: g.altitude_m.unwrap_or(0.0),
+                    airspeed_m_s: g.airspeed_m_s,
+                    start_s: g.start_s.unwrap_or(0.0),
+                })
+            }
+        };
+        scenarios.push(ScenarioSpec {
+            name: s.name.clone(),
+            steps: steps_v,
+            initial,
+            gust,
+            monte_carlo: s.monte_carlo.unwrap_or(true),
+        });
+    }
+    if !scenarios.iter().any(|s| s.monte_carlo) {
+        return Err(ctx.err(
+            &[k("scenario")],
+            "every scenario has monte_carlo = false; the Monte Carlo needs at least one",
+        ));
+    }
+
+    // Controllers.
+    if raw.controller.is_empty() {
+        return Err(ctx.err(&[k("controller")], "at least one [[controller]] is needed"));
+    }
+    let mut controllers: Vec<ControllerSpec> = Vec::new();
+    for (ci, c) in raw.controller.iter().enumerate() {
+        let spec =
+            validate_controller(&ctx, ci, c, nx, nu, dt_s, m.dt_s.is_none(), &nominal_plant)?;
+        if controllers.iter().any(|x| x.name == spec.name) {
+            return Err(ctx.err(
+                &[k("controller"), Seg::Index(ci), k("name")],
+                format!("duplicate controller name `{}`", spec.name),
+            ));
+        }
+        controllers.push(spec);
+    }
+
+    // Metrics.
+    let signals = SignalSet::of(&nominal_plant);
+    let msec = raw.metrics.clone().unwrap_or(super::file::MetricsSection {
+        list: vec![],
+        limits: BTreeMap::new(),
+        plot: None,
+    });
+    let mut limits = BTreeMap::new();
+    for (n, [lo, hi]) in &msec.limits {
+        if signals.index(n).is_none() {
+            return Err(ctx.err(
+                &[k("metrics"), k("limits"), k(n)],
+                format!("`{n}` is not a signal; signals are: {}", signals.names.join(", ")),
+            ));
+        }
+        if !(lo < hi) {
+            return Err(
+                ctx.err(&[k("metrics"), k("limits"), k(n)], "lower limit must be below upper")
+            );
+        }
+        limits.insert(n.clone(), (*lo, *hi));
+    }
+    let list = if msec.list.is_empty() {
+        m.outputs.iter().flat_map(|o| [format!("peak:{o}"), format!("rms:{o}")]).collect()
+    } else {
+        msec.list.clone()
+    };
+    let mut metrics = Vec::new();
+    for (i, name) in list.iter().enumerate() {
+        let key = [k("metrics"), k("list"), Seg::Index(i)];
+        let (prefix, sig) = name.split_once(':').ok_or_else(|| {
+            ctx.err(
+                &key,
+                format!(
+                    "`{name}` is not `<kind>:<signal>`; kinds: {}",
+                    MetricKind::PREFIXES.join(", ")
+                ),
+            )
+        })?;
+        let kind = MetricKind::parse(prefix).ok_or_else(|| {
+            ctx.err(
+                &key,
+                format!(
+                    "unknown metric kind `{prefix}`; kinds: {}",
+                    MetricKind::PREFIXES.join(", ")
+                ),
+            )
+        })?;
+        let signal = signals.index(sig).ok_or_else(|| {
+            ctx.err(
+                &key,
+                format!("`{sig}` is not a signal; signals are: {}", signals.names.join(", ")),
+            )
+        })?;
+        match kind {
+            MetricKind::Overshoot | MetricKind::SettlingTime if !signals.is_output(signal) => {
+                return Err(ctx.err(&key, format!("{prefix} needs a model output (it compares with the reference), `{sig}` is not one")));
+            }
+            MetricKind::SaturationFraction if signals.limiter_channel(signal).is_none() => {
+                return Err(ctx.err(
+                    &key,
+                    format!(
+                        "saturation_fraction needs an applied input or actuator, `{sig}` is not one"
+                    ),
+                ));
+            }
+            MetricKind::Exceedance if !limits.contains_key(sig) => {
+                return Err(ctx.err(
+                    &key,
+                    format!(
+                        "exceedance:{sig} needs limits: add `{sig} = [lo, hi]` to [metrics.limits]"
+                    ),
+                ));
+            }
+            _ => {}
+        }
+        if metrics.iter().any(|x: &MetricSpec| &x.name == name) {
+            return Err(ctx.err(&key, format!("metric `{name}` is listed twice")));
+        }
+        metrics.push(MetricSpec {
+            name: name.clone(),
+            kind,
+            signal,
+            limits: limits.get(sig).copied(),
+        });
+    }
+    let plot = match &msec.plot {
+        Some(p) => p
+            .iter()
+            .enumerate()
+            .map(|(i, n)| {
+                signals.index(n).ok_or_else(|| {
+                    ctx.err(
+                        &[k("metrics"), k("plot"), Seg::Index(i)],
+                        format!("`{n}` is not a signal; signals are: {}", signals.names.join(", ")),
+                    )
+                })
+            })
+            .collect::<Result<Vec<_>, _>>()?,
+        None => {
+            let mut v: Vec<usize> = Vec::new();
+            for mm in &metrics {
+                if !v.contains(&mm.signal) {
+                    v.push(mm.signal);
+                }
+            }
+            v
+        }
+    };
+
+    let check = |section: &str, i: usize, c: &CheckSection| -> Result<Check, crate::Error> {
+        let base = [k(section), Seg::Index(i)];
+        let at = |s: &str| [&base[..], &[k(s)]].concat();
+        let ctrl = |n: &str, key: &str| {
+            controllers
+                .iter()
+                .position(|x| x.name == n)
+                .ok_or_else(|| ctx.err(&at(key), format!("no controller named `{n}`")))
+        };
+        let controller = ctrl(&c.controller, "controller")?;
+        let relative_to = c.relative_to.as_deref().map(|n| ctrl(n, "relative_to")).transpose()?;
+        let metric = if c.metric == "p_fail" {
+            None
+        } else {
+            Some(metrics.iter().position(|x| x.name == c.metric).ok_or_else(|| {
+                ctx.err(
+                    &at("metric"),
+                    format!("`{}` is not in [metrics] list (or use p_fail)", c.metric),
+                )
+            })?)
+        };
+        let statistic = match c.statistic.as_deref().unwrap_or("nominal") {
+            "nominal" => {
+                let s = match &c.scenario {
+                    None => 0,
+                    Some(n) => scenarios.iter().position(|x| &x.name == n).ok_or_else(|| {
+                        ctx.err(&at("scenario"), format!("no scenario named `{n}`"))
+                    })?,
+                };
+                Statistic::Nominal(s)
+            }
+            "mean" => Statistic::Mean,
+            "min" => Statistic::Min,
+            "max" => Statistic::Max,
+            "p05" => Statistic::P05,
+            "p50" => Statistic::P50,
+            "p95" => Statistic::P95,
+            "p99" => Statistic::P99,
+            other => return Err(ctx.err(
+                &at("statistic"),
+                format!(
+                    "unknown statistic `{other}`; use nominal, mean, min, max, p05, p50, p95, p99"
+                ),
+            )),
+        };
+        if metric.is_none() && matches!(statistic, Statistic::Nominal(_)) && c.statistic.is_some() {
+            return Err(
+                ctx.err(&at("statistic"), "p_fail is a Monte Carlo quantity; drop `statistic`")
+            );
+        }
+        let op = match c.op.as_str() {
+            "<" => CheckOp::Lt,
+            "<=" => CheckOp::Le,
+            ">" => CheckOp::Gt,
+            ">=" => CheckOp::Ge,
+            other => {
+                return Err(
+                    ctx.err(&at("op"), format!("unknown comparison `{other}`; use <, <=, >, >="))
+                );
+            }
+        };
+        Ok(Check {
+            text: c.text.clone(),
+            controller,
+            metric,
+            statistic,
+            relative_to,
+            op,
+            value: c.value,
+        })
+    };
+    let claims = raw
+        .claim
+        .iter()
+        .enumerate()
+        .map(|(i, c)| check("claim", i, c))
+        .collect::<Result<Vec<_>, _>>()?;
+    let criteria = raw
+        .criterion
+        .iter()
+        .enumerate()
+        .map(|(i, c)| check("criterion", i, c))
+        .collect::<Result<Vec<_>, _>>()?;
+
+    Ok(Study {
+        file: file.into(),
+        name: st.name.clone(),
+        description: st.description.clone().unwrap_or_default(),
+        reference: st.reference.clone(),
+        seed: st.seed.unwrap_or(1),
+        samples,
+        design,
+        model,
+        nominal,
+        internal,
+        nominal_plant,
+        uncertain,
+        scenarios,
+        controllers,
+        signals,
+        metrics,
+        plot,
+        limits,
+        sim,
+        claims,
+        criteria,
+    })
+}
+
+fn validate_uncertain(
+    ctx: &Ctx,
+    name: &str,
+    u: &UncertaintySection,
+    model: &dyn ModelFamily,
+    nominal: &[f64],
+) -> Result<Uncertain, crate::Error> {
+    let base = [k("uncertainty"), k(name)];
+    let at = |s: &str| [&base[..], &[k(s)]].concat();
+    let target = if name == "gust_gradient_m" {
+        UncertainTarget::GustGradient
+    } else {
+        UncertainTarget::Param(model.parameter_index(name).ok_or_else(|| {
+            ctx.err(&base, format!("model `{}` has no parameter `{name}` (nor is it gust_gradient_m); parameters: {}", model.name(), model.parameters().iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(", ")))
+        })?)
+    };
+    let acts_on = match u.acts_on.as_deref() {
+        None | Some("plant") => ActsOn::Plant,
+        Some("both") => ActsOn::Both,
+        Some(o) => return Err(ctx.err(&at("acts_on"), format!("unknown `{o}`; use plant or both"))),
+    };
+    if acts_on == ActsOn::Both && target == UncertainTarget::GustGradient {
+        return Err(ctx.err(&at("acts_on"), "a gust parameter has no internal model to act on"));
+    }
+    let need = |v: Option<f64>, key: &str| {
+        v.ok_or_else(|| ctx.err(&base, format!("distribution `{}` needs `{key}`", u.distribution)))
+    };
+    let nominal_value = match target {
+        UncertainTarget::Param(i) => nominal[i],
+        UncertainTarget::GustGradient => f64::NAN,
+    };
+    let unused = |keys: &[(&str, bool)]| -> Result<(), crate::Error> {
+        for (key, present) in keys {
+            if *present {
+                return Err(ctx.err(
+                    &at(key),
+                    format!("`{key}` is not used by distribution `{}`", u.distribution),
+                ));
+            }
+        }
+        Ok(())
+    };
+    let (distribution, grid) = match u.distribution.as_str() {
+        "uniform" => {
+            unused(&[
+                ("mean", u.mean.is_some()),
+                ("std", u.std.is_some()),
+                ("values", u.values.is_some()),
+                ("points", u.points.is_some()),
+            ])?;
+            (Distribution::Uniform { lo: need(u.lo, "lo")?, hi: need(u.hi, "hi")? }, None)
+        }
+        "normal" => {
+            unused(&[("values", u.values.is_some()), ("points", u.points.is_some())])?;
+            let mean = u.mean.unwrap_or(if u.relative { 1.0 } else { nominal_value });
+            let clip = match (u.lo, u.hi) {
+                (Some(lo), Some(hi)) => Some((lo, hi)),
+                (None, None) => None,
+                _ => return Err(ctx.err(&base, "normal clipping needs both `lo` and `hi`")),
+            };
+            (Distribution::Normal { mean, std: need(u.std, "std")?, clip }, None)
+        }
+        "discrete" => {
+            unused(&[
+                ("lo", u.lo.is_some()),
+                ("hi", u.hi.is_some()),
+                ("mean", u.mean.is_some()),
+                ("std", u.std.is_some()),
+                ("points", u.points.is_some()),
+            ])?;
+            (
+                Distribution::Discrete {
+                    values: u
+                        .values
+                        .clone()
+                        .ok_or_else(|| ctx.err(&base, "distribution `discrete` needs `values`"))?,
+                },
+                None,
+            )
+        }
+        "grid" => {
+            unused(&[
+                ("mean", u.mean.is_some()),
+                ("std", u.std.is_some()),
+                ("values", u.values.is_some()),
+            ])?;
+            let (lo, hi) = (need(u.lo, "lo")?, need(u.hi, "hi")?);
+            let n = u.points.ok_or_else(|| ctx.err(&base, "distribution `grid` needs `points`"))?;
+            if !(2..=10_000).contains(&n) {
+                return Err(ctx.err(&at("points"), format!("must be between 2 and 10000, got {n}")));
+            }
+            if !(lo < hi) {
+                return Err(ctx.err(&at("lo"), "lo must be below hi"));
+            }
+            (Distribution::Fixed(lo), Some(crate::sampling::linspace(lo, hi, n as usize)))
+        }
+        other => {
+            return Err(ctx.err(
+                &at("distribution"),
+                format!("unknown distribution `{other}`; use uniform, normal, discrete or grid"),
+            ));
+        }
+    };
+    distribution.validate().map_err(|e| ctx.err(&base, e))?;
+    Ok(Uncertain { name: name.into(), target, distribution, grid, relative: u.relative, acts_on })
+}
+
+#[allow(clippy::too_many_arguments, reason = "validation context")]
+fn validate_controller(
+    ctx: &Ctx,
+    ci: usize,
+    c: &ControllerSection,
+    nx: usize,
+    nu: usize,
+    dt_s: f64,
+    continuous_model: bool,
+    plant: &Plant,
+) -> Result<ControllerSpec, crate::Error> {
+    let base = [k("controller"), Seg::Index(ci)];
+    let at = |s: &str| [&base[..], &[k(s)]].concat();
+    let period_steps = match c.sample_time_s {
+        None => 1,
+        Some(ts) => {
+            positive(ctx, &at("sample_time_s"), ts)?;
+            let r = ts / dt_s;
+            if (r - r.round()).abs() > 1e-9 * r.max(1.0) || r.round() < 1.0 {
+                return Err(ctx.err(&at("sample_time_s"), format!("must be a whole multiple of the simulation step dt_s = {dt_s} s, got {ts} s")));
+            }
+            r.round() as usize
+        }
+    };
+    let diag = |key: &str, v: &Option<Vec<f64>>, n: usize| -> Result<DMatrix<f64>, crate::Error> {
+        let v = v.as_ref().ok_or_else(|| {
+            ctx.err(&base, format!("kind `{}` needs `{key}` (the diagonal, {n} values)", c.kind))
+        })?;
+        if v.len() != n {
+            return Err(ctx.err(
+                &at(key),
+                format!(
+                    "needs {n} values (one per {}), got {}",
+                    if key == "q" { "state" } else { "input" },
+                    v.len()
+                ),
+            ));
+        }
+        if let Some(i) =
+            v.iter().position(|x| !x.is_finite() || *x < 0.0 || (key == "r" && *x <= 0.0))
+        {
+            return Err(ctx.err(
+                &[&at(key)[..], &[Seg::Index(i)]].concat(),
+                format!(
+                    "weights must be {} and finite, got {}",
+                    if key == "r" { "positive" } else { "non-negative" },
+                    v[i]
+                ),
+            ));
+        }
+        Ok(DMatrix::from_diagonal(&nalgebra::DVector::from_vec(v.clone())))
+    };
+    let only = |allowed: &[&str]| -> Result<(), crate::Error> {
+        let present: [(&str, bool); 13] = [
+            ("q", c.q.is_some()),
+            ("r", c.r.is_some()),
+            ("time", c.time.is_some()),
+            ("prediction_horizon", c.prediction_horizon.is_some()),
+            ("control_horizon", c.control_horizon.is_some()),
+            ("terminal", c.terminal.is_some()),
+            ("after_control_horizon", c.after_control_horizon.is_some()),
+            ("constrained", c.constrained.is_some()),
+            ("measured", c.measured.is_some()),
+            ("disturbance_noise", c.disturbance_noise.is_some()),
+            ("state_noise", c.state_noise.is_some()),
+            ("sensor_noise", c.sensor_noise.is_some()),
+            ("sample_time_s", false),
+        ];
+        for (key, p) in present {
+            if p && !allowed.contains(&key) {
+                return Err(ctx.err(&at(key), format!("`{key}` is not used by kind `{}`", c.kind)));
+            }
+        }
+        Ok(())
+    };
+    let kalman = || -> Result<EstimatorSpec, crate::Error> {
+        match &c.measured {
+            None => Ok(EstimatorSpec::FullState),
+            Some(meas) => {
+                for (i, n) in meas.iter().enumerate() {
+                    if plant.model.output_index(n).is_none() {
+                        return Err(ctx.err(
+                            &[&at("measured")[..], &[Seg::Index(i)]].concat(),
+                            format!(
+                                "`{n}` is not an output; outputs are: {}",
+                                plant.model.outputs.join(", ")
+                            ),
+                        ));
+                    }
+                }
+                let pos = |key: &str, v: Option<f64>, d: f64| {
+                    v.map_or(Ok(d), |x| positive(ctx, &at(key), x))
+                };
+                Ok(EstimatorSpec::Kalman(KalmanSettings {
+                    measured: meas.clone(),
+                    disturbance_noise: pos("disturbance_noise", c.disturbance_noise, 1.0)?,
+                    state_noise: pos("state_noise", c.state_noise, 1e-6)?,
+                    sensor_noise: pos("sensor_noise", c.sensor_noise, 1e-4)?,
+                }))
+            }
+        }
+    };
+    let time = || -> Result<LqrTime, crate::Error> {
+        match c.time.as_deref() {
+            None if continuous_model => Ok(LqrTime::Continuous),
+            None => Ok(LqrTime::Discrete),
+            Some("continuous") => Ok(LqrTime::Continuous),
+            Some("discrete") => Ok(LqrTime::Discrete),
+            Some(o) => {
+                Err(ctx.err(&at("time"), format!("unknown `{o}`; use continuous or discrete")))
+            }
+        }
+    };
+    const KALMAN_KEYS: [&str; 4] = ["measured", "disturbance_noise", "state_noise", "sensor_noise"];
+    let (estimator, law) = match c.kind.as_str() {
+        "open_loop" => {
+            only(&[])?;
+            (EstimatorSpec::FullState, LawSpec::OpenLoop)
+        }
+        "lqr" => {
+            only(&["q", "r", "time"])?;
+            (
+                EstimatorSpec::FullState,
+                LawSpec::Lqr { time: time()?, q: diag("q", &c.q, nx)?, r: diag("r", &c.r, nu)? },
+            )
+        }
+        "lqg" => {
+            only(&[&["q", "r", "time"][..], &KALMAN_KEYS[..]].concat())?;
+            if c.measured.is_none() {
+                return Err(ctx.err(
+                    &base,
+                    "kind `lqg` needs `measured` (the outputs the Kalman predictor reads)",
+                ));
+            }
+            (
+                kalman()?,
+                LawSpec::Lqr { time: time()?, q: diag("q", &c.q, nx)?, r: diag("r", &c.r, nu)? },
+            )
+        }
+        "mpc" => {
+            only(
+                &[
+                    &[
+                        "q",
+                        "r",
+                        "prediction_horizon",
+                        "control_horizon",
+                        "terminal",
+                        "after_control_horizon",
+                        "constrained",
+                    ][..],
+                    &KALMAN_KEYS[..],
+                ]
+                .concat(),
+            )?;
+            let np = c
+                .prediction_horizon
+                .ok_or_else(|| ctx.err(&base, "kind `mpc` needs `prediction_horizon`"))?;
+            if !(1..=1000).contains(&np) {
+                return Err(ctx.err(
+                    &at("prediction_horizon"),
+                    format!("must be between 1 and 1000, got {np}"),
+                ));
+            }
+            let nc = c.control_horizon.unwrap_or(np);
+            if !(1..=np).contains(&nc) {
+                return Err(ctx.err(
+                    &at("control_horizon"),
+                    format!("must be between 1 and prediction_horizon = {np}, got {nc}"),
+                ));
+            }
+            let terminal = match c.terminal.as_deref() {
+                None | Some("none") => Terminal::None,
+                Some("lyapunov") => Terminal::Lyapunov,
+                Some("lqr") => Terminal::Lqr,
+                Some(o) => {
+                    return Err(ctx
+                        .err(&at("terminal"), format!("unknown `{o}`; use none, lyapunov or lqr")));
+                }
+            };
+            let after = match c.after_control_horizon.as_deref() {
+                None | Some("hold") => AfterHorizon::Hold,
+                Some("zero") => AfterHorizon::Zero,
+                Some("lqr") => AfterHorizon::Lqr,
+                Some(o) => {
+                    return Err(ctx.err(
+                        &at("after_control_horizon"),
+                        format!("unknown `{o}`; use hold, zero or lqr"),
+                    ));
+                }
+            };
+            (
+                kalman()?,
+                LawSpec::Mpc(MpcSettings {
+                    prediction_horizon: np as usize,
+                    control_horizon: nc as usize,
+                    q: diag("q", &c.q, nx)?,
+                    r: diag("r", &c.r, nu)?,
+                    terminal,
+                    after,
+                    constrained: c.constrained.unwrap_or(true),
+                }),
+            )
+        }
+        other => {
+            return Err(ctx.err(
+                &at("kind"),
+                format!("unknown controller kind `{other}`; use open_loop, lqr, lqg or mpc"),
+            ));
+        }
+    };
+    if c.name.is_empty() || c.name.contains(',') || c.name.contains('"') {
+        return Err(ctx.err(&at("name"), "must be non-empty, without commas or quotes"));
+    }
+    Ok(ControllerSpec { name: c.name.clone(), period_steps, estimator, law })
+}

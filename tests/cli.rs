@@ -1,0 +1,173 @@
+//! The binary as a user runs it: every shipped study validates, the minimal study runs end
+//! to end and writes its outputs, results are identical for any thread count, and bad input
+//! gives exit code 2 with a message naming the key and line (or the cause).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn squall(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_squall"))
+        .args(args)
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .output()
+        .expect("run squall")
+}
+
+fn studies() -> Vec<PathBuf> {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("studies");
+    let mut v: Vec<PathBuf> = std::fs::read_dir(dir)
+        .expect("studies/")
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|e| e == "toml"))
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn every_shipped_study_validates() {
+    let all = studies();
+    assert!(all.len() >= 3, "expected minimal, citation and hexacopter studies");
+    for s in all {
+        let out = squall(&["check", s.to_str().expect("utf-8 path")]);
+        assert!(
+            out.status.success(),
+            "{} failed check: {}",
+            s.display(),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let text = String::from_utf8_lossy(&out.stdout);
+        assert!(text.contains("is valid") && text.contains("sample-steps"), "{text}");
+    }
+}
+
+#[test]
+fn minimal_study_runs_end_to_end_and_writes_every_output() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let out_dir = dir.path().join("minimal");
+    let out = squall(&["run", "studies/minimal.toml", "--out", out_dir.to_str().expect("utf-8")]);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    for f in ["summary.json", "design.json", "samples.csv", "report.md", "run.json"] {
+        assert!(out_dir.join(f).is_file(), "missing {f}");
+    }
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out_dir.join("summary.json")).expect("read"))
+            .expect("summary.json parses");
+    assert_eq!(summary["schema"], 1);
+    assert_eq!(summary["samples"], 32);
+    let ctrls = summary["controllers"].as_array().expect("controllers");
+    assert_eq!(ctrls.len(), 2);
+    for c in ctrls {
+        let m = &c["metrics"]["peak:cmd:de"];
+        for k in ["mean", "std", "min", "max", "p05", "p50", "p95", "p99"] {
+            assert!(m[k].is_number(), "{k} missing for {}", c["name"]);
+        }
+        assert!(m["worst"]["params"]["Mde"].is_number());
+        assert!(c["stability"]["ci95"].as_array().is_some_and(|a| a.len() == 2));
+    }
+    assert!(ctrls[1]["qp"]["solves"].as_u64().is_some_and(|n| n > 0), "MPC must report QP solves");
+    let design: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out_dir.join("design.json")).expect("read"))
+            .expect("design.json parses");
+    assert_eq!(design["plant"]["A"].as_array().map(Vec::len), Some(5));
+    assert!(
+        design["controllers"][0]["closed_loop_eigenvalues"]
+            .as_array()
+            .is_some_and(|e| e.len() >= 5)
+    );
+    let figures: Vec<_> = std::fs::read_dir(out_dir.join("figures")).expect("figures").collect();
+    assert!(figures.len() >= 4, "expected time histories and histograms");
+    let csv = std::fs::read_to_string(out_dir.join("samples.csv")).expect("csv");
+    assert_eq!(csv.lines().count(), 1 + 32 * 2, "one row per sample and controller");
+}
+
+#[test]
+fn samples_csv_is_identical_for_one_and_two_threads() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut files = Vec::new();
+    for t in ["1", "2"] {
+        let o = dir.path().join(format!("t{t}"));
+        let out = squall(&[
+            "run",
+            "studies/minimal.toml",
+            "--threads",
+            t,
+            "--out",
+            o.to_str().expect("utf-8"),
+        ]);
+        assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+        files.push(std::fs::read(o.join("samples.csv")).expect("csv"));
+    }
+    assert!(files[0] == files[1], "samples.csv differs between --threads 1 and --threads 2");
+}
+
+fn bad_study(name: &str, edit: impl Fn(&str) -> String) -> (tempfile::TempDir, PathBuf) {
+    let src =
+        std::fs::read_to_string(Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/minimal.toml"))
+            .expect("minimal.toml");
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join(name);
+    let edited = edit(&src);
+    assert_ne!(edited, src, "the edit did not apply");
+    std::fs::write(&path, edited).expect("write");
+    (dir, path)
+}
+
+fn expect_error(path: &Path, must_contain: &[&str]) {
+    for cmd in ["check", "run"] {
+        let out = squall(
+            &[cmd, path.to_str().expect("utf-8"), "--out-of-the-way"]
+                .iter()
+                .take(2)
+                .copied()
+                .collect::<Vec<_>>(),
+        );
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "`squall {cmd}` should exit 2; stderr: {err}");
+        for s in must_contain {
+            assert!(err.contains(s), "`squall {cmd}` message lacks `{s}`: {err}");
+        }
+        assert!(!err.contains("panicked"), "{err}");
+    }
+}
+
+#[test]
+fn misspelt_key_names_the_key_and_line() {
+    let (_d, p) = bad_study("typo.toml", |s| s.replacen("samples = 32", "smaples = 32", 1));
+    expect_error(&p, &["smaples", "line 8"]);
+}
+
+#[test]
+fn wrong_type_names_the_line() {
+    let (_d, p) = bad_study("type.toml", |s| s.replacen("seed = 1", "seed = \"one\"", 1));
+    expect_error(&p, &["line 7", "seed"]);
+}
+
+#[test]
+fn negative_step_names_the_key_and_line() {
+    let (_d, p) = bad_study("neg.toml", |s| s.replacen("dt_s = 0.05", "dt_s = -0.05", 1));
+    expect_error(&p, &["study.dt_s", ":10:", "positive"]);
+}
+
+#[test]
+fn non_stabilisable_design_is_reported_with_its_cause() {
+    // With M_δe = Z_δe = 0 and X_δe = 0 the elevator moves nothing: (A, B) is not
+    // stabilisable (the altitude integrator is uncontrollable), so the DARE has no
+    // stabilising solution.
+    let (_d, p) = bad_study("unstab.toml", |s| {
+        s.replacen(
+            "model = \"citation\"",
+            "model = \"citation\"\nparameters = { Mde = 0.0, Xde = 0.0 }",
+            1,
+        )
+    });
+    expect_error(&p, &["controller `lqr`", "stabilising"]);
+}
+
+#[test]
+fn unknown_controller_kind_and_unknown_signal_are_named() {
+    let (_d, p) = bad_study("kind.toml", |s| s.replacen("kind = \"lqr\"", "kind = \"lqq\"", 1));
+    expect_error(&p, &["controller[0].kind", "lqq", "open_loop, lqr, lqg or mpc"]);
+    let (_d, p) = bad_study("sig.toml", |s| s.replacen("\"peak:alpha\"", "\"peak:alfa\"", 1));
+    expect_error(&p, &["metrics.list[2]", "alfa", "signals are"]);
+}
