@@ -1002,8 +1002,10 @@ fn validate_controller(
                 Some("lyapunov") => Terminal::Lyapunov,
                 Some("lqr") => Terminal::Lqr,
                 Some(o) => {
-                    return Err(ctx
-                        .err(&at("terminal"), format!("unknown `{o}`; use none, lyapunov or lqr")));
+                    return Err(ctx.err(
+                        &at("terminal"),
+                        format!("unknown `{o}`; use none, lyapunov or lqr"),
+                    ));
                 }
             };
             let after = match c.after_control_horizon.as_deref() {
