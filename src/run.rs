@@ -375,10 +375,10 @@ pub fn run(
     let true_params = |vals: &[f64], internal: bool| {
         let mut p = if internal { study.internal.clone() } else { study.nominal.clone() };
         for (u, v) in study.uncertain.iter().zip(vals) {
-            if let UncertainTarget::Param(i) = u.target {
-                if !internal || u.acts_on == ActsOn::Both {
-                    p[i] = *v;
-                }
+            if let UncertainTarget::Param(i) = u.target
+                && (!internal || u.acts_on == ActsOn::Both)
+            {
+                p[i] = *v;
             }
         }
         p

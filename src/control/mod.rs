@@ -94,7 +94,7 @@ pub enum Estimator {
     /// x̂ = x.
     FullState,
     /// Kalman predictor.
-    Kalman(KalmanPredictor),
+    Kalman(Box<KalmanPredictor>),
 }
 
 /// A designed controller.
@@ -167,7 +167,9 @@ pub fn design(
     };
     let estimator = match &spec.estimator {
         EstimatorSpec::FullState => Estimator::FullState,
-        EstimatorSpec::Kalman(k) => Estimator::Kalman(kalman::design(name, &discrete, k)?),
+        EstimatorSpec::Kalman(k) => {
+            Estimator::Kalman(Box::new(kalman::design(name, &discrete, k)?))
+        }
     };
     let (kind, law, state_gain, qp_size) = match &spec.law {
         LawSpec::OpenLoop => ("open_loop", Law::Zero, None, None),

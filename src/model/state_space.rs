@@ -85,10 +85,10 @@ impl StateSpace {
                 )));
             }
         }
-        if let Some(dt) = self.dt_s {
-            if !(dt.is_finite() && dt > 0.0) {
-                return Err(ModelError::Invalid(format!("dt must be positive, got {dt}")));
-            }
+        if let Some(dt) = self.dt_s
+            && !(dt.is_finite() && dt > 0.0)
+        {
+            return Err(ModelError::Invalid(format!("dt must be positive, got {dt}")));
         }
         for (kind, names) in [
             ("state", &self.states),

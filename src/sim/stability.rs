@@ -51,19 +51,17 @@ pub fn monodromy(variant: &Variant, controller: &Controller, delay_steps: usize)
                 fifo.push(u_app.clone());
                 fifo.remove(0)
             };
-            if s == 0 {
-                if let Some(k) = kalman {
-                    let im = &k.model;
-                    let cm = DMatrix::from_fn(k.measured.len(), nx, |i, j| p.c[(k.measured[i], j)]);
-                    let dm = DMatrix::from_fn(k.measured.len(), nu, |i, j| p.d[(k.measured[i], j)]);
-                    let cmi =
-                        DMatrix::from_fn(k.measured.len(), nx, |i, j| im.c[(k.measured[i], j)]);
-                    let dmi =
-                        DMatrix::from_fn(k.measured.len(), nu, |i, j| im.d[(k.measured[i], j)]);
-                    let y = &cm * &x + &dm * &u_plant;
-                    let innov = y - &cmi * &xe - &dmi * &u_app;
-                    xe = &im.a * &xe + &im.b * &u_app + &k.l * innov;
-                }
+            if s == 0
+                && let Some(k) = kalman
+            {
+                let im = &k.model;
+                let cm = DMatrix::from_fn(k.measured.len(), nx, |i, j| p.c[(k.measured[i], j)]);
+                let dm = DMatrix::from_fn(k.measured.len(), nu, |i, j| p.d[(k.measured[i], j)]);
+                let cmi = DMatrix::from_fn(k.measured.len(), nx, |i, j| im.c[(k.measured[i], j)]);
+                let dmi = DMatrix::from_fn(k.measured.len(), nu, |i, j| im.d[(k.measured[i], j)]);
+                let y = &cm * &x + &dm * &u_plant;
+                let innov = y - &cmi * &xe - &dmi * &u_app;
+                xe = &im.a * &xe + &im.b * &u_app + &k.l * innov;
             }
             x = &p.a * &x + &p.b * &u_plant;
         }

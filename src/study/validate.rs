@@ -277,7 +277,7 @@ pub fn validate(
     let steps = (steps_f as usize).max(1);
     let samples = match st.samples {
         None => 100,
-        Some(n) if n >= 1 && n <= 100_000_000 => n as usize,
+        Some(n) if (1..=100_000_000).contains(&n) => n as usize,
         Some(n) => {
             return Err(
                 ctx.err(&[k("study"), k("samples")], format!("must be between 1 and 1e8, got {n}"))

@@ -214,20 +214,18 @@ pub fn run(
         y.gemv(1.0, &p.c, &x, 0.0);
         y.gemv(1.0, &p.d, &u_plant, 1.0);
         y.gemv(1.0, &p.dw, &w, 1.0);
-        if tick {
-            if let Estimator::Kalman(kf) = &ctrl.estimator {
-                let im = &kf.model;
-                let mut innov = DVector::zeros(kf.measured.len());
-                for (r, &oi) in kf.measured.iter().enumerate() {
-                    let pred = im.c.row(oi).transpose().dot(&xe)
-                        + im.d.row(oi).transpose().dot(&u_app)
-                        + im.dw.row(oi).transpose().dot(&w);
-                    innov[r] = y[oi] - pred;
-                }
-                let mut xn = &im.a * &xe + &im.b * &u_app + &im.bw * &w;
-                xn.gemv(1.0, &kf.l, &innov, 1.0);
-                xe = xn;
+        if tick && let Estimator::Kalman(kf) = &ctrl.estimator {
+            let im = &kf.model;
+            let mut innov = DVector::zeros(kf.measured.len());
+            for (r, &oi) in kf.measured.iter().enumerate() {
+                let pred = im.c.row(oi).transpose().dot(&xe)
+                    + im.d.row(oi).transpose().dot(&u_app)
+                    + im.dw.row(oi).transpose().dot(&w);
+                innov[r] = y[oi] - pred;
             }
+            let mut xn = &im.a * &xe + &im.b * &u_app + &im.bw * &w;
+            xn.gemv(1.0, &kf.l, &innov, 1.0);
+            xe = xn;
         }
         // Signal vector.
         sig[..ny].copy_from_slice(y.as_slice());
@@ -268,10 +266,10 @@ pub fn run(
             if m.kind == MetricKind::SettlingTime {
                 acc.errors.push(e.abs());
             }
-            if let Some((lo, hi)) = m.limits {
-                if s < lo || s > hi {
-                    exceed_counts[mi] += 1;
-                }
+            if let Some((lo, hi)) = m.limits
+                && (s < lo || s > hi)
+            {
+                exceed_counts[mi] += 1;
             }
         }
         if let Some(tr) = traj.as_mut() {

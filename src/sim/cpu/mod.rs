@@ -115,7 +115,7 @@ impl Backend for CpuBackend {
             .with_min_len(4)
             .fold(new_worker, |mut w, (i, s)| {
                 let mut row = Vec::with_capacity(nc);
-                for ci in 0..nc {
+                for (ci, &rho_ci) in rho[s.variant].iter().enumerate() {
                     let design = &plan.controllers[ci].designs[plan.variants[s.variant].design];
                     let solver = match &design.law {
                         Law::Qp(q) => Some(
@@ -125,15 +125,8 @@ impl Backend for CpuBackend {
                         ),
                         _ => None,
                     };
-                    let (o, _) = closed_loop::run(
-                        plan,
-                        *s,
-                        ci,
-                        rho[s.variant][ci],
-                        solver,
-                        &mut w.times[ci],
-                        false,
-                    );
+                    let (o, _) =
+                        closed_loop::run(plan, *s, ci, rho_ci, solver, &mut w.times[ci], false);
                     row.push(o);
                 }
                 progress.inc(nc as u64);
