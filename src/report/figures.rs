@@ -41,7 +41,8 @@ fn history(r: &Results, title: &str, signal: usize, runs: &[(&str, &Trajectory)]
     let name = &r.plan.signals.names[signal];
     let mut plot = LinePlot::new(title, "time (s)", name.as_str());
     for (i, (label, t)) in runs.iter().enumerate() {
-        let mut s = Series::new(*label, t.time_s.clone(), t.signals[signal].clone());
+        let n = t.time_s.partition_point(|&x| x <= r.study.plot_until_s + 1e-9);
+        let mut s = Series::new(*label, t.time_s[..n].to_vec(), t.signals[signal][..n].to_vec());
         if i % 2 == 1 {
             s = s.dashed();
         }

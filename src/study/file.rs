@@ -241,7 +241,7 @@ pub struct ControllerSection {
 }
 
 /// `[metrics]`.
-#[derive(Debug, Clone, Deserialize)]
+#[derive(Debug, Clone, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct MetricsSection {
     /// Metric names `<kind>:<signal>`.
@@ -253,6 +253,9 @@ pub struct MetricsSection {
     /// Signals drawn in the time-history figures (default: the metrics' signals).
     #[serde(default)]
     pub plot: Option<Vec<String>>,
+    /// Time-history figures end here (s); default the whole window.
+    #[serde(default)]
+    pub plot_until_s: Option<f64>,
 }
 
 /// `[[claim]]` / `[[criterion]]`.

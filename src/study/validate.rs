@@ -212,6 +212,8 @@ pub struct Study {
     pub metrics: Vec<MetricSpec>,
     /// Signals drawn in time-history figures.
     pub plot: Vec<usize>,
+    /// Time-history figures end here (s).
+    pub plot_until_s: f64,
     /// Limits per signal (exceedance metrics, figure lines).
     pub limits: BTreeMap<String, (f64, f64)>,
     /// Simulation settings.
@@ -502,11 +504,7 @@ pub fn validate(
 
     // Metrics.
     let signals = SignalSet::of(&nominal_plant);
-    let msec = raw.metrics.clone().unwrap_or(super::file::MetricsSection {
-        list: vec![],
-        limits: BTreeMap::new(),
-        plot: None,
-    });
+    let msec = raw.metrics.clone().unwrap_or_default();
     let mut limits = BTreeMap::new();
     for (n, [lo, hi]) in &msec.limits {
         if signals.index(n).is_none() {
@@ -610,6 +608,10 @@ pub fn validate(
         }
     };
 
+    let plot_until_s = match msec.plot_until_s {
+        None => duration_s,
+        Some(t) => positive(&ctx, &[k("metrics"), k("plot_until_s")], t)?.min(duration_s),
+    };
     let check = |section: &str, i: usize, c: &CheckSection| -> Result<Check, crate::Error> {
         let base = [k(section), Seg::Index(i)];
         let at = |s: &str| [&base[..], &[k(s)]].concat();
@@ -712,6 +714,7 @@ pub fn validate(
         signals,
         metrics,
         plot,
+        plot_until_s,
         limits,
         sim,
         claims,
