@@ -236,46 +236,54 @@ pub fn plan_size(study: &Study, opts: &RunOptions) -> PlanSize {
     }
 }
 
-/// Uncertain parameter values of parameter sample `i` (actual values, factor × nominal for
-/// relative ones).
-fn draw(study: &Study, seed: u64, count: usize, i: usize) -> Vec<f64> {
+/// Draws the uncertain parameter values of every parameter sample (actual values: factor ×
+/// nominal for relative ones). Grid parameters form a full factorial (last axis fastest);
+/// the others come from the study's design over all `count` samples, so sample i depends
+/// only on (seed, design, count, i).
+fn draw_all(study: &Study, seed: u64, count: usize) -> Result<Vec<Vec<f64>>, crate::Error> {
     let grids: Vec<&Vec<f64>> = study.uncertain.iter().filter_map(|u| u.grid.as_ref()).collect();
     let cells: usize = grids.iter().map(|g| g.len()).product();
-    let per_cell = count / cells.max(1);
-    let (cell, rep) = (i / per_cell.max(1), i % per_cell.max(1));
+    let per_cell = (count / cells.max(1)).max(1);
     let random_dims = study.uncertain.iter().filter(|u| u.grid.is_none()).count();
-    let unit = sampling::unit_sample(
-        study.design,
-        seed,
-        random_dims,
-        per_cell * cells,
-        rep + cell * per_cell,
-    );
-    let mut rest = cell;
-    let mut grid_values = vec![0.0; grids.len()];
-    for (gi, g) in grids.iter().enumerate().rev() {
-        grid_values[gi] = g[rest % g.len()];
-        rest /= g.len();
-    }
-    let (mut ri, mut gi) = (0, 0);
-    study
-        .uncertain
-        .iter()
-        .map(|u| {
-            let raw = if u.grid.is_some() {
-                gi += 1;
-                grid_values[gi - 1]
-            } else {
-                ri += 1;
-                u.distribution.quantile(unit[ri - 1])
-            };
-            let nominal = match u.target {
-                UncertainTarget::Param(p) => study.nominal[p],
-                UncertainTarget::GustGradient => 1.0,
-            };
-            if u.relative { raw * nominal } else { raw }
+    let sampler =
+        sampling::UnitSampler::new(study.design, seed, random_dims, count).map_err(|e| {
+            crate::study::StudyError::Invalid {
+                file: study.file.clone(),
+                key: "study.design".into(),
+                line: None,
+                message: e,
+            }
+        })?;
+    Ok((0..count)
+        .map(|i| {
+            let unit = sampler.point(i);
+            let mut rest = i / per_cell;
+            let mut grid_values = vec![0.0; grids.len()];
+            for (gi, g) in grids.iter().enumerate().rev() {
+                grid_values[gi] = g[rest % g.len()];
+                rest /= g.len();
+            }
+            let (mut ri, mut gi) = (0, 0);
+            study
+                .uncertain
+                .iter()
+                .map(|u| {
+                    let raw = if u.grid.is_some() {
+                        gi += 1;
+                        grid_values[gi - 1]
+                    } else {
+                        ri += 1;
+                        u.distribution.quantile(unit[ri - 1])
+                    };
+                    let nominal = match u.target {
+                        UncertainTarget::Param(p) => study.nominal[p],
+                        UncertainTarget::GustGradient => 1.0,
+                    };
+                    if u.relative { raw * nominal } else { raw }
+                })
+                .collect()
         })
-        .collect()
+        .collect())
 }
 
 fn scenario_instance(
@@ -365,7 +373,7 @@ pub fn run(
 
     // Samples.
     let count = size.parameter_samples;
-    let param_values: Vec<Vec<f64>> = (0..count).map(|i| draw(&study, seed, count, i)).collect();
+    let param_values = draw_all(&study, seed, count)?;
     let plant_varies =
         study.uncertain.iter().any(|u| matches!(u.target, UncertainTarget::Param(_)));
     let redesign = study.uncertain.iter().any(|u| u.acts_on == ActsOn::Both);

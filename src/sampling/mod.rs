@@ -1,44 +1,28 @@
-//! TEMPORARY sampling placeholder (replaced by the real module before commit).
-#![allow(missing_docs)]
-#[derive(Debug, Clone, PartialEq)]
-pub enum Distribution {
-    Uniform { lo: f64, hi: f64 },
-    Normal { mean: f64, std: f64, clip: Option<(f64, f64)> },
-    Discrete { values: Vec<f64> },
-    Fixed(f64),
-}
-impl Distribution {
-    pub fn quantile(&self, u: f64) -> f64 {
-        match self {
-            Distribution::Uniform { lo, hi } => lo + (hi - lo) * u,
-            Distribution::Normal { mean, std, .. } => mean + std * (u - 0.5),
-            Distribution::Discrete { values } => {
-                values[((u * values.len() as f64) as usize).min(values.len() - 1)]
-            }
-            Distribution::Fixed(v) => *v,
-        }
-    }
-    pub fn validate(&self) -> Result<(), String> {
-        Ok(())
-    }
-}
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Design {
-    Random,
-    LatinHypercube,
-    Sobol,
-}
-pub fn unit_sample(_d: Design, seed: u64, dims: usize, _count: usize, index: usize) -> Vec<f64> {
-    (0..dims)
-        .map(|j| {
-            let mut z = seed ^ ((j as u64) << 32) ^ (index as u64).wrapping_mul(0x9E3779B97F4A7C15);
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58476D1CE4E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D049BB133111EB);
-            z ^= z >> 31;
-            (z >> 11) as f64 / (1u64 << 53) as f64
-        })
-        .collect()
-}
-pub fn linspace(lo: f64, hi: f64, n: usize) -> Vec<f64> {
-    (0..n).map(|i| lo + (hi - lo) * i as f64 / (n - 1) as f64).collect()
-}
+//! Sampling: how uncertain parameters are drawn for a Monte Carlo robustness study.
+//!
+//! The pipeline is `design` → `distribution`: a [`Design`] places sample `i` at a point of the
+//! unit hypercube ([`unit_sample`]), and each parameter's [`Distribution::quantile`] maps its
+//! coordinate to a physical value. All randomness comes from the counter-based generator in
+//! [`rng`] (Philox-4x64-10 keyed by seed and stream), so every value is a pure function of
+//! `(seed, parameter, sample index)` and runs are reproducible regardless of thread count or
+//! evaluation order.
+//!
+//! * [`rng`]: counter-based uniforms and normals, normal CDF and inverse CDF.
+//! * [`distribution`]: uniform, (truncated) normal, discrete and fixed marginals.
+//! * [`design`]: random, Latin hypercube and scrambled Sobol designs; grids and linspace.
+
+pub mod design;
+pub mod distribution;
+pub mod rng;
+mod sobol_directions;
+
+#[cfg(test)]
+mod reference_data;
+
+pub use design::{
+    Design, LHS_PERMUTATION_STREAM_BASE, LatinHypercube, SOBOL_MAX_POINTS,
+    SOBOL_SCRAMBLE_STREAM_BASE, SobolSequence, UnitSampler, grid, linspace, unit_sample,
+};
+pub use distribution::Distribution;
+pub use rng::{normal, normal_cdf, normal_inv_cdf, uniform};
+pub use sobol_directions::SOBOL_MAX_DIMS;

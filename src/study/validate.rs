@@ -397,6 +397,10 @@ pub fn validate(
     if samples.saturating_mul(grid_cells) > 100_000_000 {
         return Err(ctx.err(&[k("study"), k("samples")], "samples × grid cells exceeds 1e8"));
     }
+    let random_dims = uncertain.iter().filter(|u| u.grid.is_none()).count();
+    design
+        .check(random_dims, samples * grid_cells)
+        .map_err(|e| ctx.err(&[k("study"), k("design")], e))?;
 
     // Scenarios.
     if raw.scenario.is_empty() {
@@ -743,6 +747,11 @@ fn validate_uncertain(
         Some("both") => ActsOn::Both,
         Some(o) => return Err(ctx.err(&at("acts_on"), format!("unknown `{o}`; use plant or both"))),
     };
+    if u.relative && target == UncertainTarget::GustGradient {
+        return Err(
+            ctx.err(&at("relative"), "gust_gradient_m takes absolute gradients in metres (9–107)")
+        );
+    }
     if acts_on == ActsOn::Both && target == UncertainTarget::GustGradient {
         return Err(ctx.err(&at("acts_on"), "a gust parameter has no internal model to act on"));
     }
