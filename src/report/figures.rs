@@ -37,11 +37,17 @@ fn limit_lines(r: &Results, signal: usize) -> Vec<(f64, String)> {
         .collect()
 }
 
-fn history(r: &Results, title: &str, signal: usize, runs: &[(&str, &Trajectory)]) -> String {
+fn history(
+    r: &Results,
+    title: &str,
+    signal: usize,
+    runs: &[(&str, &Trajectory)],
+    until_s: f64,
+) -> String {
     let name = &r.plan.signals.names[signal];
     let mut plot = LinePlot::new(title, "time (s)", name.as_str());
     for (i, (label, t)) in runs.iter().enumerate() {
-        let n = t.time_s.partition_point(|&x| x <= r.study.plot_until_s + 1e-9);
+        let n = t.time_s.partition_point(|&x| x <= until_s + 1e-9);
         let mut s = Series::new(*label, t.time_s[..n].to_vec(), t.signals[signal][..n].to_vec());
         if i % 2 == 1 {
             s = s.dashed();
@@ -62,7 +68,13 @@ pub fn figures(r: &Results) -> Vec<(String, String)> {
             let name = &r.plan.signals.names[sig];
             out.push((
                 format!("figures/nominal_{}_{}.svg", slug(&sc.name), slug(name)),
-                history(r, &format!("Nominal plant, scenario {}: {name}", sc.name), sig, &runs),
+                history(
+                    r,
+                    &format!("Nominal plant, scenario {}: {name}", sc.name),
+                    sig,
+                    &runs,
+                    r.study.plot_until_s,
+                ),
             ));
         }
     }
@@ -78,6 +90,8 @@ pub fn figures(r: &Results) -> Vec<(String, String)> {
                         &format!("{}: worst sample {w} by {}", c.name, r.metrics[0].name),
                         sig,
                         &[(c.name.as_str(), t)],
+                        // Worst cases can be slow: always the whole window.
+                        f64::INFINITY,
                     )
                 })
                 .collect();
