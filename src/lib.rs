@@ -28,6 +28,9 @@ pub mod study;
 
 pub use error::Error;
 
+#[cfg(test)]
+mod reference_data;
+
 /// Runs `f` on a one-thread rayon pool (calibration without contention).
 pub fn rayon_single<R: Send>(f: impl FnOnce() -> R + Send) -> R {
     match rayon::ThreadPoolBuilder::new().num_threads(1).build() {

@@ -460,7 +460,7 @@ pub fn linspace(lo: f64, hi: f64, n: usize) -> Vec<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sampling::reference_data::{int, ints, nums, parse};
+    use crate::reference_data::{int, ints, nums, parse};
     use proptest::prelude::*;
     use serde_json::Value;
 

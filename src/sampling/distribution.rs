@@ -245,7 +245,7 @@ fn exponential_tail_quantile(u: f64, a: f64, b: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sampling::reference_data::{nums, parse};
+    use crate::reference_data::{nums, parse};
     use crate::sampling::rng::uniform;
     use proptest::prelude::*;
 

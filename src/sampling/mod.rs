@@ -16,9 +16,6 @@ pub mod distribution;
 pub mod rng;
 mod sobol_directions;
 
-#[cfg(test)]
-mod reference_data;
-
 pub use design::{
     Design, LHS_PERMUTATION_STREAM_BASE, LatinHypercube, SOBOL_MAX_POINTS,
     SOBOL_SCRAMBLE_STREAM_BASE, SobolSequence, UnitSampler, grid, linspace, unit_sample,

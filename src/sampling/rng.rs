@@ -322,7 +322,7 @@ const CODY_Q: [f64; 5] = [
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::sampling::reference_data::{ints, nums, parse};
+    use crate::reference_data::{ints, nums, parse};
     use proptest::prelude::*;
     use serde_json::Value;
 

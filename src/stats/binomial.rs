@@ -95,7 +95,7 @@ pub fn samples_needed(p: f64, confidence: f64) -> u64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::stats::reference_data::{int, num, parse};
+    use crate::reference_data::{int, num, parse};
     use proptest::prelude::*;
 
     const REFERENCE: &str = include_str!("../../tests/data/stats_reference.json");

@@ -91,7 +91,7 @@ pub fn pearson(x: &[f64], y: &[f64]) -> Option<f64> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::stats::reference_data::{num, nums, parse};
+    use crate::reference_data::{num, nums, parse};
     use proptest::prelude::*;
 
     const REFERENCE: &str = include_str!("../../tests/data/stats_reference.json");

@@ -19,9 +19,6 @@ pub mod quantile;
 pub mod special;
 pub mod summary;
 
-#[cfg(test)]
-mod reference_data;
-
 pub use binomial::{clopper_pearson, clopper_pearson_upper, samples_needed};
 pub use correlation::{average_ranks, pearson, spearman};
 pub use moments::{Moments, moments};

@@ -130,7 +130,7 @@ fn finite_std(values: &[f64], count: usize, mean: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::stats::reference_data::{int, num, nums, parse};
+    use crate::reference_data::{int, num, nums, parse};
 
     const REFERENCE: &str = include_str!("../../tests/data/stats_reference.json");
 

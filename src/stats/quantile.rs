@@ -98,7 +98,7 @@ pub fn quantile(values: &[f64], p: f64) -> (f64, usize) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::stats::reference_data::{nums, parse};
+    use crate::reference_data::{nums, parse};
     use proptest::prelude::*;
 
     const REFERENCE: &str = include_str!("../../tests/data/stats_reference.json");

@@ -416,7 +416,7 @@ fn initial_guess(p: f64, a: f64, b: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::stats::reference_data::{num, parse};
+    use crate::reference_data::{num, parse};
     use proptest::prelude::*;
 
     const REFERENCE: &str = include_str!("../../tests/data/stats_reference.json");

@@ -100,7 +100,7 @@ fn worst_position(values: &[f64], worst: Worst) -> Option<usize> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::stats::reference_data::{int, num, nums, parse};
+    use crate::reference_data::{int, num, nums, parse};
 
     const REFERENCE: &str = include_str!("../../tests/data/stats_reference.json");
 
