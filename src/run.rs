@@ -17,7 +17,7 @@ use crate::sim::{
     ReferenceStep, Sample, SampleOutcome, SampleStatus, Scenario, Variant, stability,
 };
 use crate::stats::{self, MetricSummary, Worst};
-use crate::study::{ActsOn, Check, ScenarioSpec, Statistic, Study, UncertainTarget};
+use crate::study::{ActsOn, Check, Quantity, ScenarioSpec, Statistic, Study, UncertainTarget};
 
 /// Options that override the study file (CLI flags).
 #[derive(Debug, Clone, Default)]
@@ -609,29 +609,29 @@ pub fn run(
     }
     timings.push(("statistics".into(), t2.elapsed().as_secs_f64()));
 
-    let evaluate = |c: &Check| -> CheckResult {
-        let stat = |ci: usize| -> f64 {
-            let cr: &ControllerResult = &controllers[ci];
-            match c.metric {
-                None => cr.stability.p_fail,
-                Some(mi) => {
-                    let s = &cr.metrics[mi].summary;
-                    match c.statistic {
-                        Statistic::Nominal(j) => cr.nominal[j].outcome.metrics[mi],
-                        Statistic::Mean => s.mean,
-                        Statistic::Min => s.min,
-                        Statistic::Max => s.max,
-                        Statistic::P05 => s.p05,
-                        Statistic::P50 => s.p50,
-                        Statistic::P95 => s.p95,
-                        Statistic::P99 => s.p99,
-                    }
+    let value = |q: &Quantity| -> f64 {
+        let cr: &ControllerResult = &controllers[q.controller];
+        match q.metric {
+            None => cr.stability.p_fail,
+            Some(mi) => {
+                let s = &cr.metrics[mi].summary;
+                match q.statistic {
+                    Statistic::Nominal(j) => cr.nominal[j].outcome.metrics[mi],
+                    Statistic::Mean => s.mean,
+                    Statistic::Min => s.min,
+                    Statistic::Max => s.max,
+                    Statistic::P05 => s.p05,
+                    Statistic::P50 => s.p50,
+                    Statistic::P95 => s.p95,
+                    Statistic::P99 => s.p99,
                 }
             }
-        };
-        let mut measured = stat(c.controller);
-        if let Some(r) = c.relative_to {
-            measured /= stat(r);
+        }
+    };
+    let evaluate = |c: &Check| -> CheckResult {
+        let mut measured = value(&c.quantity);
+        if let Some(d) = &c.denominator {
+            measured /= value(d);
         }
         CheckResult {
             check: c.clone(),

@@ -41,13 +41,23 @@ fn summary_value(
     })
 }
 
+fn quantity_value(q: &crate::study::Quantity, r: &Results) -> Value {
+    json!({
+        "controller": r.controllers[q.controller].name,
+        "metric": q.metric.map_or("p_fail".to_string(), |m| r.metrics[m].name.clone()),
+        "statistic": q.statistic.label(),
+        "scenario": match q.statistic {
+            crate::study::Statistic::Nominal(j) => Some(r.study.scenarios[j].name.clone()),
+            _ => None,
+        },
+    })
+}
+
 fn check_value(c: &CheckResult, r: &Results) -> Value {
     json!({
         "text": c.check.text,
-        "controller": r.controllers[c.check.controller].name,
-        "metric": c.check.metric.map_or("p_fail".to_string(), |m| r.metrics[m].name.clone()),
-        "statistic": c.check.statistic.label(),
-        "relative_to": c.check.relative_to.map(|i| r.controllers[i].name.clone()),
+        "quantity": quantity_value(&c.check.quantity, r),
+        "relative_to": c.check.denominator.as_ref().map(|d| quantity_value(d, r)),
         "op": c.check.op.symbol(), "value": num(c.check.value),
         "measured": num(c.measured), "holds": c.holds,
     })

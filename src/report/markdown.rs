@@ -25,6 +25,16 @@ pub fn fmt(v: f64) -> String {
     }
 }
 
+/// "nominal (scenario) `metric` of controller" or "Monte Carlo p95 `metric` of controller".
+fn quantity_label(r: &Results, q: &crate::study::Quantity) -> String {
+    let metric = q.metric.map_or("p_fail".to_string(), |m| r.metrics[m].name.clone());
+    let stat = match q.statistic {
+        crate::study::Statistic::Nominal(j) => format!("nominal ({})", r.study.scenarios[j].name),
+        other => format!("Monte Carlo {}", other.label()),
+    };
+    format!("{stat} `{metric}` of {}", r.controllers[q.controller].name)
+}
+
 /// Renders `report.md`.
 pub fn report(r: &Results) -> String {
     let s = &r.study;
@@ -63,17 +73,11 @@ pub fn report(r: &Results) -> String {
         );
         for c in &r.claims {
             let ch = &c.check;
-            let metric = ch.metric.map_or("p_fail".to_string(), |m| r.metrics[m].name.clone());
-            let stat = match ch.statistic {
-                crate::study::Statistic::Nominal(j) => format!("nominal ({})", s.scenarios[j].name),
-                other => format!("Monte Carlo {}", other.label()),
-            };
-            let qty = match ch.relative_to {
-                Some(rt) => format!(
-                    "{stat} `{metric}` of {} ÷ {}",
-                    r.controllers[ch.controller].name, r.controllers[rt].name
-                ),
-                None => format!("{stat} `{metric}` of {}", r.controllers[ch.controller].name),
+            let qty = match &ch.denominator {
+                Some(d) => {
+                    format!("{} ÷ {}", quantity_label(r, &ch.quantity), quantity_label(r, d))
+                }
+                None => quantity_label(r, &ch.quantity),
             };
             let _ = writeln!(
                 o,

@@ -277,6 +277,12 @@ pub struct CheckSection {
     /// Compare the ratio to this controller's same statistic.
     #[serde(default)]
     pub relative_to: Option<String>,
+    /// … or to this metric (default the same).
+    #[serde(default)]
+    pub relative_metric: Option<String>,
+    /// … or to the nominal run of this scenario (default the same).
+    #[serde(default)]
+    pub relative_scenario: Option<String>,
     /// One of < <= > >=.
     pub op: String,
     /// Threshold.

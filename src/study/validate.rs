@@ -133,6 +133,10 @@ pub enum CheckOp {
     Gt,
     /// >=
     Ge,
+    /// |measured − 1| > value: a ratio that differs from one (asymmetry claims).
+    Differs,
+    /// |measured − 1| ≤ value: a ratio close to one.
+    Within,
 }
 
 impl CheckOp {
@@ -143,6 +147,8 @@ impl CheckOp {
             CheckOp::Le => a <= b,
             CheckOp::Gt => a > b,
             CheckOp::Ge => a >= b,
+            CheckOp::Differs => (a - 1.0).abs() > b,
+            CheckOp::Within => (a - 1.0).abs() <= b,
         }
     }
     /// Symbol.
@@ -152,23 +158,32 @@ impl CheckOp {
             CheckOp::Le => "≤",
             CheckOp::Gt => ">",
             CheckOp::Ge => "≥",
+            CheckOp::Differs => "differs (from 1) by >",
+            CheckOp::Within => "within (of 1)",
         }
     }
 }
 
-/// A claim or criterion: `statistic(metric of controller) [/ same of relative_to] op value`.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Check {
-    /// Wording.
-    pub text: String,
+/// What a check reads: a statistic of one controller's metric (or its failure probability).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Quantity {
     /// Controller index.
     pub controller: usize,
     /// Metric index, or None for the failure probability `p_fail`.
     pub metric: Option<usize>,
     /// Statistic.
     pub statistic: Statistic,
-    /// Ratio to this controller's same statistic.
-    pub relative_to: Option<usize>,
+}
+
+/// A claim or criterion: `quantity [/ denominator] op value`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Check {
+    /// Wording.
+    pub text: String,
+    /// The quantity.
+    pub quantity: Quantity,
+    /// Compare the ratio to this quantity (another controller, metric or scenario).
+    pub denominator: Option<Quantity>,
     /// Comparison.
     pub op: CheckOp,
     /// Threshold.
@@ -625,28 +640,25 @@ pub fn validate(
                 .position(|x| x.name == n)
                 .ok_or_else(|| ctx.err(&at(key), format!("no controller named `{n}`")))
         };
-        let controller = ctrl(&c.controller, "controller")?;
-        let relative_to = c.relative_to.as_deref().map(|n| ctrl(n, "relative_to")).transpose()?;
-        let metric = if c.metric == "p_fail" {
-            None
-        } else {
-            Some(metrics.iter().position(|x| x.name == c.metric).ok_or_else(|| {
-                ctx.err(
-                    &at("metric"),
-                    format!("`{}` is not in [metrics] list (or use p_fail)", c.metric),
-                )
-            })?)
+        let metric_of = |name: &str, key: &str| -> Result<Option<usize>, crate::Error> {
+            if name == "p_fail" {
+                return Ok(None);
+            }
+            Ok(Some(metrics.iter().position(|x| x.name == name).ok_or_else(|| {
+                ctx.err(&at(key), format!("`{name}` is not in [metrics] list (or use p_fail)"))
+            })?))
+        };
+        let scenario_of = |name: &Option<String>, key: &str| -> Result<usize, crate::Error> {
+            match name {
+                None => Ok(0),
+                Some(n) => scenarios
+                    .iter()
+                    .position(|x| &x.name == n)
+                    .ok_or_else(|| ctx.err(&at(key), format!("no scenario named `{n}`"))),
+            }
         };
         let statistic = match c.statistic.as_deref().unwrap_or("nominal") {
-            "nominal" => {
-                let s = match &c.scenario {
-                    None => 0,
-                    Some(n) => scenarios.iter().position(|x| &x.name == n).ok_or_else(|| {
-                        ctx.err(&at("scenario"), format!("no scenario named `{n}`"))
-                    })?,
-                };
-                Statistic::Nominal(s)
-            }
+            "nominal" => Statistic::Nominal(scenario_of(&c.scenario, "scenario")?),
             "mean" => Statistic::Mean,
             "min" => Statistic::Min,
             "max" => Statistic::Max,
@@ -661,31 +673,63 @@ pub fn validate(
                 ),
             )),
         };
-        if metric.is_none() && matches!(statistic, Statistic::Nominal(_)) && c.statistic.is_some() {
+        let quantity = Quantity {
+            controller: ctrl(&c.controller, "controller")?,
+            metric: metric_of(&c.metric, "metric")?,
+            statistic,
+        };
+        if quantity.metric.is_none() && c.statistic.is_some() {
             return Err(
                 ctx.err(&at("statistic"), "p_fail is a Monte Carlo quantity; drop `statistic`")
             );
         }
+        if c.relative_scenario.is_some() && !matches!(statistic, Statistic::Nominal(_)) {
+            return Err(ctx.err(&at("relative_scenario"), "needs statistic = \"nominal\""));
+        }
+        let denominator = if c.relative_to.is_some()
+            || c.relative_metric.is_some()
+            || c.relative_scenario.is_some()
+        {
+            Some(Quantity {
+                controller: match &c.relative_to {
+                    Some(n) => ctrl(n, "relative_to")?,
+                    None => quantity.controller,
+                },
+                metric: match &c.relative_metric {
+                    Some(m) => metric_of(m, "relative_metric")?,
+                    None => quantity.metric,
+                },
+                statistic: match (&c.relative_scenario, statistic) {
+                    (Some(_), _) => {
+                        Statistic::Nominal(scenario_of(&c.relative_scenario, "relative_scenario")?)
+                    }
+                    (None, st) => st,
+                },
+            })
+        } else {
+            None
+        };
         let op = match c.op.as_str() {
             "<" => CheckOp::Lt,
             "<=" => CheckOp::Le,
             ">" => CheckOp::Gt,
             ">=" => CheckOp::Ge,
+            "differs" | "within" if denominator.is_none() => {
+                return Err(ctx.err(
+                    &at("op"),
+                    "`differs`/`within` compare a ratio with 1: give relative_to, relative_metric or relative_scenario",
+                ));
+            }
+            "differs" => CheckOp::Differs,
+            "within" => CheckOp::Within,
             other => {
-                return Err(
-                    ctx.err(&at("op"), format!("unknown comparison `{other}`; use <, <=, >, >="))
-                );
+                return Err(ctx.err(
+                    &at("op"),
+                    format!("unknown comparison `{other}`; use <, <=, >, >=, differs, within"),
+                ));
             }
         };
-        Ok(Check {
-            text: c.text.clone(),
-            controller,
-            metric,
-            statistic,
-            relative_to,
-            op,
-            value: c.value,
-        })
+        Ok(Check { text: c.text.clone(), quantity, denominator, op, value: c.value })
     };
     let claims = raw
         .claim
