@@ -6,8 +6,10 @@
 //! actuator values `<actuator>` and the commanded ones `cmd:<actuator>` (absolute units),
 //! then their extremes over the actuators `actuator_max`, `actuator_min`,
 //! `cmd:actuator_max`, `cmd:actuator_min`; last, always, `cmd:limit_excess`: how far the
-//! commanded actuators are outside their position limits (max over actuators of
-//! max(lower − a, a − upper, 0), actuator units; 0 when every command is within limits).
+//! commanded actuators are outside the position limits *the controller was designed with*
+//! (max over actuators of max(lower − a, a − upper, 0), actuator units; 0 when every command
+//! is within them). Clipping by the plant variant's true limits shows in
+//! `saturation_fraction:`.
 
 use crate::model::Plant;
 

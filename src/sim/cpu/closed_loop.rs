@@ -240,9 +240,12 @@ pub fn run(
             sig[eo + 2] = a_cmd.max();
             sig[eo + 3] = a_cmd.min();
         }
+        // Against the limits the controller was designed with (its "by construction" promise);
+        // the true limits of the variant act through the limiter above.
         let mut excess = 0.0f64;
         for j in 0..na {
-            excess = excess.max(act.lower[j] - a_cmd[j]).max(a_cmd[j] - act.upper[j]);
+            let (lo, hi) = (ctrl.actuation.lower[j], ctrl.actuation.upper[j]);
+            excess = excess.max(lo - a_cmd[j]).max(a_cmd[j] - hi);
         }
         sig[plan.signals.excess_index()] = excess;
         for (mi, m) in plan.metrics.iter().enumerate() {
