@@ -171,3 +171,30 @@ fn unknown_controller_kind_and_unknown_signal_are_named() {
     let (_d, p) = bad_study("sig.toml", |s| s.replacen("\"peak:alpha\"", "\"peak:alfa\"", 1));
     expect_error(&p, &["metrics.list[2]", "alfa", "signals are"]);
 }
+
+#[test]
+fn bench_lti_prints_one_json_line_with_throughput_and_baseline() {
+    let out = squall(&[
+        "bench",
+        "lti",
+        "--states",
+        "6",
+        "--samples",
+        "8",
+        "--steps",
+        "50",
+        "--precision",
+        "f64",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(text.lines().count(), 1, "{text}");
+    let v: serde_json::Value = serde_json::from_str(text.trim()).expect("JSON line");
+    assert_eq!(v["bench"], "sim/cpu/lti/n=6/S=8/K=50");
+    for k in ["sample_steps_per_s", "gflops", "seconds"] {
+        assert!(v[k].as_f64().is_some_and(|x| x > 0.0), "{k}: {v}");
+    }
+    assert!(v["baseline"]["sample_steps_per_s"].as_f64().is_some_and(|x| x > 0.0));
+    // The fast kernel agrees with the naive f64 reference of the same run.
+    assert!(v["max_rel_diff"].as_f64().is_some_and(|d| d < 1e-10), "{v}");
+}

@@ -190,3 +190,31 @@ fn hexacopter_lqr_gain_matches_the_seed() {
         assert!((k[(i, j)] - v).abs() <= 5e-5, "K[{i},{j}] = {} vs seed {v}", k[(i, j)]);
     }
 }
+
+#[test]
+fn citation_nominal_mpc_run_matches_an_independent_simulation() {
+    // The shipped study's MPC on its nominal altitude step (its ±0.5 rad constraint never
+    // binds, so Clarabel returns the unconstrained move) against a numpy loop using the
+    // explicit-matrix gain. Tolerance 1e-6 relative: QP solution accuracy (1e-8 gap).
+    let r = reference();
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/citation_altitude.toml");
+    let mut study = squall::study::load(&path).expect("study");
+    study.controllers.retain(|c| c.name == "mpc");
+    study.claims.clear();
+    study.criteria.clear();
+    study.sim.steps = 30_000; // 60 s: the transient
+    let res = squall::run::run(
+        std::sync::Arc::new(study),
+        &squall::run::RunOptions { samples: Some(1), seed: None },
+        &squall::run::Quiet,
+    )
+    .expect("run");
+    let m = |name: &str| res.metrics.iter().position(|x| x.name == name).expect("metric");
+    let nominal = &res.controllers[0].nominal[0].outcome.metrics;
+    let (alpha, cmd) = (nominal[m("peak:alpha")], nominal[m("peak:cmd:de")]);
+    let want_alpha = r["citation_mpc_nominal_peak_alpha"].as_f64().expect("alpha");
+    let want_cmd = r["citation_mpc_nominal_peak_cmd"].as_f64().expect("cmd");
+    assert!(rel(alpha, want_alpha) < 1e-6, "peak α {alpha} vs numpy {want_alpha}");
+    assert!(rel(cmd, want_cmd) < 1e-6, "peak δe command {cmd} vs numpy {want_cmd}");
+}

@@ -148,18 +148,24 @@ pub fn report(r: &Results) -> String {
     if !s.uncertain.is_empty() {
         let _ = writeln!(
             o,
-            "Uncertain parameters:\n\n| parameter | distribution | relative | acts on |\n|---|---|---|---|"
+            "Uncertain parameters:\n\n| parameter | distribution | values | acts on |\n|---|---|---|---|"
         );
         for u in &s.uncertain {
-            let _ = writeln!(
-                o,
-                "| {} | {:?}{} | {} | {:?} |",
-                u.name,
-                u.distribution,
-                u.grid.as_ref().map_or(String::new(), |g| format!(" grid of {}", g.len())),
-                u.relative,
-                u.acts_on
-            );
+            let dist = match &u.grid {
+                Some(g) => format!(
+                    "grid of {} from {} to {}",
+                    g.len(),
+                    g.first().copied().unwrap_or(f64::NAN),
+                    g.last().copied().unwrap_or(f64::NAN)
+                ),
+                None => u.distribution.to_string(),
+            };
+            let acts = match u.acts_on {
+                crate::study::ActsOn::Plant => "plant (controllers keep the nominal model)",
+                crate::study::ActsOn::Both => "plant and internal model (redesigned per sample)",
+            };
+            let scale = if u.relative { "× nominal" } else { "absolute" };
+            let _ = writeln!(o, "| {} | {dist} | {scale} | {acts} |", u.name);
         }
         o.push('\n');
     }

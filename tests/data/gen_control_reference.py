@@ -9,6 +9,7 @@ Contents:
 - the unconstrained condensed MPC (T = 1 s, N_p = 30, N_c = 8, inputs held after N_c,
   traditional terminal weight) first-move gain on x̂ and on x_ref, built here with explicit
   prediction matrices (the seed's eq. 12–14 form), not squall's recursion;
+- the nominal MPC closed loop on the 200 m step simulated in numpy (peak α, peak command);
 - an LQG (discrete LQR + Kalman predictor from h and q) closed-loop spectral radius from the
   separation principle.
 """
@@ -69,6 +70,25 @@ m_x = -np.linalg.solve(H, G_x)
 m_r = -np.linalg.solve(H, G_r)
 out["citation_mpc_first_move_gain_x"] = m_x[:m, :].ravel().tolist()
 out["citation_mpc_first_move_gain_ref"] = m_r[:m, :].ravel().tolist()
+
+# The nominal closed loop of that MPC on the 200 m altitude step, simulated independently:
+# plant ZOH at 2 ms, first move recomputed every 1 s and held (the ±0.5 rad limit is never
+# reached: the peak command is 0.19 rad).
+dt = 0.002
+Ad2, Bd2 = zoh(A, B, dt)
+x = np.zeros(5)
+ref = np.array([0, 0, 0, 0, 200.0])
+kx, kr = m_x[:m, :], m_r[:m, :]
+peak_alpha = peak_u = 0.0
+u = np.zeros(1)
+for k in range(int(60 / dt)):
+    if k % 500 == 0:
+        u = kx @ x + kr @ ref
+        peak_u = max(peak_u, abs(u[0]))
+    peak_alpha = max(peak_alpha, abs(x[1] / U0))
+    x = Ad2 @ x + Bd2 @ u
+out["citation_mpc_nominal_peak_alpha"] = float(peak_alpha)
+out["citation_mpc_nominal_peak_cmd"] = float(peak_u)
 
 # LQG at 0.05 s: discrete LQR (Q = diag(1,50,10,1,1), R = 1e4) and a Kalman predictor from
 # h and q with process noise 1e-6·I and sensor noise 1e-4·I; the loop's eigenvalues are those
