@@ -242,6 +242,25 @@ fn exponential_tail_quantile(u: f64, a: f64, b: f64) -> f64 {
     }
 }
 
+impl std::fmt::Display for Distribution {
+    /// Compact notation for reports: `U(0.8, 1.2)`, `N(1, 0.1) clipped to [0.8, 1.2]`,
+    /// `one of [1, 2, 3]`, `= 4`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Distribution::Uniform { lo, hi } => write!(f, "U({lo}, {hi})"),
+            Distribution::Normal { mean, std, clip: None } => write!(f, "N({mean}, {std})"),
+            Distribution::Normal { mean, std, clip: Some((lo, hi)) } => {
+                write!(f, "N({mean}, {std}) clipped to [{lo}, {hi}]")
+            }
+            Distribution::Discrete { values } => {
+                let v: Vec<String> = values.iter().map(|x| x.to_string()).collect();
+                write!(f, "one of [{}]", v.join(", "))
+            }
+            Distribution::Fixed(v) => write!(f, "= {v}"),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -461,25 +480,6 @@ mod tests {
             prop_assume!(lo < hi);
             let x = Distribution::Uniform { lo, hi }.quantile(u);
             prop_assert!(x >= lo && x <= hi);
-        }
-    }
-}
-
-impl std::fmt::Display for Distribution {
-    /// Compact notation for reports: `U(0.8, 1.2)`, `N(1, 0.1) clipped to [0.8, 1.2]`,
-    /// `one of [1, 2, 3]`, `= 4`.
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Distribution::Uniform { lo, hi } => write!(f, "U({lo}, {hi})"),
-            Distribution::Normal { mean, std, clip: None } => write!(f, "N({mean}, {std})"),
-            Distribution::Normal { mean, std, clip: Some((lo, hi)) } => {
-                write!(f, "N({mean}, {std}) clipped to [{lo}, {hi}]")
-            }
-            Distribution::Discrete { values } => {
-                let v: Vec<String> = values.iter().map(|x| x.to_string()).collect();
-                write!(f, "one of [{}]", v.join(", "))
-            }
-            Distribution::Fixed(v) => write!(f, "= {v}"),
         }
     }
 }
