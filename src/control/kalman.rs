@@ -66,7 +66,7 @@ pub fn design(
         + DMatrix::<f64>::identity(nx, nx) * settings.state_noise;
     let rv = DMatrix::<f64>::identity(measured.len(), measured.len()) * settings.sensor_noise;
     let p = linalg::dare(&internal.a.transpose(), &cm.transpose(), &qw, &rv)
-        .map_err(|e| DesignError::Riccati { controller: format!("{name} (Kalman)"), source: e })?;
+        .map_err(|e| DesignError::Riccati { controller: format!("{name} (Kalman)"), cause: e })?;
     let s = &cm * &p * cm.transpose() + rv;
     let l = linalg::solve(&s.transpose(), &(&cm * &p * internal.a.transpose()))
         .ok_or_else(|| DesignError::Invalid {

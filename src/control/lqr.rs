@@ -29,7 +29,7 @@ pub fn lqr_gain(
     Q: &DMatrix<f64>,
     R: &DMatrix<f64>,
 ) -> Result<DMatrix<f64>, DesignError> {
-    let fail = |e: linalg::LinalgError| DesignError::Riccati { controller: name.into(), source: e };
+    let fail = |e: linalg::LinalgError| DesignError::Riccati { controller: name.into(), cause: e };
     match time {
         LqrTime::Continuous => {
             let c = continuous.ok_or_else(|| DesignError::Invalid {

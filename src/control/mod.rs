@@ -21,13 +21,12 @@ use crate::model::{ModelError, Plant, StateSpace};
 #[derive(Debug, thiserror::Error)]
 pub enum DesignError {
     /// A Riccati/Lyapunov equation has no stabilising solution, or did not converge.
-    #[error("controller `{controller}`: design failed: {source}")]
+    #[error("controller `{controller}`: design failed: {cause}")]
     Riccati {
         /// Controller name.
         controller: String,
-        /// The numerical cause.
-        #[source]
-        source: LinalgError,
+        /// The numerical cause (in the message; not chained, so it prints once).
+        cause: LinalgError,
     },
     /// The design parameters do not fit the model.
     #[error("controller `{controller}`: {message}")]
@@ -38,13 +37,12 @@ pub enum DesignError {
         message: String,
     },
     /// The internal model could not be built or discretised.
-    #[error("controller `{controller}`: {source}")]
+    #[error("controller `{controller}`: {cause}")]
     Model {
         /// Controller name.
         controller: String,
-        /// The model error.
-        #[source]
-        source: ModelError,
+        /// The model error (in the message).
+        cause: ModelError,
     },
 }
 
@@ -141,7 +139,7 @@ pub fn design(
     let discrete = internal
         .model
         .discretise(period)
-        .map_err(|e| DesignError::Model { controller: name.into(), source: e })?;
+        .map_err(|e| DesignError::Model { controller: name.into(), cause: e })?;
     let (nx, nu, nw) = (discrete.nx(), discrete.nu(), discrete.nw());
     let layout = ThetaLayout { nx, nw, nu };
     let check = |m: &DMatrix<f64>, n: usize, what: &str| -> Result<(), DesignError> {

@@ -97,7 +97,7 @@ pub fn condense(
     let needs_lqr = s.terminal == Terminal::Lqr || s.after == AfterHorizon::Lqr;
     let (k_lqr, p_lqr) = if needs_lqr {
         let (k, p) = linalg::dlqr_gain(a, b, &s.q, &s.r)
-            .map_err(|e| DesignError::Riccati { controller: name.into(), source: e })?;
+            .map_err(|e| DesignError::Riccati { controller: name.into(), cause: e })?;
         (Some(k), Some(p))
     } else {
         (None, None)
@@ -115,7 +115,7 @@ pub fn condense(
             }
             // dlyap solves A X Aᵀ − X + Q = 0; the terminal cost needs Aᵀ P A − P + Q = 0.
             linalg::dlyap(&a.transpose(), &s.q)
-                .map_err(|e| DesignError::Riccati { controller: name.into(), source: e })?
+                .map_err(|e| DesignError::Riccati { controller: name.into(), cause: e })?
         }
     };
     let sel_x = layout.selector(layout.x(), nx);
