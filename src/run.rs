@@ -218,6 +218,33 @@ fn with_open_loop(study: &Study) -> (Vec<ControllerSpec>, Vec<MetricSpec>) {
     (specs, metrics)
 }
 
+/// (reduction metric, its base metric) index pairs: `reduction_peak:s` reads `peak:s`.
+fn reduction_pairs(metrics: &[MetricSpec], signal_names: &[String]) -> Vec<(usize, usize)> {
+    metrics
+        .iter()
+        .enumerate()
+        .filter_map(|(mi, m)| {
+            let prefix = match m.kind {
+                MetricKind::ReductionPeak => "peak",
+                MetricKind::ReductionRms => "rms",
+                _ => return None,
+            };
+            let base = format!("{prefix}:{}", signal_names[m.signal]);
+            let bi = metrics.iter().position(|x| x.name == base).expect("base metric added");
+            Some((mi, bi))
+        })
+        .collect()
+}
+
+/// 100 (1 − closed/open) for each reduction metric (NaN when the open loop does not move).
+fn apply_reductions(pairs: &[(usize, usize)], closed: &mut SampleOutcome, open: &SampleOutcome) {
+    for &(mi, bi) in pairs {
+        let o = open.metrics[bi];
+        closed.metrics[mi] =
+            if o > 0.0 { 100.0 * (1.0 - closed.metrics[bi] / o) } else { f64::NAN };
+    }
+}
+
 /// The plan size without running.
 pub fn plan_size(study: &Study, opts: &RunOptions) -> PlanSize {
     let (specs, metrics) = with_open_loop(study);
@@ -453,22 +480,12 @@ pub fn run(
 
     // Reductions versus the same sample's open loop.
     let ol = specs.iter().position(|s| s.law == LawSpec::OpenLoop);
+    let pairs = reduction_pairs(&metrics, &plan.signals.names);
     if let Some(ol) = ol {
         let ol_runs = outcomes.runs[ol].clone();
-        for (mi, m) in metrics.iter().enumerate() {
-            let prefix = match m.kind {
-                MetricKind::ReductionPeak => "peak",
-                MetricKind::ReductionRms => "rms",
-                _ => continue,
-            };
-            let base = format!("{prefix}:{}", plan.signals.names[m.signal]);
-            let bi = metrics.iter().position(|x| x.name == base).expect("base metric added");
-            for runs in outcomes.runs.iter_mut() {
-                for (o, olo) in runs.iter_mut().zip(&ol_runs) {
-                    let open = olo.metrics[bi];
-                    o.metrics[mi] =
-                        if open > 0.0 { 100.0 * (1.0 - o.metrics[bi] / open) } else { f64::NAN };
-                }
+        for runs in outcomes.runs.iter_mut() {
+            for (o, open) in runs.iter_mut().zip(&ol_runs) {
+                apply_reductions(&pairs, o, open);
             }
         }
     }
@@ -490,7 +507,9 @@ pub fn run(
             .iter()
             .map(|c| ControllerSet { name: c.name.clone(), designs: vec![c.designs[0].clone()] })
             .collect(),
-        ..plan.clone()
+        settings: plan.settings.clone(),
+        signals: plan.signals.clone(),
+        metrics: plan.metrics.clone(),
     };
     let mut controllers = Vec::new();
     for (ci, spec) in specs.iter().enumerate() {
@@ -584,26 +603,11 @@ pub fn run(
     drop(p);
     // Nominal reductions for the nominal runs (same definition as the Monte Carlo).
     if let Some(ol) = ol {
-        let ol_nom: Vec<Vec<f64>> =
-            controllers[ol].nominal.iter().map(|r| r.outcome.metrics.clone()).collect();
+        let open: Vec<SampleOutcome> =
+            controllers[ol].nominal.iter().map(|r| r.outcome.clone()).collect();
         for c in controllers.iter_mut() {
-            for (j, run) in c.nominal.iter_mut().enumerate() {
-                for (mi, m) in metrics.iter().enumerate() {
-                    let prefix = match m.kind {
-                        MetricKind::ReductionPeak => "peak",
-                        MetricKind::ReductionRms => "rms",
-                        _ => continue,
-                    };
-                    let base = format!("{prefix}:{}", plan.signals.names[m.signal]);
-                    let bi =
-                        metrics.iter().position(|x| x.name == base).expect("base metric added");
-                    let open = ol_nom[j][bi];
-                    run.outcome.metrics[mi] = if open > 0.0 {
-                        100.0 * (1.0 - run.outcome.metrics[bi] / open)
-                    } else {
-                        f64::NAN
-                    };
-                }
+            for (run, open) in c.nominal.iter_mut().zip(&open) {
+                apply_reductions(&pairs, &mut run.outcome, open);
             }
         }
     }
