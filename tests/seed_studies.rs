@@ -34,6 +34,14 @@ fn citation_mpc_respects_the_elevator_limit_and_the_first_lqr_does_not() {
         mpc.metrics[cmd].summary.max
     );
     assert_eq!(mpc.qp.as_ref().expect("qp stats").failures, 0);
+    // The faster MPC's constraint binds, and is still respected to solver tolerance.
+    let fast = controller(&r, "mpc_fast");
+    assert!(
+        fast.metrics[cmd].summary.max <= 0.5 + 1e-6,
+        "fast MPC commanded {}",
+        fast.metrics[cmd].summary.max
+    );
+    assert!(fast.nominal[0].outcome.metrics[cmd] > 0.4999, "the fast MPC's limit should be active");
     let lqr = controller(&r, "lqr");
     for run in &lqr.nominal {
         assert!(run.outcome.metrics[cmd] > 0.5, "first LQR must command beyond ±0.5 rad");
