@@ -102,3 +102,26 @@ fn transport_delay_shifts_the_applied_input_by_whole_steps() {
     assert!((t.signals[u][3] - 0.02).abs() < 1e-15, "first rate-limited move arrives 3 steps late");
     assert!((t.signals[cmd][0] - 0.2).abs() < 1e-15);
 }
+
+#[test]
+fn a_diverging_loop_is_a_status_with_an_interval_not_a_panic() {
+    // Sampled at 2.5 s the same LQR gives e[k+1] = (1 − 2.5) e[k]: |−1.5| > 1. No limits, so
+    // the state grows past the divergence bound.
+    let text = study("", r#""peak:y""#)
+        .replace("dt_s = 0.01", "dt_s = 2.5")
+        .replace("duration_s = 10.0", "duration_s = 250.0");
+    let r = run_with(
+        r#"{"continuous": true, "A": [[0.0]], "B": [[1.0]], "C": [[1.0]], "states": ["x"], "inputs": ["u"], "outputs": ["y"]}"#,
+        &text,
+    );
+    let c = &r.controllers[0];
+    let o = &c.nominal[0].outcome;
+    assert_eq!(o.status.as_str(), "diverged");
+    assert!((o.spectral_radius - 1.5).abs() < 1e-12, "ρ = {}", o.spectral_radius);
+    assert!(o.metrics[0].is_nan(), "metrics of a diverged run are not numbers");
+    assert_eq!(c.stability.unstable, 1);
+    assert!((c.stability.p_fail - 1.0).abs() < 1e-15);
+    // One failure in one sample: the 95% Clopper–Pearson interval is [0.025, 1].
+    assert!((c.stability.ci95.0 - 0.025).abs() < 1e-12 && (c.stability.ci95.1 - 1.0).abs() < 1e-15);
+    assert_eq!(c.metrics[0].summary.skipped, 1);
+}
