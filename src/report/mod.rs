@@ -1,5 +1,5 @@
 //! Reports: render [`crate::run::Results`] to JSON, CSV, Markdown and SVG, and write them
-//! atomically into an output folder ([`write`], the only file-system code of the library).
+//! atomically into an output folder ([`mod@write`], the only file-system code of the library).
 
 pub mod csv;
 pub mod figures;

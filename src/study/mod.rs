@@ -1,4 +1,4 @@
-//! Study files: the raw TOML mirror ([`file`]), its validation into a checked [`Study`]
+//! Study files: the raw TOML mirror ([`mod@file`]), its validation into a checked [`Study`]
 //! ([`validate`]), and the locator that turns a key path into a line number so every error
 //! names the key and the line.
 
