@@ -108,7 +108,6 @@ pub fn run(
     let mut y = DVector::zeros(ny);
     let mut x_next = DVector::zeros(nx);
     let mut sig = vec![0.0; plan.signals.len()];
-    let mut clipped = vec![false; na];
     let mut sat_counts = vec![0u64; na];
     let mut any_sat_steps = 0u64;
     let mut limited = false;
@@ -185,7 +184,6 @@ pub fn run(
             // Exact comparison on purpose: any change by the limiter counts as clipping.
             #[allow(clippy::float_cmp, reason = "detects whether the limiter changed the value")]
             let c = v != a_cmd[j];
-            clipped[j] = c;
             if c {
                 sat_counts[j] += 1;
                 any = true;
