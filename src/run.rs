@@ -14,7 +14,8 @@ use crate::sim::cpu::CpuBackend;
 use crate::sim::cpu::closed_loop::Trajectory;
 use crate::sim::{
     Backend, ControllerSet, GustInput, MetricKind, MetricSpec, Outcomes, Plan, Progress,
-    ReferenceStep, Sample, SampleOutcome, SampleStatus, Scenario, Variant, stability,
+    ReferenceStep, Sample, SampleOutcome, SampleStatus, Scenario, TurbulenceInput, Variant,
+    stability,
 };
 use crate::stats::{self, MetricSummary, Worst};
 use crate::study::{ActsOn, Check, Quantity, ScenarioSpec, Statistic, Study, UncertainTarget};
@@ -313,10 +314,15 @@ fn draw_all(study: &Study, seed: u64, count: usize) -> Result<Vec<Vec<f64>>, cra
         .collect())
 }
 
+/// Stream of the nominal runs' turbulence realisation (Monte Carlo samples use their index).
+const NOMINAL_STREAM: u64 = u64::MAX;
+
 fn scenario_instance(
     study: &Study,
     spec: &ScenarioSpec,
     gust_gradient: Option<f64>,
+    seed: u64,
+    stream: u64,
 ) -> Result<Scenario, crate::Error> {
     let nx = study.nominal_plant.model.nx();
     let mut x0 = DVector::zeros(nx);
@@ -355,6 +361,12 @@ fn scenario_instance(
             .map(|&(time_s, state, value)| ReferenceStep { time_s, state, value })
             .collect(),
         gust,
+        turbulence: spec.turbulence.map(|(filter, channel)| TurbulenceInput {
+            channel,
+            filter,
+            seed,
+            stream,
+        }),
     })
 }
 
@@ -440,12 +452,16 @@ pub fn run(
     let mut sample_params = Vec::new();
     for (i, vals) in param_values.iter().enumerate() {
         for (j, spec) in mc_scen.iter().enumerate() {
-            let scenario = if let Some(g) = gust_idx {
-                scenarios.push(scenario_instance(&study, spec, Some(vals[g]))?);
+            // A scenario instance per sample when the sample changes it (sampled gust
+            // gradient, or a turbulence realisation keyed by the sample index); else shared.
+            let per_sample = gust_idx.is_some() || spec.turbulence.is_some();
+            let scenario = if per_sample {
+                let gradient = gust_idx.map(|g| vals[g]);
+                scenarios.push(scenario_instance(&study, spec, gradient, seed, i as u64)?);
                 scenarios.len() - 1
             } else {
                 if i == 0 {
-                    scenarios.push(scenario_instance(&study, spec, None)?);
+                    scenarios.push(scenario_instance(&study, spec, None, seed, 0)?);
                 }
                 j
             };
@@ -499,7 +515,7 @@ pub fn run(
         scenarios: study
             .scenarios
             .iter()
-            .map(|s| scenario_instance(&study, s, None))
+            .map(|s| scenario_instance(&study, s, None, seed, NOMINAL_STREAM))
             .collect::<Result<_, _>>()?,
         samples: (0..study.scenarios.len()).map(|j| Sample { variant: 0, scenario: j }).collect(),
         controllers: plan
@@ -686,7 +702,13 @@ pub fn estimate_rate(study: &Study) -> Result<f64, crate::Error> {
     let plan = Plan {
         settings: study.sim.clone(),
         variants: vec![make_variant(study, study.nominal.clone(), 0)?],
-        scenarios: vec![scenario_instance(study, &study.scenarios[0], None)?],
+        scenarios: vec![scenario_instance(
+            study,
+            &study.scenarios[0],
+            None,
+            study.seed,
+            NOMINAL_STREAM,
+        )?],
         samples: vec![Sample { variant: 0, scenario: 0 }],
         controllers: specs
             .iter()

@@ -49,7 +49,13 @@ fn plan_for(
             reference_inputs: vec![],
             design: 0,
         }],
-        scenarios: vec![Scenario { name: "ic".into(), x0, reference: vec![], gust: None }],
+        scenarios: vec![Scenario {
+            name: "ic".into(),
+            x0,
+            reference: vec![],
+            gust: None,
+            turbulence: None,
+        }],
         samples: vec![Sample { variant: 0, scenario: 0 }],
         controllers: vec![ControllerSet { name: ctrl.name.clone(), designs: vec![Arc::new(ctrl)] }],
         metrics: vec![MetricSpec {

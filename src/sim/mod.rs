@@ -9,7 +9,8 @@ pub mod signal;
 pub mod stability;
 
 pub use plan::{
-    ControllerSet, GustInput, Plan, ReferenceStep, Sample, Scenario, SimSettings, Variant,
+    ControllerSet, GustInput, Plan, ReferenceStep, Sample, Scenario, SimSettings, TurbulenceInput,
+    Variant,
 };
 pub use signal::{MetricKind, MetricSpec, SignalSet};
 

@@ -7,8 +7,9 @@ use nalgebra::DVector;
 
 use super::signal::{MetricSpec, SignalSet};
 use crate::control::Controller;
-use crate::model::gust::OneMinusCosine;
+use crate::model::gust::{DrydenVertical, OneMinusCosine};
 use crate::model::{Actuation, StateSpace};
+use crate::sampling::normal;
 
 /// One plant variant: the discrete plant at the simulation step for one parameter set.
 #[derive(Debug, Clone)]
@@ -49,6 +50,28 @@ pub struct GustInput {
     pub start_s: f64,
 }
 
+/// Dryden turbulence on one disturbance channel, one realisation per (seed, stream).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TurbulenceInput {
+    /// Disturbance channel.
+    pub channel: usize,
+    /// The discrete filter at the simulation step.
+    pub filter: DrydenVertical,
+    /// Seed of the noise.
+    pub seed: u64,
+    /// Realisation: white noise η[k] = normal(seed, stream, ·), so every controller of a
+    /// sample sees the same turbulence (paired comparison) and runs are reproducible.
+    pub stream: u64,
+}
+
+impl TurbulenceInput {
+    /// The two standard normals driving step `k` (k = 0 draws the stationary start).
+    pub fn eta(&self, k: usize) -> [f64; 2] {
+        let i = 2 * k as u64;
+        [normal(self.seed, self.stream, i), normal(self.seed, self.stream, i + 1)]
+    }
+}
+
 /// Exogenous inputs that do not change the plant matrices.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scenario {
@@ -60,6 +83,8 @@ pub struct Scenario {
     pub reference: Vec<ReferenceStep>,
     /// Optional gust.
     pub gust: Option<GustInput>,
+    /// Optional turbulence (added by the step function, which owns the filter state).
+    pub turbulence: Option<TurbulenceInput>,
 }
 
 impl Scenario {

@@ -153,6 +153,9 @@ pub struct ScenarioSection {
     /// A discrete 1-cos gust.
     #[serde(default)]
     pub gust: Option<GustSection>,
+    /// Continuous (Dryden) turbulence, a new realisation per sample.
+    #[serde(default)]
+    pub turbulence: Option<TurbulenceSection>,
     /// Whether the Monte Carlo uses this scenario (default true; false = nominal run only).
     #[serde(default)]
     pub monte_carlo: Option<bool>,
@@ -189,6 +192,21 @@ pub struct GustSection {
     /// Time the gust starts (s).
     #[serde(default)]
     pub start_s: Option<f64>,
+}
+
+/// `[scenario.turbulence]`: Dryden vertical turbulence (MIL-F-8785C), MODELS.md §1.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TurbulenceSection {
+    /// Disturbance channel name.
+    pub channel: String,
+    /// RMS intensity σ (m/s).
+    pub sigma_m_s: f64,
+    /// Scale length L (m); default 533.4 m (1750 ft, MIL-F-8785C above 2000 ft).
+    #[serde(default)]
+    pub length_m: Option<f64>,
+    /// True airspeed (m/s).
+    pub airspeed_m_s: f64,
 }
 
 /// `[[controller]]`.

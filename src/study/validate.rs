@@ -14,6 +14,7 @@ use crate::control::{
     Terminal,
 };
 use crate::model::file::FileModel;
+use crate::model::gust::DrydenVertical;
 use crate::model::{self, ModelFamily, Plant};
 use crate::sampling::{Design, Distribution};
 use crate::sim::{MetricKind, MetricSpec, SignalSet, SimSettings};
@@ -81,6 +82,8 @@ pub struct ScenarioSpec {
     pub initial: Vec<(usize, f64)>,
     /// Gust.
     pub gust: Option<GustSpec>,
+    /// Dryden turbulence (filter at the simulation step, channel).
+    pub turbulence: Option<(DrydenVertical, usize)>,
     /// Used by the Monte Carlo (otherwise nominal run only).
     pub monte_carlo: bool,
 }
@@ -489,7 +492,29 @@ pub fn validate(
                 })
             }
         };
+        let turbulence = match &s.turbulence {
+            None => None,
+            Some(t) => {
+                let tp = at(&[k("turbulence")]);
+                let channel =
+                    m.disturbances.iter().position(|d| d == &t.channel).ok_or_else(|| {
+                        ctx.err(
+                            &[&tp[..], &[k("channel")]].concat(),
+                            format!(
+                                "`{}` is not a disturbance input; the model has: {}",
+                                t.channel,
+                                m.disturbances.join(", ")
+                            ),
+                        )
+                    })?;
+                let length = t.length_m.unwrap_or(533.4);
+                let filter = DrydenVertical::new(t.sigma_m_s, length, t.airspeed_m_s, dt_s)
+                    .map_err(|e| ctx.err(&tp, e))?;
+                Some((filter, channel))
+            }
+        };
         scenarios.push(ScenarioSpec {
+            turbulence,
             name: s.name.clone(),
             steps: steps_v,
             initial,

@@ -3,7 +3,8 @@
 //! only for the signals whose settling time is asked, and only while the run lasts).
 //!
 //! Order within simulation step k (t = k·dt), shared with `sim::stability`:
-//! 1. references x_ref(t) and disturbances w(t) from the scenario;
+//! 1. references x_ref(t) and disturbances w(t) from the scenario (gust, reference channels,
+//!    Dryden turbulence: output of the filter state, which then advances);
 //! 2. at the first step of each controller period: θ = [x̂; x_ref; w; u_prev], the law gives
 //!    the command u_hold (QP failure ⇒ the previous command is held);
 //! 3. actuators: the controller's allocation demands a_cmd = to_actuator·u_hold + trim (its
@@ -139,10 +140,18 @@ pub fn run(
         (plan.signals.input_offset(), plan.signals.cmd_offset(), plan.signals.actuator_offset());
     let n_act_sig = plan.signals.actuators;
 
+    // Turbulence starts from its stationary distribution (no quiet-start transient).
+    let mut turb_state =
+        scenario.turbulence.as_ref().map(|tb| tb.filter.stationary_state(tb.eta(0)));
+
     for k in 0..set.steps {
         let t = k as f64 * dt;
         scenario.x_ref_into(t, &mut x_ref);
         scenario.w_into(t, &x_ref, &variant.reference_inputs, &mut w);
+        if let (Some(tb), Some(st)) = (&scenario.turbulence, turb_state.as_mut()) {
+            w[tb.channel] += tb.filter.c[0] * st[0] + tb.filter.c[1] * st[1];
+            tb.filter.step(st, tb.eta(k + 1));
+        }
         let tick = k % ctrl.period_steps == 0;
         if tick {
             let est = if matches!(ctrl.estimator, Estimator::Kalman(_)) { &xe } else { &x };
