@@ -450,20 +450,23 @@ pub fn run(
     let mut scenarios = Vec::new();
     let mut samples = Vec::new();
     let mut sample_params = Vec::new();
+    // Scenario instances the samples share (built once), by Monte Carlo scenario.
+    let mut shared: Vec<Option<usize>> = vec![None; mc_scen.len()];
     for (i, vals) in param_values.iter().enumerate() {
         for (j, spec) in mc_scen.iter().enumerate() {
             // A scenario instance per sample when the sample changes it (sampled gust
             // gradient, or a turbulence realisation keyed by the sample index); else shared.
             let per_sample = gust_idx.is_some() || spec.turbulence.is_some();
-            let scenario = if per_sample {
-                let gradient = gust_idx.map(|g| vals[g]);
-                scenarios.push(scenario_instance(&study, spec, gradient, seed, i as u64)?);
-                scenarios.len() - 1
-            } else {
-                if i == 0 {
-                    scenarios.push(scenario_instance(&study, spec, None, seed, 0)?);
+            let scenario = match shared[j] {
+                Some(index) if !per_sample => index,
+                _ => {
+                    let gradient = gust_idx.map(|g| vals[g]);
+                    scenarios.push(scenario_instance(&study, spec, gradient, seed, i as u64)?);
+                    if !per_sample {
+                        shared[j] = Some(scenarios.len() - 1);
+                    }
+                    scenarios.len() - 1
                 }
-                j
             };
             samples.push(Sample { variant: if plant_varies { i } else { 0 }, scenario });
             sample_params.push(vals.clone());
