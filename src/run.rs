@@ -375,12 +375,12 @@ fn design_all(
     study: &Study,
     internal: &[f64],
 ) -> Result<Vec<Arc<Controller>>, crate::Error> {
-    let plant = study.model.build(internal)?;
+    let plant = study.plant(internal)?;
     specs.iter().map(|s| Ok(Arc::new(control::design(s, &plant, study.sim.dt_s)?))).collect()
 }
 
 fn make_variant(study: &Study, params: Vec<f64>, design: usize) -> Result<Variant, crate::Error> {
-    let plant = study.model.build(&params)?;
+    let plant = study.plant(&params)?;
     let discrete = plant.model.discretise(study.sim.dt_s)?;
     Ok(Variant {
         params,

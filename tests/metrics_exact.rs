@@ -125,3 +125,22 @@ fn a_diverging_loop_is_a_status_with_an_interval_not_a_panic() {
     assert!((c.stability.ci95.0 - 0.025).abs() < 1e-12 && (c.stability.ci95.1 - 1.0).abs() < 1e-15);
     assert_eq!(c.metrics[0].summary.skipped, 1);
 }
+
+#[test]
+fn study_limit_overrides_replace_the_model_file_limits() {
+    // [plant] input_limits tightens |u| ≤ 0.5 to 0.1: the command (0.2 at t = 0) is clipped.
+    let text = study(
+        "input_limits = { u = [-0.1, 0.1] }",
+        r#""peak:u", "peak:cmd:u", "saturation_fraction:u""#,
+    );
+    let r = run_with(MODEL_NO_RATE, &text);
+    assert!((nominal(&r, "peak:u") - 0.1).abs() < 1e-15);
+    assert!((nominal(&r, "peak:cmd:u") - 0.2).abs() < 1e-12);
+    assert!(nominal(&r, "saturation_fraction:u") > 0.0);
+    let bad = study("input_limits = { v = [-0.1, 0.1] }", r#""peak:u""#);
+    let dir = tempfile::tempdir().expect("tempdir");
+    std::fs::write(dir.path().join("integrator.json"), MODEL_NO_RATE).expect("model");
+    let e = squall::study::parse("integrator.toml", &bad, dir.path()).err().expect("error");
+    let msg = e.to_string();
+    assert!(msg.contains("plant.input_limits.v") && msg.contains("actuators are: u"), "{msg}");
+}

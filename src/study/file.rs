@@ -80,6 +80,12 @@ pub struct PlantSection {
     /// Parameter values of the controllers' internal model (default: the nominal values).
     #[serde(default)]
     pub internal: BTreeMap<String, f64>,
+    /// Position limits per actuator (input, or mixer actuator), overriding the model's.
+    #[serde(default)]
+    pub input_limits: BTreeMap<String, [f64; 2]>,
+    /// Rate limits per actuator (units per second), overriding the model's.
+    #[serde(default)]
+    pub rate_limits: BTreeMap<String, f64>,
 }
 
 /// `[simulation]`.

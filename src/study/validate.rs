@@ -216,8 +216,10 @@ pub struct Study {
     pub nominal: Vec<f64>,
     /// Internal-model parameter vector.
     pub internal: Vec<f64>,
-    /// Nominal plant.
+    /// Nominal plant (with the study's limit overrides).
     pub nominal_plant: Plant,
+    /// Actuator limit overrides: (actuator, position limits, rate limit).
+    pub limit_overrides: Vec<(usize, Option<(f64, f64)>, Option<f64>)>,
     /// Uncertain parameters.
     pub uncertain: Vec<Uncertain>,
     /// Scenarios.
@@ -240,6 +242,29 @@ pub struct Study {
     pub claims: Vec<Check>,
     /// Pass/fail criteria.
     pub criteria: Vec<Check>,
+}
+
+/// Applies the study's actuator limit overrides to a built plant.
+fn apply_limits(plant: &mut Plant, overrides: &[(usize, Option<(f64, f64)>, Option<f64>)]) {
+    for &(j, pos, rate) in overrides {
+        if let Some((lo, hi)) = pos {
+            plant.actuation.lower[j] = lo;
+            plant.actuation.upper[j] = hi;
+        }
+        if let Some(r) = rate {
+            plant.actuation.rate_limit_per_s[j] = r;
+        }
+    }
+}
+
+impl Study {
+    /// Builds the plant at `params` with the study's actuator limit overrides: the one way
+    /// every stage (design, variants, nominal runs) obtains a plant.
+    pub fn plant(&self, params: &[f64]) -> Result<Plant, crate::model::ModelError> {
+        let mut p = self.model.build(params)?;
+        apply_limits(&mut p, &self.limit_overrides);
+        Ok(p)
+    }
 }
 
 struct Ctx<'a> {
@@ -371,8 +396,34 @@ pub fn validate(
         })?;
         internal[i] = *v;
     }
-    let nominal_plant = model.build(&nominal).map_err(|e| ctx.err(&[k("plant")], e.to_string()))?;
+    let mut nominal_plant =
+        model.build(&nominal).map_err(|e| ctx.err(&[k("plant")], e.to_string()))?;
     model.build(&internal).map_err(|e| ctx.err(&[k("plant"), k("internal")], e.to_string()))?;
+    let mut limit_overrides: Vec<(usize, Option<(f64, f64)>, Option<f64>)> = Vec::new();
+    let act_names = nominal_plant.actuation.names.clone();
+    let actuator = |key: &str, n: &str| {
+        act_names.iter().position(|a| a == n).ok_or_else(|| {
+            ctx.err(
+                &[k("plant"), k(key), k(n)],
+                format!("`{n}` is not an actuator; actuators are: {}", act_names.join(", ")),
+            )
+        })
+    };
+    for (n, [lo, hi]) in &raw.plant.input_limits {
+        let j = actuator("input_limits", n)?;
+        if !(lo < hi) {
+            return Err(
+                ctx.err(&[k("plant"), k("input_limits"), k(n)], "lower limit must be below upper")
+            );
+        }
+        limit_overrides.push((j, Some((*lo, *hi)), None));
+    }
+    for (n, rate) in &raw.plant.rate_limits {
+        let j = actuator("rate_limits", n)?;
+        positive(&ctx, &[k("plant"), k("rate_limits"), k(n)], *rate)?;
+        limit_overrides.push((j, None, Some(*rate)));
+    }
+    apply_limits(&mut nominal_plant, &limit_overrides);
     let m = &nominal_plant.model;
     let (nx, nu) = (m.nx(), m.nu());
 
@@ -781,6 +832,7 @@ pub fn validate(
         nominal,
         internal,
         nominal_plant,
+        limit_overrides,
         uncertain,
         scenarios,
         controllers,
