@@ -219,7 +219,7 @@ pub struct Study {
     /// Nominal plant (with the study's limit overrides).
     pub nominal_plant: Plant,
     /// Actuator limit overrides: (actuator, position limits, rate limit).
-    pub limit_overrides: Vec<(usize, Option<(f64, f64)>, Option<f64>)>,
+    pub limit_overrides: Vec<LimitOverride>,
     /// Uncertain parameters.
     pub uncertain: Vec<Uncertain>,
     /// Scenarios.
@@ -244,9 +244,20 @@ pub struct Study {
     pub criteria: Vec<Check>,
 }
 
+/// A study's override of one actuator's limits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LimitOverride {
+    /// Actuator index.
+    pub actuator: usize,
+    /// New position limits (lower, upper).
+    pub position: Option<(f64, f64)>,
+    /// New rate limit (units per second).
+    pub rate: Option<f64>,
+}
+
 /// Applies the study's actuator limit overrides to a built plant.
-fn apply_limits(plant: &mut Plant, overrides: &[(usize, Option<(f64, f64)>, Option<f64>)]) {
-    for &(j, pos, rate) in overrides {
+fn apply_limits(plant: &mut Plant, overrides: &[LimitOverride]) {
+    for &LimitOverride { actuator: j, position: pos, rate } in overrides {
         if let Some((lo, hi)) = pos {
             plant.actuation.lower[j] = lo;
             plant.actuation.upper[j] = hi;
@@ -399,7 +410,7 @@ pub fn validate(
     let mut nominal_plant =
         model.build(&nominal).map_err(|e| ctx.err(&[k("plant")], e.to_string()))?;
     model.build(&internal).map_err(|e| ctx.err(&[k("plant"), k("internal")], e.to_string()))?;
-    let mut limit_overrides: Vec<(usize, Option<(f64, f64)>, Option<f64>)> = Vec::new();
+    let mut limit_overrides: Vec<LimitOverride> = Vec::new();
     let act_names = nominal_plant.actuation.names.clone();
     let actuator = |key: &str, n: &str| {
         act_names.iter().position(|a| a == n).ok_or_else(|| {
@@ -416,12 +427,12 @@ pub fn validate(
                 ctx.err(&[k("plant"), k("input_limits"), k(n)], "lower limit must be below upper")
             );
         }
-        limit_overrides.push((j, Some((*lo, *hi)), None));
+        limit_overrides.push(LimitOverride { actuator: j, position: Some((*lo, *hi)), rate: None });
     }
     for (n, rate) in &raw.plant.rate_limits {
         let j = actuator("rate_limits", n)?;
         positive(&ctx, &[k("plant"), k("rate_limits"), k(n)], *rate)?;
-        limit_overrides.push((j, None, Some(*rate)));
+        limit_overrides.push(LimitOverride { actuator: j, position: None, rate: Some(*rate) });
     }
     apply_limits(&mut nominal_plant, &limit_overrides);
     let m = &nominal_plant.model;
