@@ -13,6 +13,8 @@
 //! `disturbance_inputs` are split off as disturbance channels (driven by the scenario, not
 //! by the law). Limits are optional, in the input's units (rate: per second).
 //!
+//! NPZ (`numpy.savez`): the same single-model fields as arrays (see [`FileModel::from_npz`]).
+//!
 //! Family: `{"parameter": "mach", "models": [{"at": 0.3, ..single model..}, ..]}` with
 //! strictly increasing `at` and identical names and sizes at every point. Building at a value
 //! outside the grid is an error (no extrapolation).
@@ -171,6 +173,31 @@ fn plant_from_json(m: &ModelJson, context: &str) -> Result<Plant, ModelError> {
 }
 
 impl FileModel {
+    /// Reads a single model from an `.npz` archive (`numpy.savez`): entries `A`, `B`, `C`,
+    /// optional `D`, `dt` (discrete), `states`, `inputs`, `outputs`, `disturbance_inputs`.
+    /// Limits are not part of the format: give them in the study (`[plant] input_limits`).
+    pub fn from_npz(name: &str, bytes: &[u8]) -> Result<Self, ModelError> {
+        let err = |message: String| ModelError::File { path: name.into(), message };
+        let m = super::npz::model_from_npz(bytes).map_err(err)?;
+        let json = ModelJson {
+            continuous: m.continuous,
+            dt: m.dt,
+            A: m.a,
+            B: m.b,
+            C: m.c,
+            D: m.d,
+            states: m.states,
+            inputs: m.inputs,
+            outputs: m.outputs,
+            disturbance_inputs: m.disturbance_inputs,
+            input_limits: BTreeMap::new(),
+            rate_limits: BTreeMap::new(),
+            at: None,
+        };
+        let plant = plant_from_json(&json, "").map_err(|e| err(e.to_string()))?;
+        Ok(FileModel { name: name.into(), params: vec![], points: vec![(0.0, plant)] })
+    }
+
     /// Parses a model file's text; `name` is used in messages (usually the path).
     pub fn from_json(name: &str, text: &str) -> Result<Self, ModelError> {
         let value: serde_json::Value = serde_json::from_str(text)
@@ -305,6 +332,23 @@ mod tests {
         assert!((p.model.a[(0, 0)] + 1.5).abs() < 1e-12);
         assert!((p.model.b[(0, 0)] - 1.25).abs() < 1e-12);
         assert!(m.build(&[0.6]).is_err());
+    }
+
+    #[test]
+    fn npz_model_matches_its_json_twin() {
+        // gen_npz.py writes the same 3-state model with numpy.savez; expected.json holds its
+        // matrices. The disturbance column must be split off as in the JSON format.
+        let m =
+            FileModel::from_npz("m.npz", include_bytes!("../../tests/data/npz/model_savez.npz"))
+                .expect("npz");
+        let p = m.build(&[]).expect("build");
+        p.model.validate().expect("valid");
+        assert_eq!(p.model.nx(), 3);
+        assert!(!p.model.disturbances.is_empty(), "disturbance_inputs honoured");
+        let e = FileModel::from_npz("t.npz", include_bytes!("../../tests/data/npz/truncated.npz"))
+            .err()
+            .expect("truncated file must be an error");
+        assert!(e.to_string().contains("t.npz"), "{e}");
     }
 
     #[test]

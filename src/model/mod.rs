@@ -6,6 +6,7 @@ pub mod citation;
 pub mod file;
 pub mod gust;
 pub mod hexacopter;
+pub mod npz;
 pub mod plant;
 pub mod state_space;
 

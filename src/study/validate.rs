@@ -359,13 +359,16 @@ pub fn validate(
         ),
         (None, Some(f)) => {
             let path = base_dir.join(f);
-            let text = std::fs::read_to_string(&path).map_err(|e| {
+            let bytes = std::fs::read(&path).map_err(|e| {
                 ctx.err(&[k("plant"), k("file")], format!("cannot read {}: {e}", path.display()))
             })?;
-            Arc::new(
-                FileModel::from_json(&path.display().to_string(), &text)
-                    .map_err(|e| ctx.err(&[k("plant"), k("file")], e.to_string()))?,
-            )
+            let label = path.display().to_string();
+            let parsed = if f.ends_with(".npz") {
+                FileModel::from_npz(&label, &bytes)
+            } else {
+                FileModel::from_json(&label, &String::from_utf8_lossy(&bytes))
+            };
+            Arc::new(parsed.map_err(|e| ctx.err(&[k("plant"), k("file")], e.to_string()))?)
         }
         _ => {
             return Err(ctx.err(
