@@ -59,7 +59,7 @@ pub struct TurbulenceInput {
     pub filter: DrydenVertical,
     /// Seed of the noise.
     pub seed: u64,
-    /// Realisation: white noise η[k] = normal(seed, stream, ·), so every controller of a
+    /// Realisation: white noise η\[k\] = normal(seed, stream, ·), so every controller of a
     /// sample sees the same turbulence (paired comparison) and runs are reproducible.
     pub stream: u64,
 }
