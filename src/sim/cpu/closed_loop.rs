@@ -67,6 +67,26 @@ impl Acc {
     }
 }
 
+/// out = M z for a row-major M with `z.len()` columns.
+fn matvec(m: &[f64], z: &[f64], out: &mut [f64]) {
+    for (o, row) in out.iter_mut().zip(m.chunks_exact(z.len().max(1))) {
+        *o = row.iter().zip(z).map(|(a, b)| a * b).sum();
+    }
+}
+
+/// out = c + M z, summed from c in column order (the order nalgebra's gemv uses, so results
+/// match it bit for bit).
+fn affine(m: &[f64], z: &[f64], c: &[f64], out: &mut [f64]) {
+    for ((o, row), c) in out.iter_mut().zip(m.chunks_exact(z.len().max(1))).zip(c) {
+        *o = row.iter().zip(z).fold(*c, |acc, (a, b)| acc + a * b);
+    }
+}
+
+/// A matrix as row-major data.
+fn rows(m: &nalgebra::DMatrix<f64>) -> Vec<f64> {
+    (0..m.nrows()).flat_map(|i| (0..m.ncols()).map(move |j| m[(i, j)])).collect()
+}
+
 /// Runs sample `sample` of `plan` with controller `ci`; `qp` must be a solver for that
 /// controller's design when its law is `Qp`. `rho` is the precomputed linear spectral radius.
 #[allow(clippy::too_many_arguments, reason = "one run's inputs; grouped by the caller")]
@@ -108,6 +128,29 @@ pub fn run(
     let mut u_plant = DVector::zeros(nu);
     let mut y = DVector::zeros(ny);
     let mut x_next = DVector::zeros(nx);
+    // [A | B | Bw] and [C | D | Dw] row-major, applied to z = [x; u_plant; w]: two short dot
+    // products per row instead of six small gemv calls per step (their call overhead dominated
+    // at these sizes).
+    let nz = nx + nu + nw;
+    let row_major = |blocks: [&nalgebra::DMatrix<f64>; 3], rows: usize| -> Vec<f64> {
+        let mut m = Vec::with_capacity(rows * nz);
+        for i in 0..rows {
+            for b in blocks {
+                m.extend((0..b.ncols()).map(|j| b[(i, j)]));
+            }
+        }
+        m
+    };
+    let m_x = row_major([&p.a, &p.b, &p.bw], nx);
+    let m_y = row_major([&p.c, &p.d, &p.dw], ny);
+    let k_law = match &ctrl.law {
+        Law::Affine(l) => rows(&l.k),
+        _ => Vec::new(),
+    };
+    let m_alloc = rows(&ctrl.actuation.to_actuator);
+    let m_back = rows(&act.to_input);
+    let zero_u = vec![0.0; nu];
+    let mut z = vec![0.0; nz];
     let mut sig = vec![0.0; plan.signals.len()];
     let mut sat_counts = vec![0u64; na];
     let mut any_sat_steps = 0u64;
@@ -162,8 +205,7 @@ pub fn run(
             match &ctrl.law {
                 Law::Zero => u_hold.fill(0.0),
                 Law::Affine(l) => {
-                    u_hold.copy_from(&l.k0);
-                    u_hold.gemv(1.0, &l.k, &theta, 1.0);
+                    affine(&k_law, theta.as_slice(), l.k0.as_slice(), u_hold.as_mut_slice());
                 }
                 Law::Qp(_) => {
                     if let Some(solver) = qp.as_deref_mut() {
@@ -180,8 +222,7 @@ pub fn run(
         }
         // Actuators: rate limit, then position limit, in actuator space.
         // The controller's allocation (nominal trim) demands; the true actuators respond.
-        a_cmd.copy_from(&ctrl.actuation.trim);
-        a_cmd.gemv(1.0, &ctrl.actuation.to_actuator, &u_hold, 1.0);
+        affine(&m_alloc, u_hold.as_slice(), ctrl.actuation.trim.as_slice(), a_cmd.as_mut_slice());
         let mut any = false;
         for j in 0..na {
             let step = act.rate_limit_per_s[j] * dt;
@@ -207,7 +248,7 @@ pub fn run(
             for j in 0..na {
                 a_dev[j] = a[j] - act.trim[j];
             }
-            u_app.gemv(1.0, &act.to_input, &a_dev, 0.0);
+            affine(&m_back, a_dev.as_slice(), &zero_u, u_app.as_mut_slice());
         } else {
             u_app.copy_from(&a);
         }
@@ -218,9 +259,10 @@ pub fn run(
             fifo[fifo_pos].copy_from(&u_app);
             fifo_pos = (fifo_pos + 1) % set.delay_steps;
         }
-        y.gemv(1.0, &p.c, &x, 0.0);
-        y.gemv(1.0, &p.d, &u_plant, 1.0);
-        y.gemv(1.0, &p.dw, &w, 1.0);
+        z[..nx].copy_from_slice(x.as_slice());
+        z[nx..nx + nu].copy_from_slice(u_plant.as_slice());
+        z[nx + nu..].copy_from_slice(w.as_slice());
+        matvec(&m_y, &z, y.as_mut_slice());
         if tick && let Estimator::Kalman(kf) = &ctrl.estimator {
             let im = &kf.model;
             let mut innov = DVector::zeros(kf.measured.len());
@@ -289,9 +331,7 @@ pub fn run(
             }
         }
         // Plant update.
-        x_next.gemv(1.0, &p.a, &x, 0.0);
-        x_next.gemv(1.0, &p.b, &u_plant, 1.0);
-        x_next.gemv(1.0, &p.bw, &w, 1.0);
+        matvec(&m_x, &z, x_next.as_mut_slice());
         std::mem::swap(&mut x, &mut x_next);
         let norm = x.amax();
         if !norm.is_finite() || norm > set.divergence_bound {
