@@ -236,6 +236,18 @@ fn cmd_check(path: &Path) -> anyhow::Result<u8> {
         "memory: {:.1} MiB of per-sample results",
         size.result_bytes as f64 / (1 << 20) as f64
     );
+    for c in run::design_nominal(&study)? {
+        let qp = c
+            .qp_size
+            .map_or(String::new(), |(v, k)| format!(", QP {v} variables × {k} constraints"));
+        println!(
+            "controller `{}`: {} every {} step(s) ({} s){qp}",
+            c.name,
+            c.kind,
+            c.period_steps,
+            c.period_steps as f64 * study.sim.dt_s
+        );
+    }
     let threads = rayon::current_num_threads() as f64;
     println!(
         "time estimate: {:.1} s on {} threads (nominal runs measured at {:.3e} sample-steps/s per thread)",
