@@ -397,6 +397,15 @@ pub fn run(
     opts: &RunOptions,
     progress: &dyn StageProgress,
 ) -> Result<Results, crate::Error> {
+    if opts.samples == Some(0) {
+        return Err(crate::study::StudyError::Invalid {
+            file: study.file.clone(),
+            key: "--samples".into(),
+            line: None,
+            message: "must be at least 1".into(),
+        }
+        .into());
+    }
     let backend = CpuBackend::default();
     let mut timings = Vec::new();
     let seed = opts.seed.unwrap_or(study.seed);

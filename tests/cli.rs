@@ -198,3 +198,20 @@ fn bench_lti_prints_one_json_line_with_throughput_and_baseline() {
     // The fast kernel agrees with the naive f64 reference of the same run.
     assert!(v["max_rel_diff"].as_f64().is_some_and(|d| d < 1e-10), "{v}");
 }
+
+#[test]
+fn zero_samples_is_an_error_not_an_empty_report() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let o = dir.path().join("z");
+    let out = squall(&[
+        "run",
+        "studies/minimal.toml",
+        "--samples",
+        "0",
+        "--out",
+        o.to_str().expect("utf-8"),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("--samples"));
+    assert!(!o.exists(), "nothing written on a setup error");
+}
