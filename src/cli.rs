@@ -154,8 +154,16 @@ fn git_revision() -> Option<String> {
     out.status.success().then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
 }
 
+/// Reads and validates a study; model files resolve relative to the study's folder.
 fn load(path: &Path) -> anyhow::Result<squall::study::Study> {
-    Ok(squall::study::load(path)?)
+    let text =
+        std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+    let base = path.parent().map(Path::to_path_buf).unwrap_or_default();
+    let read = |rel: &str| {
+        let p = base.join(rel);
+        std::fs::read(&p).map_err(|e| format!("cannot read {}: {e}", p.display()))
+    };
+    Ok(squall::study::parse(&path.display().to_string(), &text, &read)?)
 }
 
 fn cmd_run(

@@ -199,7 +199,12 @@ fn citation_nominal_mpc_run_matches_an_independent_simulation() {
     let r = reference();
     let path =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/citation_altitude.toml");
-    let mut study = squall::study::load(&path).expect("study");
+    let mut study = squall::study::parse(
+        &path.display().to_string(),
+        &std::fs::read_to_string(&path).expect("study file"),
+        &squall::study::no_files,
+    )
+    .expect("study");
     study.controllers.retain(|c| c.name == "mpc");
     study.claims.clear();
     study.criteria.clear();

@@ -46,7 +46,7 @@ list = ["peak:alpha", "reduction_peak:alpha", "reduction_rms:q"]
 
 #[test]
 fn reductions_pair_each_sample_with_its_own_open_loop() {
-    let study = squall::study::parse("gust.toml", STUDY, std::path::Path::new(".")).expect("study");
+    let study = squall::study::parse("gust.toml", STUDY, &squall::study::no_files).expect("study");
     let r = run::run(Arc::new(study), &RunOptions::default(), &Quiet).expect("run");
     let names: Vec<&str> = r.controllers.iter().map(|c| c.name.as_str()).collect();
     assert_eq!(names, ["lqr", "open_loop"], "the open loop is added for reduction metrics");

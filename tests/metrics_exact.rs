@@ -46,7 +46,10 @@ fn run_text(text: &str) -> Results {
 fn run_with(model: &str, text: &str) -> Results {
     let dir = tempfile::tempdir().expect("tempdir");
     std::fs::write(dir.path().join("integrator.json"), model).expect("model");
-    let s = squall::study::parse("integrator.toml", text, dir.path()).expect("study");
+    let s = squall::study::parse("integrator.toml", text, &|rel: &str| {
+        std::fs::read(dir.path().join(rel)).map_err(|e| e.to_string())
+    })
+    .expect("study");
     run::run(Arc::new(s), &RunOptions::default(), &Quiet).expect("run")
 }
 
@@ -140,7 +143,11 @@ fn study_limit_overrides_replace_the_model_file_limits() {
     let bad = study("input_limits = { v = [-0.1, 0.1] }", r#""peak:u""#);
     let dir = tempfile::tempdir().expect("tempdir");
     std::fs::write(dir.path().join("integrator.json"), MODEL_NO_RATE).expect("model");
-    let e = squall::study::parse("integrator.toml", &bad, dir.path()).err().expect("error");
+    let e = squall::study::parse("integrator.toml", &bad, &|rel: &str| {
+        std::fs::read(dir.path().join(rel)).map_err(|e| e.to_string())
+    })
+    .err()
+    .expect("error");
     let msg = e.to_string();
     assert!(msg.contains("plant.input_limits.v") && msg.contains("actuators are: u"), "{msg}");
 }

@@ -9,7 +9,14 @@ use squall::run::{self, Quiet, Results, RunOptions};
 
 fn run_study(file: &str, samples: usize) -> Results {
     let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("studies").join(file);
-    let study = Arc::new(squall::study::load(&path).expect("study loads"));
+    let study = Arc::new(
+        squall::study::parse(
+            &path.display().to_string(),
+            &std::fs::read_to_string(&path).expect("study file"),
+            &squall::study::no_files,
+        )
+        .expect("study loads"),
+    );
     run::run(study, &RunOptions { samples: Some(samples), seed: None }, &Quiet).expect("run")
 }
 

@@ -63,7 +63,7 @@ proptest! {
         for (line, kind, value) in edits {
             text = mutate(&text, line, kind, value);
         }
-        match squall::study::parse("fuzz.toml", &text, std::path::Path::new(".")) {
+        match squall::study::parse("fuzz.toml", &text, &squall::study::no_files) {
             Ok(study) => {
                 let size = squall::run::plan_size(&study, &Default::default());
                 prop_assert!(size.samples >= 1);

@@ -43,7 +43,10 @@ list = ["rms:y", "peak:y"]
 fn run_it() -> run::Results {
     let dir = tempfile::tempdir().expect("tempdir");
     std::fs::write(dir.path().join("m.json"), MODEL).expect("model");
-    let s = squall::study::parse("turb.toml", STUDY, dir.path()).expect("study");
+    let s = squall::study::parse("turb.toml", STUDY, &|rel: &str| {
+        std::fs::read(dir.path().join(rel)).map_err(|e| e.to_string())
+    })
+    .expect("study");
     run::run(Arc::new(s), &RunOptions::default(), &Quiet).expect("run")
 }
 

@@ -8,7 +8,7 @@ use squall::run::{self, Quiet, RunOptions};
 const MINIMAL: &str = include_str!("../studies/minimal.toml");
 
 fn run_text(text: &str) -> run::Results {
-    let s = squall::study::parse("t.toml", text, std::path::Path::new(".")).expect("study");
+    let s = squall::study::parse("t.toml", text, &squall::study::no_files).expect("study");
     run::run(Arc::new(s), &RunOptions { samples: None, seed: None }, &Quiet).expect("run")
 }
 

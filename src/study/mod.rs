@@ -1,6 +1,6 @@
-//! Study files: the raw TOML mirror ([`mod@file`]), its validation into a checked [`Study`]
-//! ([`validate`]), and the locator that turns a key path into a line number so every error
-//! names the key and the line.
+//! Study files, as text (reading them is the CLI's job): the raw TOML mirror ([`mod@file`]),
+//! its validation into a checked [`Study`] ([`validate`]), and the locator that turns a key
+//! path into a line number so every error names the key and the line.
 
 pub mod file;
 pub mod validate;
@@ -15,14 +15,6 @@ pub use validate::{
 /// Errors reading a study (exit code 2).
 #[derive(Debug, thiserror::Error)]
 pub enum StudyError {
-    /// The file could not be read.
-    #[error("{path}: {message}")]
-    Io {
-        /// Path.
-        path: String,
-        /// OS message.
-        message: String,
-    },
     /// TOML syntax, a misspelt key or a wrong type (the message carries line and column).
     #[error("{file}: {message}")]
     Parse {
@@ -116,21 +108,23 @@ fn line_of(src: &str, offset: usize) -> usize {
     src[..offset.min(src.len())].bytes().filter(|&b| b == b'\n').count() + 1
 }
 
-/// Reads and validates a study file. `base_dir` resolves relative model-file paths.
-pub fn load(path: &std::path::Path) -> Result<Study, crate::Error> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| StudyError::Io { path: path.display().to_string(), message: e.to_string() })?;
-    let base = path.parent().map(|p| p.to_path_buf()).unwrap_or_default();
-    parse(&path.display().to_string(), &text, &base)
+/// How validation obtains the bytes of a model file named in `[plant] file` (the path as
+/// written in the study). The CLI reads it relative to the study's folder; the library itself
+/// never touches the file system.
+pub type ReadFile<'a> = &'a dyn Fn(&str) -> Result<Vec<u8>, String>;
+
+/// A [`ReadFile`] for studies that name no model file.
+pub fn no_files(path: &str) -> Result<Vec<u8>, String> {
+    Err(format!("cannot read `{path}`: no model files are available here"))
 }
 
-/// Parses and validates study text.
-pub fn parse(file: &str, text: &str, base_dir: &std::path::Path) -> Result<Study, crate::Error> {
+/// Parses and validates study text; `file` names it in messages.
+pub fn parse(file: &str, text: &str, read: ReadFile<'_>) -> Result<Study, crate::Error> {
     let raw: file::StudyFile = toml::from_str(text).map_err(|e| StudyError::Parse {
         file: file.into(),
         message: e.to_string().trim_end().into(),
     })?;
-    validate::validate(file, text, &raw, base_dir)
+    validate::validate(file, text, &raw, read)
 }
 
 #[cfg(test)]

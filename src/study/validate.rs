@@ -2,7 +2,6 @@
 //! resolved to indices, ranges checked), or an error naming the key and its line.
 
 use std::collections::BTreeMap;
-use std::path::Path;
 use std::sync::Arc;
 
 use nalgebra::DMatrix;
@@ -312,7 +311,7 @@ pub fn validate(
     file: &str,
     src: &str,
     raw: &StudyFile,
-    base_dir: &Path,
+    read: super::ReadFile<'_>,
 ) -> Result<Study, crate::Error> {
     let ctx = Ctx { file, src };
     let st = &raw.study;
@@ -358,11 +357,8 @@ pub fn validate(
             model::builtin(name).map_err(|e| ctx.err(&[k("plant"), k("model")], e.to_string()))?,
         ),
         (None, Some(f)) => {
-            let path = base_dir.join(f);
-            let bytes = std::fs::read(&path).map_err(|e| {
-                ctx.err(&[k("plant"), k("file")], format!("cannot read {}: {e}", path.display()))
-            })?;
-            let label = path.display().to_string();
+            let bytes = read(f).map_err(|e| ctx.err(&[k("plant"), k("file")], e))?;
+            let label = f.clone();
             let parsed = if f.ends_with(".npz") {
                 FileModel::from_npz(&label, &bytes)
             } else {
