@@ -228,7 +228,8 @@ fn cmd_run(
 fn cmd_check(path: &Path) -> anyhow::Result<u8> {
     let study = load(path)?;
     let size = run::plan_size(&study, &RunOptions::default());
-    let rate = run::estimate_rate(&study)?;
+    let designs = run::design_nominal(&study)?;
+    let rate = run::estimate_rate(&study, &designs)?;
     let sample_steps = (size.samples * size.controllers * size.steps) as f64;
     println!("study `{}` is valid", study.name);
     println!(
@@ -244,7 +245,7 @@ fn cmd_check(path: &Path) -> anyhow::Result<u8> {
         "memory: {:.1} MiB of per-sample results",
         size.result_bytes as f64 / (1 << 20) as f64
     );
-    for c in run::design_nominal(&study)? {
+    for c in &designs {
         let qp = c
             .qp_size
             .map_or(String::new(), |(v, k)| format!(", QP {v} variables × {k} constraints"));

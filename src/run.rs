@@ -708,9 +708,9 @@ pub fn design_nominal(study: &Study) -> Result<Vec<Arc<Controller>>, crate::Erro
 
 /// Measures the CPU step rate on the nominal plant (sample-steps per second per thread), for
 /// the time estimate of `squall check`.
-pub fn estimate_rate(study: &Study) -> Result<f64, crate::Error> {
-    let (specs, metrics) = with_open_loop(study);
-    let designs = design_all(&specs, study, &study.internal)?;
+/// `designs` are the study's nominal designs ([`design_nominal`]), so `check` designs once.
+pub fn estimate_rate(study: &Study, designs: &[Arc<Controller>]) -> Result<f64, crate::Error> {
+    let (_, metrics) = with_open_loop(study);
     let plan = Plan {
         settings: study.sim.clone(),
         variants: vec![make_variant(study, study.nominal.clone(), 0)?],
@@ -722,10 +722,9 @@ pub fn estimate_rate(study: &Study) -> Result<f64, crate::Error> {
             NOMINAL_STREAM,
         )?],
         samples: vec![Sample { variant: 0, scenario: 0 }],
-        controllers: specs
+        controllers: designs
             .iter()
-            .zip(&designs)
-            .map(|(s, d)| ControllerSet { name: s.name.clone(), designs: vec![d.clone()] })
+            .map(|d| ControllerSet { name: d.name.clone(), designs: vec![d.clone()] })
             .collect(),
         signals: study.signals.clone(),
         metrics,

@@ -115,13 +115,7 @@ fn bad_study(name: &str, edit: impl Fn(&str) -> String) -> (tempfile::TempDir, P
 
 fn expect_error(path: &Path, must_contain: &[&str]) {
     for cmd in ["check", "run"] {
-        let out = squall(
-            &[cmd, path.to_str().expect("utf-8"), "--out-of-the-way"]
-                .iter()
-                .take(2)
-                .copied()
-                .collect::<Vec<_>>(),
-        );
+        let out = squall(&[cmd, path.to_str().expect("utf-8")]);
         let err = String::from_utf8_lossy(&out.stderr);
         assert_eq!(out.status.code(), Some(2), "`squall {cmd}` should exit 2; stderr: {err}");
         for s in must_contain {

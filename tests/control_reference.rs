@@ -2,14 +2,16 @@
 //! tests/data/control_reference.json (generator: tests/data/gen_control_reference.py) and
 //! the gain printed in the hexacopter seed (eq. 9).
 
-use nalgebra::DMatrix;
+mod common;
+
+use common::{citation, diag, shipped_study, variant};
 use serde_json::Value;
 use squall::control::{
     self, AfterHorizon, ControllerSpec, EstimatorSpec, KalmanSettings, Law, LawSpec, LqrTime,
     MpcSettings, Terminal,
 };
-use squall::model::{self, Plant};
-use squall::sim::{Variant, stability};
+use squall::model::{self};
+use squall::sim::stability;
 
 fn reference() -> Value {
     serde_json::from_str(include_str!("data/control_reference.json")).expect("reference JSON")
@@ -19,31 +21,12 @@ fn vec_of(v: &Value) -> Vec<f64> {
     v.as_array().expect("array").iter().map(|x| x.as_f64().expect("number")).collect()
 }
 
-fn citation() -> Plant {
-    let m = model::builtin("citation").expect("citation");
-    m.build(&m.nominal()).expect("build")
-}
-
-fn diag(v: &[f64]) -> DMatrix<f64> {
-    DMatrix::from_diagonal(&nalgebra::DVector::from_vec(v.to_vec()))
-}
-
 fn lqr_spec(q: &[f64], r: f64, time: LqrTime) -> ControllerSpec {
     ControllerSpec {
         name: "lqr".into(),
         period_steps: 1,
         estimator: EstimatorSpec::FullState,
         law: LawSpec::Lqr { time, q: diag(q), r: diag(&[r]) },
-    }
-}
-
-fn variant(plant: &Plant, dt: f64) -> Variant {
-    Variant {
-        params: vec![],
-        plant: plant.model.discretise(dt).expect("zoh"),
-        actuation: plant.actuation.clone(),
-        reference_inputs: plant.reference_inputs.clone(),
-        design: 0,
     }
 }
 
@@ -197,14 +180,7 @@ fn citation_nominal_mpc_run_matches_an_independent_simulation() {
     // binds, so Clarabel returns the unconstrained move) against a numpy loop using the
     // explicit-matrix gain. Tolerance 1e-6 relative: QP solution accuracy (1e-8 gap).
     let r = reference();
-    let path =
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/citation_altitude.toml");
-    let mut study = squall::study::parse(
-        &path.display().to_string(),
-        &std::fs::read_to_string(&path).expect("study file"),
-        &squall::study::no_files,
-    )
-    .expect("study");
+    let mut study = shipped_study("citation_altitude.toml");
     study.controllers.retain(|c| c.name == "mpc");
     study.claims.clear();
     study.criteria.clear();

@@ -4,14 +4,18 @@
 //! a multi-rate controller and a transport delay together. And a QP law whose constraints
 //! never bind reproduces its unconstrained affine law.
 
+mod common;
+
 use std::sync::Arc;
 
-use nalgebra::{DMatrix, DVector};
+use common::diag;
+
+use nalgebra::DVector;
 use squall::control::{
     self, AfterHorizon, ControllerSpec, EstimatorSpec, KalmanSettings, Law, LawSpec, LqrTime,
     MpcSettings, Terminal,
 };
-use squall::model::{self, Plant};
+use squall::model::Plant;
 use squall::sim::cpu::CpuBackend;
 use squall::sim::{
     Backend, ControllerSet, MetricKind, MetricSpec, NoProgress, Plan, Sample, Scenario, SignalSet,
@@ -19,16 +23,11 @@ use squall::sim::{
 };
 
 fn citation() -> Plant {
-    let m = model::builtin("citation").expect("citation");
-    let mut p = m.build(&m.nominal()).expect("build");
+    let mut p = common::citation();
     // Limits off: this test is about the linear loop.
     p.actuation.lower = vec![f64::NEG_INFINITY];
     p.actuation.upper = vec![f64::INFINITY];
     p
-}
-
-fn diag(v: &[f64]) -> DMatrix<f64> {
-    DMatrix::from_diagonal(&DVector::from_vec(v.to_vec()))
 }
 
 fn plan_for(

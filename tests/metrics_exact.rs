@@ -2,6 +2,8 @@
 //! file with one integrator x' = u under the LQR of q = r = 1 (CARE: X = 1, K = 1), applied
 //! sampled and held, so the tracking error obeys e[k+1] = (1 − dt) e[k] exactly.
 
+mod common;
+
 use std::sync::Arc;
 
 use squall::run::{self, Quiet, Results, RunOptions};
@@ -44,12 +46,8 @@ fn run_text(text: &str) -> Results {
 }
 
 fn run_with(model: &str, text: &str) -> Results {
-    let dir = tempfile::tempdir().expect("tempdir");
-    std::fs::write(dir.path().join("integrator.json"), model).expect("model");
-    let s = squall::study::parse("integrator.toml", text, &|rel: &str| {
-        std::fs::read(dir.path().join(rel)).map_err(|e| e.to_string())
-    })
-    .expect("study");
+    let s = common::parse_with_files("integrator.toml", text, &[("integrator.json", model)])
+        .expect("study");
     run::run(Arc::new(s), &RunOptions::default(), &Quiet).expect("run")
 }
 
@@ -141,13 +139,10 @@ fn study_limit_overrides_replace_the_model_file_limits() {
     assert!((nominal(&r, "peak:cmd:u") - 0.2).abs() < 1e-12);
     assert!(nominal(&r, "saturation_fraction:u") > 0.0);
     let bad = study("input_limits = { v = [-0.1, 0.1] }", r#""peak:u""#);
-    let dir = tempfile::tempdir().expect("tempdir");
-    std::fs::write(dir.path().join("integrator.json"), MODEL_NO_RATE).expect("model");
-    let e = squall::study::parse("integrator.toml", &bad, &|rel: &str| {
-        std::fs::read(dir.path().join(rel)).map_err(|e| e.to_string())
-    })
-    .err()
-    .expect("error");
+    let e =
+        common::parse_with_files("integrator.toml", &bad, &[("integrator.json", MODEL_NO_RATE)])
+            .err()
+            .expect("error");
     let msg = e.to_string();
     assert!(msg.contains("plant.input_limits.v") && msg.contains("actuators are: u"), "{msg}");
 }

@@ -2,21 +2,14 @@
 //! files): the constraint claims of MODELS.md §3 and §5 must hold — MPC keeps |δe| ≤ 0.5 rad
 //! and the per-rotor thrust limits by construction, the LQRs command beyond them.
 
-use std::path::Path;
+mod common;
+
 use std::sync::Arc;
 
 use squall::run::{self, Quiet, Results, RunOptions};
 
 fn run_study(file: &str, samples: usize) -> Results {
-    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join("studies").join(file);
-    let study = Arc::new(
-        squall::study::parse(
-            &path.display().to_string(),
-            &std::fs::read_to_string(&path).expect("study file"),
-            &squall::study::no_files,
-        )
-        .expect("study loads"),
-    );
+    let study = Arc::new(common::shipped_study(file));
     run::run(study, &RunOptions { samples: Some(samples), seed: None }, &Quiet).expect("run")
 }
 

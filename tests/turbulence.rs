@@ -1,6 +1,8 @@
 //! Dryden turbulence scenarios: a new, reproducible realisation per sample, identical for
 //! every controller of that sample, with the intensity the filter promises.
 
+mod common;
+
 use std::sync::Arc;
 
 use squall::run::{self, Quiet, RunOptions};
@@ -41,12 +43,7 @@ list = ["rms:y", "peak:y"]
 "#;
 
 fn run_it() -> run::Results {
-    let dir = tempfile::tempdir().expect("tempdir");
-    std::fs::write(dir.path().join("m.json"), MODEL).expect("model");
-    let s = squall::study::parse("turb.toml", STUDY, &|rel: &str| {
-        std::fs::read(dir.path().join(rel)).map_err(|e| e.to_string())
-    })
-    .expect("study");
+    let s = common::parse_with_files("turb.toml", STUDY, &[("m.json", MODEL)]).expect("study");
     run::run(Arc::new(s), &RunOptions::default(), &Quiet).expect("run")
 }
 

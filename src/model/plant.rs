@@ -56,11 +56,6 @@ impl Actuation {
     pub fn is_empty(&self) -> bool {
         self.names.is_empty()
     }
-
-    /// Whether any limit (position or rate) is finite.
-    pub fn is_limited(&self) -> bool {
-        self.lower.iter().chain(&self.upper).chain(&self.rate_limit_per_s).any(|v| v.is_finite())
-    }
 }
 
 /// A plant ready to simulate or design on: a model plus its actuation and reference wiring.

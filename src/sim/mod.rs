@@ -178,9 +178,6 @@ pub enum SimError {
         /// Solver message.
         message: String,
     },
-    /// The plan is inconsistent (internal invariant or a bad plan built by a caller).
-    #[error("invalid plan: {0}")]
-    InvalidPlan(String),
 }
 
 /// Progress reporting (the CLI draws a bar; the library only counts).

@@ -82,9 +82,12 @@ fn affine(m: &[f64], z: &[f64], c: &[f64], out: &mut [f64]) {
     }
 }
 
-/// A matrix as row-major data.
-fn rows(m: &nalgebra::DMatrix<f64>) -> Vec<f64> {
-    (0..m.nrows()).flat_map(|i| (0..m.ncols()).map(move |j| m[(i, j)])).collect()
+/// Matrices with equal row counts side by side, [M1 | M2 | …], as row-major data.
+fn row_major(blocks: &[&nalgebra::DMatrix<f64>]) -> Vec<f64> {
+    let rows = blocks.first().map_or(0, |b| b.nrows());
+    (0..rows)
+        .flat_map(|i| blocks.iter().flat_map(move |b| (0..b.ncols()).map(move |j| b[(i, j)])))
+        .collect()
 }
 
 /// Runs sample `sample` of `plan` with controller `ci`; `qp` must be a solver for that
@@ -132,23 +135,14 @@ pub fn run(
     // products per row instead of six small gemv calls per step (their call overhead dominated
     // at these sizes).
     let nz = nx + nu + nw;
-    let row_major = |blocks: [&nalgebra::DMatrix<f64>; 3], rows: usize| -> Vec<f64> {
-        let mut m = Vec::with_capacity(rows * nz);
-        for i in 0..rows {
-            for b in blocks {
-                m.extend((0..b.ncols()).map(|j| b[(i, j)]));
-            }
-        }
-        m
-    };
-    let m_x = row_major([&p.a, &p.b, &p.bw], nx);
-    let m_y = row_major([&p.c, &p.d, &p.dw], ny);
+    let m_x = row_major(&[&p.a, &p.b, &p.bw]);
+    let m_y = row_major(&[&p.c, &p.d, &p.dw]);
     let k_law = match &ctrl.law {
-        Law::Affine(l) => rows(&l.k),
+        Law::Affine(l) => row_major(&[&l.k]),
         _ => Vec::new(),
     };
-    let m_alloc = rows(&ctrl.actuation.to_actuator);
-    let m_back = rows(&act.to_input);
+    let m_alloc = row_major(&[&ctrl.actuation.to_actuator]);
+    let m_back = row_major(&[&act.to_input]);
     let zero_u = vec![0.0; nu];
     let mut z = vec![0.0; nz];
     let mut sig = vec![0.0; plan.signals.len()];
