@@ -53,9 +53,13 @@ enum Command {
         /// Override the seed.
         #[arg(long)]
         seed: Option<u64>,
-        /// Output folder (default out/<study name>).
+        /// Output folder (default out/<study name>). squall writes a new folder or replaces
+        /// one it wrote itself; anything else is refused before the run.
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Allow writing into an existing empty folder.
+        #[arg(long)]
+        force: bool,
         /// Worker threads (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
@@ -64,6 +68,9 @@ enum Command {
     Check {
         /// Study file (TOML).
         study: PathBuf,
+        /// Override the number of samples.
+        #[arg(long)]
+        samples: Option<usize>,
     },
     /// List the simulation backends of this build.
     Backends,
@@ -126,9 +133,11 @@ impl Drop for Bar {
 impl StageProgress for Bars {
     fn stage(&self, name: &str, total: u64) -> Box<dyn Progress + '_> {
         let bar = ProgressBar::new(total);
-        let style = ProgressStyle::with_template("{prefix:>10} [{bar:30}] {pos}/{len} {elapsed}")
-            .unwrap_or_else(|_| ProgressStyle::default_bar())
-            .progress_chars("=> ");
+        let style = ProgressStyle::with_template(
+            "{prefix:>10} [{bar:30}] {pos}/{len} {elapsed_precise} (eta {eta_precise})",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar())
+        .progress_chars("=> ");
         bar.set_style(style);
         bar.set_prefix(name.to_string());
         Box::new(Bar(bar))
@@ -145,15 +154,6 @@ fn threads_pool(threads: Option<usize>) -> anyhow::Result<usize> {
     Ok(rayon::current_num_threads())
 }
 
-fn git_revision() -> Option<String> {
-    let out = std::process::Command::new("git")
-        .args(["rev-parse", "--short=12", "HEAD"])
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
-        .output()
-        .ok()?;
-    out.status.success().then(|| String::from_utf8_lossy(&out.stdout).trim().to_string())
-}
-
 /// Reads and validates a study; model files resolve relative to the study's folder.
 fn load(path: &Path) -> anyhow::Result<squall::study::Study> {
     let text =
@@ -166,68 +166,120 @@ fn load(path: &Path) -> anyhow::Result<squall::study::Study> {
     Ok(squall::study::parse(&path.display().to_string(), &text, &read)?)
 }
 
-fn cmd_run(
-    study_path: &Path,
+/// Peak resident memory of this process (Linux: VmHWM), in bytes.
+fn peak_memory_bytes() -> Option<u64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    proc_kib(&status, "VmHWM:")
+}
+
+/// The machine's memory (Linux: MemTotal), in bytes.
+fn machine_memory_bytes() -> Option<u64> {
+    proc_kib(&std::fs::read_to_string("/proc/meminfo").ok()?, "MemTotal:")
+}
+
+fn proc_kib(text: &str, key: &str) -> Option<u64> {
+    let line = text.lines().find(|l| l.starts_with(key))?;
+    let kib: u64 = line[key.len()..].trim().trim_end_matches("kB").trim().parse().ok()?;
+    Some(kib * 1024)
+}
+
+/// A probability with enough digits to be read at any sample count.
+fn prob(p: f64) -> String {
+    if p == 0.0 || !(0.0..1e-3).contains(&p) { format!("{p:.4}") } else { format!("{p:.3e}") }
+}
+
+fn hours_minutes(s: f64) -> String {
+    let m = (s / 60.0).round() as u64;
+    format!("{}:{:02}", m / 60, m % 60)
+}
+
+fn mib(b: u64) -> String {
+    format!("{:.1} MiB", b as f64 / (1u64 << 20) as f64)
+}
+
+struct RunArgs {
     backend: BackendChoice,
     opts: RunOptions,
     out: Option<PathBuf>,
+    force: bool,
     threads: Option<usize>,
-) -> anyhow::Result<u8> {
+}
+
+fn cmd_run(study_path: &Path, args: RunArgs) -> anyhow::Result<u8> {
     let start = Instant::now();
-    let threads = threads_pool(threads)?;
+    let threads = threads_pool(args.threads)?;
     let text =
         std::fs::read(study_path).with_context(|| format!("reading {}", study_path.display()))?;
     let study = Arc::new(load(study_path)?);
-    match backend {
+    // Where the outputs go is settled before anything runs: a refused or unwritable folder
+    // costs no simulation, and nothing is touched.
+    let dir = args.out.unwrap_or_else(|| PathBuf::from("out").join(&study.name));
+    let cwd = std::env::current_dir().context("current folder")?;
+    let staging = squall::report::write::prepare(&dir, &cwd, args.force)?;
+    match args.backend {
         BackendChoice::Auto => eprintln!("backend: cpu (this build has no GPU backend yet)"),
         BackendChoice::Cpu => eprintln!("backend: cpu"),
     }
     eprintln!("study `{}`: {} threads", study.name, threads);
-    let results = run::run(study.clone(), &opts, &Bars)?;
-    let dir = out.unwrap_or_else(|| PathBuf::from("out").join(&study.name));
+    let results = run::run(study.clone(), &args.opts, &Bars)?;
+    let mut files = squall::report::render_all(&results);
     let provenance = Provenance {
-        git_revision: git_revision(),
+        git_revision: option_env!("SQUALL_GIT_REVISION").map(String::from),
         study_hash: fnv1a64(&text),
         study_path: study_path.display().to_string(),
         threads,
         wall_s: start.elapsed().as_secs_f64(),
         command: std::env::args().collect::<Vec<_>>().join(" "),
+        peak_memory_bytes: peak_memory_bytes(),
     };
-    let files = squall::report::render_all(&results, &provenance);
-    squall::report::write::write_folder(&dir, &files)?;
+    squall::report::add_run_json(&mut files, &results, &provenance);
+    staging.commit(&files)?;
     for c in &results.controllers {
+        let st = &c.stability;
+        let modes: Vec<String> =
+            st.by_status.iter().map(|s| format!("{} {}", s.status.as_str(), s.count)).collect();
         eprintln!(
-            "  {:<16} failures {}/{}  (p_fail {:.4}, 95% CI [{:.4}, {:.4}])",
+            "  {:<16} failures {}/{}  (p_fail {}, 95% CI [{}, {}])  {}",
             c.name,
-            c.stability.unstable,
-            c.stability.samples,
-            c.stability.p_fail,
-            c.stability.ci95.0,
-            c.stability.ci95.1
+            st.failures,
+            st.samples,
+            prob(st.p_fail),
+            prob(st.ci95.0),
+            prob(st.ci95.1),
+            modes.join(", ")
         );
+    }
+    if results.study.failures_custom {
+        let set: Vec<&str> = results.study.failures.iter().map(|s| s.as_str()).collect();
+        eprintln!("  (failures as chosen by the study: {})", set.join(", "));
     }
     for c in &results.claims {
         eprintln!("  claim {}: {}", if c.holds { "holds" } else { "does NOT hold" }, c.check.text);
     }
+    for c in &results.criteria {
+        eprintln!(
+            "  criterion {}: {} (measured {})",
+            if c.holds { "passes" } else { "FAILED" },
+            c.check.text,
+            c.measured
+        );
+    }
     eprintln!(
-        "wrote {} ({} files) in {:.2} s",
+        "wrote {} ({} files) in {:.2} s{}",
         dir.display(),
         files.len(),
-        start.elapsed().as_secs_f64()
+        start.elapsed().as_secs_f64(),
+        provenance.peak_memory_bytes.map_or(String::new(), |b| format!(", peak memory {}", mib(b)))
     );
-    if results.criteria_met() {
-        Ok(0)
-    } else {
-        for c in results.criteria.iter().filter(|c| !c.holds) {
-            eprintln!("criterion FAILED: {} (measured {})", c.check.text, c.measured);
-        }
-        Ok(1)
-    }
+    Ok(if results.criteria_met() { 0 } else { 1 })
 }
 
-fn cmd_check(path: &Path) -> anyhow::Result<u8> {
+fn cmd_check(path: &Path, samples: Option<usize>) -> anyhow::Result<u8> {
     let study = load(path)?;
-    let size = run::plan_size(&study, &RunOptions::default());
+    if samples == Some(0) {
+        anyhow::bail!("--samples must be at least 1");
+    }
+    let size = run::plan_size(&study, &RunOptions { samples, seed: None });
     let designs = run::design_nominal(&study)?;
     let rate = run::estimate_rate(&study, &designs)?;
     let sample_steps = (size.samples * size.controllers * size.steps) as f64;
@@ -241,10 +293,14 @@ fn cmd_check(path: &Path) -> anyhow::Result<u8> {
         size.steps,
         sample_steps
     );
-    println!(
-        "memory: {:.1} MiB of per-sample results",
-        size.result_bytes as f64 / (1 << 20) as f64
-    );
+    let memory = run::memory::estimate(&study, &size, &designs)?;
+    let items: Vec<String> = memory
+        .items
+        .iter()
+        .filter(|(_, b)| *b > 0)
+        .map(|(n, b)| format!("{n} {}", mib(*b)))
+        .collect();
+    println!("memory: about {} held at the peak ({})", mib(memory.total()), items.join(", "));
     for c in &designs {
         let qp = c
             .qp_size
@@ -258,12 +314,26 @@ fn cmd_check(path: &Path) -> anyhow::Result<u8> {
         );
     }
     let threads = rayon::current_num_threads() as f64;
+    let seconds = sample_steps / (rate * threads);
     println!(
-        "time estimate: {:.1} s on {} threads (nominal runs measured at {:.3e} sample-steps/s per thread)",
-        sample_steps / (rate * threads),
+        "time estimate: {:.1} s ({} h:mm) on {} threads (nominal runs measured at {:.3e} sample-steps/s per thread)",
+        seconds,
+        hours_minutes(seconds),
         threads,
         rate
     );
+    if seconds > 3600.0 {
+        println!("warning: the run would take about {} h:mm", hours_minutes(seconds));
+    }
+    if let Some(total) = machine_memory_bytes()
+        && memory.total() > total
+    {
+        println!(
+            "warning: the run would need about {} but this machine has {}",
+            mib(memory.total()),
+            mib(total)
+        );
+    }
     Ok(0)
 }
 
@@ -297,10 +367,11 @@ fn cmd_bench(which: BenchCommand) -> anyhow::Result<u8> {
 pub fn main() -> u8 {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Run { study, backend, samples, seed, out, threads } => {
-            cmd_run(&study, backend, RunOptions { samples, seed }, out, threads)
-        }
-        Command::Check { study } => cmd_check(&study),
+        Command::Run { study, backend, samples, seed, out, force, threads } => cmd_run(
+            &study,
+            RunArgs { backend, opts: RunOptions { samples, seed }, out, force, threads },
+        ),
+        Command::Check { study, samples } => cmd_check(&study, samples),
         Command::Backends => {
             println!("cpu\tavailable\trayon, f64 reference; Clarabel for QP laws");
             println!("gpu\tnot built\tthe wgpu backend is a later issue");

@@ -209,3 +209,136 @@ fn zero_samples_is_an_error_not_an_empty_report() {
     assert!(String::from_utf8_lossy(&out.stderr).contains("--samples"));
     assert!(!o.exists(), "nothing written on a setup error");
 }
+
+/// Every file under `dir` with its bytes (relative path, bytes), sorted.
+fn snapshot(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut out = Vec::new();
+    let mut stack = vec![dir.to_path_buf()];
+    while let Some(d) = stack.pop() {
+        for e in std::fs::read_dir(&d).expect("list") {
+            let p = e.expect("entry").path();
+            if p.is_dir() {
+                stack.push(p);
+            } else {
+                let rel = p.strip_prefix(dir).expect("prefix").display().to_string();
+                out.push((rel, std::fs::read(&p).expect("read")));
+            }
+        }
+    }
+    out.sort();
+    out
+}
+
+#[test]
+fn out_refuses_foreign_folders_the_current_folder_files_and_unwritable_paths_before_running() {
+    let base = tempfile::tempdir().expect("tempdir");
+    let root = base.path();
+    let study = Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/minimal.toml");
+    let study = study.to_str().expect("utf-8");
+    let user = root.join("studies");
+    std::fs::create_dir(&user).expect("mkdir");
+    std::fs::write(user.join("mine.toml"), b"[study]\nname = \"precious\"\n").expect("write");
+    let file = root.join("results.csv");
+    std::fs::write(&file, b"a,b\n1,2\n").expect("write");
+    let blocker = root.join("blocker");
+    std::fs::write(&blocker, b"x").expect("write");
+    let cases: Vec<(String, &str)> = vec![
+        (user.display().to_string(), "not an output folder of squall"),
+        (".".to_string(), "current folder"),
+        (root.display().to_string(), "current folder"),
+        (file.display().to_string(), "existing file"),
+        (blocker.join("sub").display().to_string(), "blocker"),
+        ("/proc/squall-out".to_string(), "/proc"),
+    ];
+    let before = snapshot(root);
+    for (out_arg, why) in &cases {
+        let out = Command::new(env!("CARGO_BIN_EXE_squall"))
+            .args(["run", study, "--out", out_arg])
+            .current_dir(root)
+            .output()
+            .expect("run squall");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "--out {out_arg}: {err}");
+        assert!(err.contains(why), "--out {out_arg}: message lacks `{why}`: {err}");
+        // Refused before anything ran: the run announces its backend only once it starts.
+        assert!(!err.contains("backend:"), "--out {out_arg} ran the study: {err}");
+        assert!(!err.contains("panicked"), "{err}");
+        assert_eq!(snapshot(root), before, "--out {out_arg} changed files");
+        let hidden: Vec<_> = std::fs::read_dir(root)
+            .expect("list")
+            .filter_map(|e| e.ok())
+            .filter(|e| e.file_name().to_string_lossy().starts_with('.'))
+            .collect();
+        assert!(hidden.is_empty(), "--out {out_arg} left {hidden:?}");
+    }
+}
+
+#[test]
+fn out_replaces_its_own_earlier_output_and_refuses_it_once_a_user_file_is_added() {
+    let base = tempfile::tempdir().expect("tempdir");
+    let out_dir = base.path().join("minimal");
+    let arg = out_dir.to_str().expect("utf-8");
+    for _ in 0..2 {
+        let out = squall(&["run", "studies/minimal.toml", "--samples", "4", "--out", arg]);
+        assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    }
+    let run: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out_dir.join("run.json")).expect("read"))
+            .expect("run.json");
+    let listed = run["files"].as_array().expect("files").len();
+    assert_eq!(listed, snapshot(&out_dir).len(), "run.json lists every file it wrote");
+    assert!(run["peak_memory_bytes"].as_u64().is_some_and(|b| b > 1 << 20), "{run}");
+    std::fs::write(out_dir.join("notes.md"), b"my notes").expect("write");
+    let out = squall(&["run", "studies/minimal.toml", "--samples", "4", "--out", arg]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("notes.md"), "{err}");
+    assert_eq!(std::fs::read(out_dir.join("notes.md")).expect("kept"), b"my notes");
+}
+
+#[test]
+fn a_45_million_step_run_stays_within_bounded_memory() {
+    // 45 000 s at 1 kHz: 4.5e7 steps per run. Nothing may grow with the number of steps
+    // (figure histories are decimated, settling time and the verdict are O(1)).
+    let dir = tempfile::tempdir().expect("tempdir");
+    std::fs::write(
+        dir.path().join("m.json"),
+        r#"{"continuous": true, "A": [[0.0]], "B": [[1.0]], "C": [[1.0]], "states": ["x"],
+            "inputs": ["u"], "outputs": ["y"], "input_limits": {"u": [-0.5, 0.5]}}"#,
+    )
+    .expect("model");
+    let study = dir.path().join("long.toml");
+    std::fs::write(
+        &study,
+        r#"[study]
+name = "long"
+samples = 1
+dt_s = 0.001
+duration_s = 45000.0
+[plant]
+file = "m.json"
+[[scenario]]
+name = "step"
+reference = { x = 1.0 }
+[[controller]]
+name = "lqr"
+kind = "lqr"
+q = [1.0]
+r = [1.0]
+[metrics]
+list = ["settling_time:y", "peak:y", "limit_fraction:u"]
+plot = ["y", "u"]
+"#,
+    )
+    .expect("study");
+    let out_dir = dir.path().join("out");
+    let out =
+        squall(&["run", study.to_str().expect("utf-8"), "--out", out_dir.to_str().expect("utf-8")]);
+    assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
+    let run: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out_dir.join("run.json")).expect("read"))
+            .expect("run.json");
+    assert_eq!(run["sample_steps"].as_u64(), Some(45_000_000));
+    let peak = run["peak_memory_bytes"].as_u64().expect("peak memory measured");
+    assert!(peak < 1 << 30, "peak memory {peak} bytes");
+}

@@ -91,7 +91,8 @@ fn simulated_states_follow_the_monodromy_matrix() {
     let periods = 40;
     let plan = plan_for(&plant, ctrl, dt, periods * period + 1, delay, x0.clone());
     let m = stability::monodromy(&plan.variants[0], &plan.controllers[0].designs[0], delay);
-    let (_, traj) = CpuBackend::default().trajectory(&plan, 0, 0).expect("simulate");
+    let steps = plan.settings.steps;
+    let (_, traj) = CpuBackend::default().trajectory(&plan, 0, 0, steps).expect("simulate");
     // Loop state z = [x; x̂; u_hold; delay line]; the estimator starts at x0, u and the line at 0.
     let nz = m.nrows();
     let mut z = DVector::zeros(nz);

@@ -105,9 +105,9 @@ fn transport_delay_shifts_the_applied_input_by_whole_steps() {
 }
 
 #[test]
-fn a_diverging_loop_is_a_status_with_an_interval_not_a_panic() {
+fn a_diverging_linear_loop_is_a_status_with_an_interval_not_a_panic() {
     // Sampled at 2.5 s the same LQR gives e[k+1] = (1 − 2.5) e[k]: |−1.5| > 1. No limits, so
-    // the state grows past the divergence bound.
+    // the loop is linear and judged by ρ; its state leaves 1000× its scale and the run stops.
     let text = study("", r#""peak:y""#)
         .replace("dt_s = 0.01", "dt_s = 2.5")
         .replace("duration_s = 10.0", "duration_s = 250.0");
@@ -117,10 +117,12 @@ fn a_diverging_loop_is_a_status_with_an_interval_not_a_panic() {
     );
     let c = &r.controllers[0];
     let o = &c.nominal[0].outcome;
-    assert_eq!(o.status.as_str(), "diverged");
+    assert_eq!(o.status.as_str(), "unstable");
     assert!((o.spectral_radius - 1.5).abs() < 1e-12, "ρ = {}", o.spectral_radius);
-    assert!(o.metrics[0].is_nan(), "metrics of a diverged run are not numbers");
-    assert_eq!(c.stability.unstable, 1);
+    assert_eq!(o.evidence.reason.as_str(), "spectral_radius", "a linear loop's verdict is ρ");
+    assert!(o.evidence.stopped_s.is_some(), "the run stopped when the state left its scale");
+    assert!(o.metrics[0].is_nan(), "metrics of a run that stopped early are not numbers");
+    assert_eq!(c.stability.failures, 1);
     assert!((c.stability.p_fail - 1.0).abs() < 1e-15);
     // One failure in one sample: the 95% Clopper–Pearson interval is [0.025, 1].
     assert!((c.stability.ci95.0 - 0.025).abs() < 1e-12 && (c.stability.ci95.1 - 1.0).abs() < 1e-15);

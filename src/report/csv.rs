@@ -10,6 +10,15 @@ fn cell(v: f64) -> String {
     if v.is_nan() { "NaN".into() } else { format!("{v}") }
 }
 
+/// Name of verdict-tracked signal `i` of a variant: its states, then `cmd:<actuator>`.
+pub fn tracked_name(v: &crate::sim::Variant, i: usize) -> String {
+    let states = &v.plant.states;
+    match states.get(i) {
+        Some(n) => n.clone(),
+        None => format!("cmd:{}", v.actuation.names.get(i - states.len()).map_or("?", |s| s)),
+    }
+}
+
 /// Renders `samples.csv`.
 pub fn samples(r: &Results) -> String {
     let mut out = String::new();
@@ -18,6 +27,11 @@ pub fn samples(r: &Results) -> String {
     header.extend([
         "controller".into(),
         "status".into(),
+        "verdict_reason".into(),
+        "verdict_signal".into(),
+        "tail_ratio".into(),
+        "tail_cycles".into(),
+        "stopped_s".into(),
         "spectral_radius".into(),
         "qp_failures".into(),
     ]);
@@ -31,11 +45,18 @@ pub fn samples(r: &Results) -> String {
             for v in &r.sample_params[i] {
                 let _ = write!(out, ",{}", cell(*v));
             }
+            let ev = &o.evidence;
+            let variant = &r.plan.variants[s.variant];
             let _ = write!(
                 out,
-                ",{},{},{},{}",
+                ",{},{},{},{},{},{},{},{},{}",
                 c.name,
                 o.status.as_str(),
+                ev.reason.as_str(),
+                ev.signal.map_or(String::new(), |i| tracked_name(variant, i)),
+                cell(ev.ratio),
+                cell(ev.cycles),
+                ev.stopped_s.map_or(String::new(), cell),
                 cell(o.spectral_radius),
                 o.qp.failures
             );

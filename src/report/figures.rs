@@ -1,10 +1,11 @@
 //! The SVG figures of a run: nominal time histories (all controllers overlaid, one figure per
-//! scenario and signal, limits drawn), worst-case time histories per controller, and
-//! histograms of each metric over the Monte Carlo.
+//! scenario and signal, limits drawn), worst-case time histories per controller (the worst
+//! failing sample and the worst by each metric), and histograms of each metric over the
+//! Monte Carlo.
 
 use super::svg::{Histogram, LinePlot, Series, small_multiples};
-use crate::run::Results;
-use crate::sim::cpu::closed_loop::Trajectory;
+use crate::run::{ControllerResult, Results, WorstBy, WorstCase};
+use crate::sim::Trajectory;
 
 /// File-name-safe form of a name (`cmd:de` → `cmd_de`).
 pub fn slug(name: &str) -> String {
@@ -37,18 +38,11 @@ fn limit_lines(r: &Results, signal: usize) -> Vec<(f64, String)> {
         .collect()
 }
 
-fn history(
-    r: &Results,
-    title: &str,
-    signal: usize,
-    runs: &[(&str, &Trajectory)],
-    until_s: f64,
-) -> String {
+fn history(r: &Results, title: &str, signal: usize, runs: &[(&str, &Trajectory)]) -> String {
     let name = &r.plan.signals.names[signal];
     let mut plot = LinePlot::new(title, "time (s)", name.as_str());
     for (i, (label, t)) in runs.iter().enumerate() {
-        let n = t.time_s.partition_point(|&x| x <= until_s + 1e-9);
-        let mut s = Series::new(*label, t.time_s[..n].to_vec(), t.signals[signal][..n].to_vec());
+        let mut s = Series::new(*label, t.time_s[signal].clone(), t.signals[signal].clone());
         if i % 2 == 1 {
             s = s.dashed();
         }
@@ -56,6 +50,39 @@ fn history(
     }
     plot.hlines = limit_lines(r, signal);
     plot.render()
+}
+
+/// File name of a worst-case figure (without folder).
+pub fn worst_file(r: &Results, c: &ControllerResult, w: &WorstCase) -> String {
+    let what = match w.by {
+        WorstBy::Failure(_) => "failure".to_string(),
+        WorstBy::Metric(mi) => slug(&r.metrics[mi].name),
+    };
+    format!("worst_{}_{what}.svg", slug(&c.name))
+}
+
+/// Title of a worst-case figure of controller `ci`: which sample and why.
+pub fn worst_title(r: &Results, ci: usize, w: &WorstCase) -> String {
+    let c = &r.controllers[ci];
+    let o = &r.outcomes.runs[ci][w.sample];
+    match w.by {
+        WorstBy::Failure(s) => {
+            format!(
+                "{}: worst failing sample {} ({}, ρ = {:.4})",
+                c.name,
+                w.sample,
+                s.as_str(),
+                o.spectral_radius
+            )
+        }
+        WorstBy::Metric(mi) => format!(
+            "{}: worst sample {} by {} = {}",
+            c.name,
+            w.sample,
+            r.metrics[mi].name,
+            super::markdown::fmt(o.metrics[mi])
+        ),
+    }
 }
 
 /// All figures as (relative path, SVG text).
@@ -68,34 +95,20 @@ pub fn figures(r: &Results) -> Vec<(String, String)> {
             let name = &r.plan.signals.names[sig];
             out.push((
                 format!("figures/nominal_{}_{}.svg", slug(&sc.name), slug(name)),
-                history(
-                    r,
-                    &format!("Nominal plant, scenario {}: {name}", sc.name),
-                    sig,
-                    &runs,
-                    r.study.plot_until_s,
-                ),
+                history(r, &format!("Nominal plant, scenario {}: {name}", sc.name), sig, &runs),
             ));
         }
     }
-    for c in &r.controllers {
-        if let Some((w, t)) = &c.worst {
+    for (ci, c) in r.controllers.iter().enumerate() {
+        for w in &c.worst {
+            let title = worst_title(r, ci, w);
             let panels: Vec<String> = r
                 .study
                 .plot
                 .iter()
-                .map(|&sig| {
-                    history(
-                        r,
-                        &format!("{}: worst sample {w} by {}", c.name, r.metrics[0].name),
-                        sig,
-                        &[(c.name.as_str(), t)],
-                        // Worst cases can be slow: always the whole window.
-                        f64::INFINITY,
-                    )
-                })
+                .map(|&sig| history(r, &title, sig, &[(c.name.as_str(), &w.trajectory)]))
                 .collect();
-            out.push((format!("figures/worst_{}.svg", slug(&c.name)), small_multiples(&panels, 2)));
+            out.push((format!("figures/{}", worst_file(r, c, w)), small_multiples(&panels, 2)));
         }
     }
     for (mi, m) in r.metrics.iter().enumerate() {

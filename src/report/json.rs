@@ -63,6 +63,19 @@ fn check_value(c: &CheckResult, r: &Results) -> Value {
     })
 }
 
+fn verdict_value(r: &Results) -> Value {
+    let v = &r.study.sim.verdict;
+    json!({
+        "failures": r.study.failures.iter().map(|s| s.as_str()).collect::<Vec<_>>(),
+        "failures_from": if r.study.failures_custom { "study" } else { "default" },
+        "settle_window": v.settle_window, "settle_tolerance": v.settle_tolerance,
+        "decay_tolerance": v.decay_tolerance, "oscillation_cycles": v.oscillation_cycles,
+        "divergence_factor": num(v.divergence_factor),
+        "divergence_bound": num(v.divergence_bound),
+        "limit_tolerance": r.study.sim.limit_tolerance,
+    })
+}
+
 /// `summary.json`.
 pub fn summary(r: &Results) -> Value {
     let controllers: Vec<Value> = r
@@ -81,8 +94,22 @@ pub fn summary(r: &Results) -> Value {
                 .stability
                 .by_status
                 .iter()
-                .map(|(s, n)| (s.as_str().to_string(), json!(n)))
+                .map(|sc| {
+                    (
+                        sc.status.as_str().to_string(),
+                        json!({
+                            "count": sc.count, "fraction": num(sc.fraction),
+                            "ci95": [num(sc.ci95.0), num(sc.ci95.1)], "failure": sc.failure,
+                        }),
+                    )
+                })
                 .collect();
+            let worst_failure = c.worst.iter().find_map(|w| match w.by {
+                crate::run::WorstBy::Failure(s) => {
+                    Some(json!({"sample": w.sample, "status": s.as_str()}))
+                }
+                _ => None,
+            });
             let nominal: Map<String, Value> = c
                 .nominal
                 .iter()
@@ -101,10 +128,11 @@ pub fn summary(r: &Results) -> Value {
             let mut v = json!({
                 "name": c.name, "kind": c.kind, "metrics": metrics,
                 "stability": {
-                    "samples": c.stability.samples, "unstable": c.stability.unstable,
+                    "samples": c.stability.samples, "failures": c.stability.failures,
                     "p_fail": num(c.stability.p_fail),
                     "ci95": [num(c.stability.ci95.0), num(c.stability.ci95.1)],
                     "by_status": by_status,
+                    "worst_failure": worst_failure,
                     "spectral_radius": [num(c.stability.rho_range.0), num(c.stability.rho_range.1)],
                 },
                 "nominal": nominal,
@@ -128,6 +156,7 @@ pub fn summary(r: &Results) -> Value {
         "seed": r.seed,
         "design": crate::run::design_name(r.study.design),
         "parameters": r.param_names,
+        "verdict": verdict_value(r),
         "controllers": controllers,
         "claims": r.claims.iter().map(|c| check_value(c, r)).collect::<Vec<_>>(),
         "criteria": r.criteria.iter().map(|c| check_value(c, r)).collect::<Vec<_>>(),
@@ -192,10 +221,12 @@ pub struct Provenance {
     pub wall_s: f64,
     /// Command line.
     pub command: String,
+    /// Peak resident memory of the process (bytes), where the OS reports it.
+    pub peak_memory_bytes: Option<u64>,
 }
 
 /// `run.json`.
-pub fn run_info(r: &Results, p: &Provenance) -> Value {
+pub fn run_info(r: &Results, p: &Provenance, files: &[String]) -> Value {
     let stages: Map<String, Value> = r.timings.iter().map(|(n, t)| (n.clone(), num(*t))).collect();
     json!({
         "schema": SCHEMA,
@@ -208,6 +239,8 @@ pub fn run_info(r: &Results, p: &Provenance) -> Value {
         "steps": r.study.sim.steps, "dt_s": r.study.sim.dt_s,
         "sample_steps": r.plan.sample_steps(),
         "command": p.command,
+        "peak_memory_bytes": p.peak_memory_bytes,
+        "files": files,
     })
 }
 

@@ -35,6 +35,137 @@ fn quantity_label(r: &Results, q: &crate::study::Quantity) -> String {
     format!("{stat} `{metric}` of {}", r.controllers[q.controller].name)
 }
 
+/// The verdict rule in words, with the study's knobs.
+fn verdict_rule(r: &Results) -> String {
+    let v = &r.study.sim.verdict;
+    let bound = if v.divergence_bound.is_finite() {
+        format!(", or |x|∞ > {}", fmt(v.divergence_bound))
+    } else {
+        String::new()
+    };
+    format!(
+        "Linear loops (affine law, no limiter ever active) are judged exactly by the spectral radius ρ of the loop over one controller period: *stable* iff ρ < 1, else *unstable*. \
+         Every other loop (a limiter acted, or a QP law; ρ is then that of the unconstrained law, limiters ignored) is judged by simulation, on every state and every commanded actuator. \
+         *diverged*: a non-finite state, a state error beyond {} × its own scale once the excitation is over (scale: the largest of its initial offset, its reference and its error up to {}% of the window after the excitation){bound}; or, over the last two segments of {}% of the window each, a signal whose range grows by more than {}% or keeps moving without oscillating. \
+         *settled*: every signal's range over the last segment within {}% of its range over the run. \
+         *converging*: not settled, but every unsettled signal's range shrinks by more than {}% from the second-to-last segment to the last (converging but not settled: a performance finding). \
+         *limit_cycle*: a signal with sustained amplitude (range within ±{}%) crossing the middle band of its range at least {} times in the last segment ({} full cycles). \
+         *bounded*: turbulence never lets a loop settle; only the divergence tests apply. \
+         *solver_failed*: a QP solve returned no solution (the previous command was held). \
+         The worst signal decides; samples.csv gives it with its range ratio and cycles.",
+        fmt(v.divergence_factor),
+        fmt(v.settle_window * 100.0),
+        fmt(v.settle_window * 100.0),
+        fmt(v.decay_tolerance * 100.0),
+        fmt(v.settle_tolerance * 100.0),
+        fmt(v.decay_tolerance * 100.0),
+        fmt(v.decay_tolerance * 100.0),
+        2 * v.oscillation_cycles,
+        v.oscillation_cycles,
+    )
+}
+
+fn stability_section(o: &mut String, r: &Results) {
+    let _ = writeln!(o, "## Stability and failures\n");
+    let _ = writeln!(o, "{}\n", verdict_rule(r));
+    let set: Vec<&str> = r.study.failures.iter().map(|s| s.as_str()).collect();
+    let _ = writeln!(
+        o,
+        "Failures counted in p_fail: **{}** ({}).\n",
+        set.join(", "),
+        if r.study.failures_custom {
+            "chosen by the study's `[verdict] failures`; the default is unstable, diverged, limit_cycle, solver_failed"
+        } else {
+            "the default"
+        }
+    );
+    let _ = writeln!(
+        o,
+        "| controller | samples | failures | p_fail | 95% CI (Clopper–Pearson) | ρ range |\n|---|---|---|---|---|---|"
+    );
+    for c in &r.controllers {
+        let st = &c.stability;
+        let _ = writeln!(
+            o,
+            "| {} | {} | {} | {} | [{}, {}] | {} – {} |",
+            c.name,
+            st.samples,
+            st.failures,
+            fmt(st.p_fail),
+            fmt(st.ci95.0),
+            fmt(st.ci95.1),
+            fmt(st.rho_range.0),
+            fmt(st.rho_range.1)
+        );
+    }
+    let _ = writeln!(
+        o,
+        "\nBy status (each with its own 95% interval):\n\n| controller | status | samples | fraction | 95% CI | failure |\n|---|---|---|---|---|---|"
+    );
+    for c in &r.controllers {
+        for sc in &c.stability.by_status {
+            let _ = writeln!(
+                o,
+                "| {} | {} | {} | {} | [{}, {}] | {} |",
+                c.name,
+                sc.status.as_str(),
+                sc.count,
+                fmt(sc.fraction),
+                fmt(sc.ci95.0),
+                fmt(sc.ci95.1),
+                if sc.failure { "**yes**" } else { "no" }
+            );
+        }
+    }
+    let _ = writeln!(
+        o,
+        "\nTo claim P_fail < 1e-3 at 95% confidence takes {} failure-free samples.\n",
+        samples_needed(1e-3, 0.95)
+    );
+}
+
+fn worst_section(o: &mut String, r: &Results) {
+    if r.controllers.iter().all(|c| c.worst.is_empty()) {
+        return;
+    }
+    let _ = writeln!(
+        o,
+        "## Worst cases\n\nPer controller: the worst failing sample (most severe failure mode, then largest ρ), then the worst sample by each metric. Figures end at {} s{}.\n",
+        fmt(if r.study.worst_whole_window {
+            r.study.sim.steps as f64 * r.study.sim.dt_s
+        } else {
+            r.study.plot_until_s
+        }),
+        if r.study.worst_whole_window {
+            " (the whole window)"
+        } else {
+            " (`[metrics] worst_whole_window = true` shows the whole window)"
+        }
+    );
+    for (ci, c) in r.controllers.iter().enumerate() {
+        for w in &c.worst {
+            let ev = &r.outcomes.runs[ci][w.sample].evidence;
+            let why = match ev.signal {
+                Some(i) => format!(
+                    "; verdict: {} {} (range ratio {}, {} cycles in the last segment)",
+                    super::csv::tracked_name(&r.plan.variants[r.plan.samples[w.sample].variant], i),
+                    ev.reason.as_str(),
+                    fmt(ev.ratio),
+                    fmt(ev.cycles)
+                ),
+                None => format!("; verdict: {}", ev.reason.as_str()),
+            };
+            let _ = writeln!(
+                o,
+                "- {}{why}\n\n  ![{}](figures/{})\n",
+                super::figures::worst_title(r, ci, w),
+                c.name,
+                super::figures::worst_file(r, c, w)
+            );
+        }
+    }
+}
+
 /// Renders `report.md`.
 pub fn report(r: &Results) -> String {
     let s = &r.study;
@@ -207,41 +338,7 @@ pub fn report(r: &Results) -> String {
         let _ = writeln!(o, "\n![histogram](figures/hist_{}.svg)\n", slug(&m.name));
     }
 
-    let _ = writeln!(o, "## Stability\n");
-    let _ = writeln!(
-        o,
-        "Linear loops without an active limiter are judged exactly by the spectral radius ρ of the loop over one controller period (stable iff ρ < 1). Loops where a limiter acted, and QP laws, are judged by simulation: *diverged* (non-finite or |x|∞ > {}), *settled* (every state within {}% of its excursion of its final value over the last {}% of the window), else *not settled*. Failures = unstable + diverged.\n",
-        fmt(s.sim.divergence_bound),
-        s.sim.settle_tolerance * 100.0,
-        s.sim.settle_window * 100.0
-    );
-    let _ = writeln!(
-        o,
-        "| controller | samples | failures | p_fail | 95% CI (Clopper–Pearson) | statuses | ρ range |\n|---|---|---|---|---|---|---|"
-    );
-    for c in &r.controllers {
-        let st = &c.stability;
-        let statuses: Vec<String> =
-            st.by_status.iter().map(|(s, n)| format!("{} {n}", s.as_str())).collect();
-        let _ = writeln!(
-            o,
-            "| {} | {} | {} | {} | [{}, {}] | {} | {} – {} |",
-            c.name,
-            st.samples,
-            st.unstable,
-            fmt(st.p_fail),
-            fmt(st.ci95.0),
-            fmt(st.ci95.1),
-            statuses.join(", "),
-            fmt(st.rho_range.0),
-            fmt(st.rho_range.1)
-        );
-    }
-    let _ = writeln!(
-        o,
-        "\nTo claim P_fail < 1e-3 at 95% confidence takes {} failure-free samples.\n",
-        samples_needed(1e-3, 0.95)
-    );
+    stability_section(&mut o, r);
 
     let qps: Vec<_> = r.controllers.iter().filter_map(|c| c.qp.as_ref().map(|q| (c, q))).collect();
     if !qps.is_empty() {
@@ -267,14 +364,7 @@ pub fn report(r: &Results) -> String {
         }
         o.push('\n');
     }
-    let worst: Vec<_> = r.controllers.iter().filter(|c| c.worst.is_some()).collect();
-    if !worst.is_empty() {
-        let _ = writeln!(o, "## Worst cases (by `{}`)\n", r.metrics[0].name);
-        for c in worst {
-            let _ = writeln!(o, "![{}](figures/worst_{}.svg)", c.name, slug(&c.name));
-        }
-        o.push('\n');
-    }
+    worst_section(&mut o, r);
     let _ = writeln!(
         o,
         "Timings: {}.",

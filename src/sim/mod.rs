@@ -7,45 +7,74 @@ pub mod plan;
 pub mod qp;
 pub mod signal;
 pub mod stability;
+pub mod trajectory;
+pub mod verdict;
 
 pub use plan::{
     ControllerSet, GustInput, Plan, ReferenceStep, Sample, Scenario, SimSettings, TurbulenceInput,
     Variant,
 };
 pub use signal::{MetricKind, MetricSpec, SignalSet};
+pub use trajectory::Trajectory;
+pub use verdict::{Evidence, Reason, VerdictSettings};
 
-/// Per-sample outcome of one closed loop: data, never an error.
+/// Per-sample outcome of one closed loop: data, never an error. The rule that assigns it is
+/// documented in [`verdict`].
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum SampleStatus {
     /// Linear loop (no limiter active), spectral radius < 1.
     Stable,
     /// Linear loop (no limiter active), spectral radius ≥ 1.
     Unstable,
-    /// Nonlinear loop (limiter active or QP law) that settled by the end of the window.
+    /// Simulated loop: every state and command settled by the end of the window.
     Settled,
-    /// Nonlinear loop still moving at the end of the window (bounded).
-    NotSettled,
-    /// Non-finite or beyond the divergence bound.
+    /// Simulated loop still decaying at the end of the window (converging, not settled).
+    Converging,
+    /// Persistently excited loop (turbulence) whose response stayed bounded.
+    Bounded,
+    /// Simulated loop with a sustained oscillation (limit cycle) at the end of the window.
+    LimitCycle,
+    /// Non-finite, beyond its own scale or the bound, growing, or drifting.
     Diverged,
     /// At least one QP solve did not return a solution (the previous command was held).
     SolverFailed,
 }
 
 impl SampleStatus {
+    /// Every status, in report order.
+    pub const ALL: [SampleStatus; 8] = [
+        SampleStatus::Stable,
+        SampleStatus::Unstable,
+        SampleStatus::Settled,
+        SampleStatus::Converging,
+        SampleStatus::Bounded,
+        SampleStatus::LimitCycle,
+        SampleStatus::Diverged,
+        SampleStatus::SolverFailed,
+    ];
+    /// The failure modes counted in p_fail unless a study says otherwise.
+    pub const DEFAULT_FAILURES: [SampleStatus; 4] = [
+        SampleStatus::Unstable,
+        SampleStatus::Diverged,
+        SampleStatus::LimitCycle,
+        SampleStatus::SolverFailed,
+    ];
     /// Name used in files.
     pub fn as_str(&self) -> &'static str {
         match self {
             SampleStatus::Stable => "stable",
             SampleStatus::Unstable => "unstable",
             SampleStatus::Settled => "settled",
-            SampleStatus::NotSettled => "not_settled",
+            SampleStatus::Converging => "converging",
+            SampleStatus::Bounded => "bounded",
+            SampleStatus::LimitCycle => "limit_cycle",
             SampleStatus::Diverged => "diverged",
             SampleStatus::SolverFailed => "solver_failed",
         }
     }
-    /// Whether this counts as a stability failure.
-    pub fn is_failure(&self) -> bool {
-        matches!(self, SampleStatus::Unstable | SampleStatus::Diverged)
+    /// Parses a name used in files.
+    pub fn parse(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|s| s.as_str() == name)
     }
 }
 
@@ -65,7 +94,10 @@ pub struct QpCounters {
 pub struct SampleOutcome {
     /// Status.
     pub status: SampleStatus,
-    /// Spectral radius of the linear(ised) loop over one controller period (monodromy).
+    /// What decided the status.
+    pub evidence: Evidence,
+    /// Spectral radius of the linear(ised) loop over one controller period (monodromy; the
+    /// unconstrained law for QP laws, limiters ignored).
     pub spectral_radius: f64,
     /// Whether any limiter clipped during the run.
     pub limited: bool,

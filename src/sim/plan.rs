@@ -6,6 +6,7 @@ use std::sync::Arc;
 use nalgebra::DVector;
 
 use super::signal::{MetricSpec, SignalSet};
+use super::verdict::VerdictSettings;
 use crate::control::Controller;
 use crate::model::gust::{DrydenVertical, OneMinusCosine};
 use crate::model::{Actuation, StateSpace};
@@ -97,6 +98,22 @@ impl Scenario {
             }
         }
     }
+    /// When the scenario's last transient excitation is over (s): the last reference step,
+    /// or the gust's tail leaving the aircraft; 0 for initial offsets alone. Turbulence is
+    /// persistent ([`Scenario::persistent`]) and does not count here.
+    pub fn excitation_end_s(&self) -> f64 {
+        let steps = self.reference.iter().map(|s| s.time_s).fold(0.0, f64::max);
+        let gust = self
+            .gust
+            .as_ref()
+            .map_or(0.0, |g| g.start_s + 2.0 * g.gust.gradient_m / g.airspeed_m_s);
+        steps.max(gust)
+    }
+    /// Whether the excitation never ends (turbulence): such loops never settle, and only the
+    /// divergence tests of the verdict apply.
+    pub fn persistent(&self) -> bool {
+        self.turbulence.is_some()
+    }
     /// The reference at the end of the window (for overshoot and settling).
     pub fn final_reference(&self, nx: usize) -> DVector<f64> {
         let mut r = DVector::zeros(nx);
@@ -148,12 +165,11 @@ pub struct SimSettings {
     pub steps: usize,
     /// Transport delay between limiter and plant, in whole steps.
     pub delay_steps: usize,
-    /// A state beyond this magnitude (∞-norm) marks the sample `Diverged`.
-    pub divergence_bound: f64,
-    /// Fraction of the window at its end over which settling is judged.
-    pub settle_window: f64,
-    /// Tolerance of the settling judgement, as a fraction of each state's excursion.
-    pub settle_tolerance: f64,
+    /// The verdict rule's knobs.
+    pub verdict: VerdictSettings,
+    /// `limit_fraction:` counts an actuator within this fraction of its range (upper −
+    /// lower; of its largest finite limit, at least 1, when one side is open) of a limit.
+    pub limit_tolerance: f64,
 }
 
 impl Default for SimSettings {
@@ -162,9 +178,8 @@ impl Default for SimSettings {
             dt_s: 0.01,
             steps: 1000,
             delay_steps: 0,
-            divergence_bound: 1e8,
-            settle_window: 0.1,
-            settle_tolerance: 0.02,
+            verdict: VerdictSettings::default(),
+            limit_tolerance: 1e-3,
         }
     }
 }

@@ -127,6 +127,9 @@ pub enum MetricKind {
     SettlingTime,
     /// Fraction of steps in which the limiter clipped this input/actuator.
     SaturationFraction,
+    /// Fraction of steps in which the applied input/actuator was at a position limit
+    /// (within the plan's `limit_tolerance`), whoever enforced it: limiter or QP.
+    LimitFraction,
     /// Fraction of steps in which s is outside the study's limits for it.
     Exceedance,
     /// 100 (1 − peak/peak_open_loop), same sample.
@@ -147,6 +150,7 @@ impl MetricKind {
             "overshoot" => MetricKind::Overshoot,
             "settling_time" => MetricKind::SettlingTime,
             "saturation_fraction" => MetricKind::SaturationFraction,
+            "limit_fraction" => MetricKind::LimitFraction,
             "exceedance" => MetricKind::Exceedance,
             "reduction_peak" => MetricKind::ReductionPeak,
             "reduction_rms" => MetricKind::ReductionRms,
@@ -163,6 +167,7 @@ impl MetricKind {
         "overshoot",
         "settling_time",
         "saturation_fraction",
+        "limit_fraction",
         "exceedance",
         "reduction_peak",
         "reduction_rms",

@@ -17,6 +17,9 @@ pub struct StudyFile {
     /// `[simulation]` (optional).
     #[serde(default)]
     pub simulation: Option<SimulationSection>,
+    /// `[verdict]` (optional): how sample statuses are decided and which count as failures.
+    #[serde(default)]
+    pub verdict: Option<VerdictSection>,
     /// `[uncertainty.<parameter>]`.
     #[serde(default)]
     pub uncertainty: BTreeMap<String, UncertaintySection>,
@@ -95,15 +98,35 @@ pub struct SimulationSection {
     /// Transport delay between actuator and plant (whole steps).
     #[serde(default)]
     pub delay_steps: Option<i64>,
-    /// State magnitude that marks divergence.
+}
+
+/// `[verdict]`: the knobs of the verdict rule (see `sim::verdict`).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct VerdictSection {
+    /// Statuses counted in p_fail (default unstable, diverged, limit_cycle, solver_failed).
     #[serde(default)]
-    pub divergence_bound: Option<f64>,
-    /// Fraction of the window at its end over which settling is judged (default 0.1).
+    pub failures: Option<Vec<String>>,
+    /// Length of each judged segment at the end of the window (fraction, default 0.1).
     #[serde(default)]
     pub settle_window: Option<f64>,
-    /// Tolerance of the settling judgement (fraction of excursion, default 0.02).
+    /// Settled: range over the last segment within this fraction of the run's (default 0.02).
     #[serde(default)]
     pub settle_tolerance: Option<f64>,
+    /// Relative change of the range between the judged segments that is decay or growth
+    /// (default 0.02).
+    #[serde(default)]
+    pub decay_tolerance: Option<f64>,
+    /// Full cycles in the last segment that make a sustained amplitude a limit cycle
+    /// (default 2).
+    #[serde(default)]
+    pub oscillation_cycles: Option<i64>,
+    /// A state error beyond this multiple of its own scale is divergence (default 1000).
+    #[serde(default)]
+    pub divergence_factor: Option<f64>,
+    /// Absolute backstop on |x|∞ (default none).
+    #[serde(default)]
+    pub divergence_bound: Option<f64>,
 }
 
 /// `[uncertainty.<parameter>]`.
@@ -280,6 +303,13 @@ pub struct MetricsSection {
     /// Time-history figures end here (s); default the whole window.
     #[serde(default)]
     pub plot_until_s: Option<f64>,
+    /// Worst-case figures show the whole window instead of ending at `plot_until_s`.
+    #[serde(default)]
+    pub worst_whole_window: Option<bool>,
+    /// `limit_fraction:` counts an actuator within this fraction of its range of a limit
+    /// (default 1e-3).
+    #[serde(default)]
+    pub limit_tolerance: Option<f64>,
 }
 
 /// `[[claim]]` / `[[criterion]]`.

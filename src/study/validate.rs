@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use nalgebra::DMatrix;
 
-use super::file::{CheckSection, ControllerSection, StudyFile, UncertaintySection};
+use super::file::{CheckSection, ControllerSection, StudyFile, UncertaintySection, VerdictSection};
 use super::{Seg, StudyError, locate, path_string};
 use crate::control::{
     AfterHorizon, ControllerSpec, EstimatorSpec, KalmanSettings, LawSpec, LqrTime, MpcSettings,
@@ -16,7 +16,7 @@ use crate::model::file::FileModel;
 use crate::model::gust::DrydenVertical;
 use crate::model::{self, ModelFamily, Plant};
 use crate::sampling::{Design, Distribution};
-use crate::sim::{MetricKind, MetricSpec, SignalSet, SimSettings};
+use crate::sim::{MetricKind, MetricSpec, SampleStatus, SignalSet, SimSettings, VerdictSettings};
 
 /// Which model an uncertain parameter perturbs.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -241,6 +241,12 @@ pub struct Study {
     pub claims: Vec<Check>,
     /// Pass/fail criteria.
     pub criteria: Vec<Check>,
+    /// Statuses counted as failures in p_fail.
+    pub failures: Vec<SampleStatus>,
+    /// Whether the study chose its failure set (`[verdict] failures`); reports say so.
+    pub failures_custom: bool,
+    /// Worst-case figures show the whole window instead of ending at `plot_until_s`.
+    pub worst_whole_window: bool,
 }
 
 /// A study's override of one actuator's limits.
@@ -439,32 +445,19 @@ pub fn validate(
 
     // Simulation.
     let mut sim = SimSettings { dt_s, steps, ..SimSettings::default() };
-    if let Some(s) = &raw.simulation {
-        if let Some(d) = s.delay_steps {
-            if !(0..=10_000).contains(&d) {
-                return Err(ctx.err(
-                    &[k("simulation"), k("delay_steps")],
-                    format!("must be between 0 and 10000, got {d}"),
-                ));
-            }
-            sim.delay_steps = d as usize;
+    if let Some(d) = raw.simulation.as_ref().and_then(|s| s.delay_steps) {
+        if !(0..=10_000).contains(&d) {
+            return Err(ctx.err(
+                &[k("simulation"), k("delay_steps")],
+                format!("must be between 0 and 10000, got {d}"),
+            ));
         }
-        if let Some(b) = s.divergence_bound {
-            sim.divergence_bound = positive(&ctx, &[k("simulation"), k("divergence_bound")], b)?;
-        }
-        if let Some(w) = s.settle_window {
-            if !(w > 0.0 && w <= 1.0) {
-                return Err(ctx.err(
-                    &[k("simulation"), k("settle_window")],
-                    format!("must be in (0, 1], got {w}"),
-                ));
-            }
-            sim.settle_window = w;
-        }
-        if let Some(t) = s.settle_tolerance {
-            sim.settle_tolerance = positive(&ctx, &[k("simulation"), k("settle_tolerance")], t)?;
-        }
+        sim.delay_steps = d as usize;
     }
+    let failures = match &raw.verdict {
+        Some(v) => validate_verdict(&ctx, v, &mut sim.verdict)?,
+        None => None,
+    };
 
     // Uncertainty.
     let mut uncertain = Vec::new();
@@ -574,6 +567,36 @@ pub fn validate(
                 Some((filter, channel))
             }
         };
+        // The verdict judges the last two segments of the window: the excitation must be
+        // over before they start (with the longest gust a sampled gradient can give).
+        let judged_from = duration_s * (1.0 - 2.0 * sim.verdict.settle_window);
+        let last_step = steps_v.last().map_or(0.0, |st| st.0);
+        if last_step >= judged_from {
+            return Err(ctx.err(
+                &at(&[k("step")]),
+                format!(
+                    "the last reference step at {last_step} s falls in the judged end of the window (from {judged_from} s = duration_s × (1 − 2 × settle_window)); lengthen duration_s or shorten [verdict] settle_window"
+                ),
+            ));
+        }
+        if let Some(g) = &gust {
+            let longest = uncertain
+                .iter()
+                .find(|u| u.target == UncertainTarget::GustGradient)
+                .map_or(g.gradient_m, |u| match &u.grid {
+                    Some(gr) => gr.iter().copied().fold(f64::NEG_INFINITY, f64::max),
+                    None => u.distribution.bounds().1 * if u.relative { g.gradient_m } else { 1.0 },
+                });
+            let end = g.start_s + 2.0 * longest / g.airspeed_m_s;
+            if !(end < judged_from) {
+                return Err(ctx.err(
+                    &at(&[k("gust")]),
+                    format!(
+                        "the gust (H up to {longest} m) has passed only at {end} s, inside the judged end of the window (from {judged_from} s); lengthen duration_s, start the gust earlier or shorten [verdict] settle_window"
+                    ),
+                ));
+            }
+        }
         scenarios.push(ScenarioSpec {
             turbulence,
             name: s.name.clone(),
@@ -661,12 +684,12 @@ pub fn validate(
             MetricKind::Overshoot | MetricKind::SettlingTime if !signals.is_output(signal) => {
                 return Err(ctx.err(&key, format!("{prefix} needs a model output (it compares with the reference), `{sig}` is not one")));
             }
-            MetricKind::SaturationFraction if signals.limiter_channel(signal).is_none() => {
+            MetricKind::SaturationFraction | MetricKind::LimitFraction
+                if signals.limiter_channel(signal).is_none() =>
+            {
                 return Err(ctx.err(
                     &key,
-                    format!(
-                        "saturation_fraction needs an applied input or actuator, `{sig}` is not one"
-                    ),
+                    format!("{prefix} needs an applied input or actuator, `{sig}` is not one"),
                 ));
             }
             MetricKind::Exceedance if !limits.contains_key(sig) => {
@@ -713,6 +736,28 @@ pub fn validate(
         }
     };
 
+    if let Some(t) = msec.limit_tolerance {
+        if !(0.0..0.5).contains(&t) {
+            return Err(ctx.err(
+                &[k("metrics"), k("limit_tolerance")],
+                format!("must be in [0, 0.5) (a fraction of the actuator range), got {t}"),
+            ));
+        }
+        sim.limit_tolerance = t;
+    }
+    // Reduction metrics add an open loop named `open_loop`: a user law may not take the name.
+    let reductions = metrics
+        .iter()
+        .any(|m| matches!(m.kind, MetricKind::ReductionPeak | MetricKind::ReductionRms));
+    if reductions
+        && let Some(ci) =
+            controllers.iter().position(|c| c.name == "open_loop" && c.law != LawSpec::OpenLoop)
+    {
+        return Err(ctx.err(
+            &[k("controller"), Seg::Index(ci), k("name")],
+            "`open_loop` names the open loop that reduction metrics compare with (added when the study has none of kind open_loop); give this controller another name",
+        ));
+    }
     let plot_until_s = match msec.plot_until_s {
         None => duration_s,
         Some(t) => positive(&ctx, &[k("metrics"), k("plot_until_s")], t)?.min(duration_s),
@@ -854,7 +899,68 @@ pub fn validate(
         sim,
         claims,
         criteria,
+        failures_custom: failures.is_some(),
+        failures: failures.unwrap_or_else(|| SampleStatus::DEFAULT_FAILURES.to_vec()),
+        worst_whole_window: msec.worst_whole_window.unwrap_or(false),
     })
+}
+
+/// `[verdict]`: the rule's knobs into `settings`; returns the failure set if the study gives
+/// one.
+fn validate_verdict(
+    ctx: &Ctx,
+    v: &VerdictSection,
+    settings: &mut VerdictSettings,
+) -> Result<Option<Vec<SampleStatus>>, crate::Error> {
+    let at = |s: &str| [k("verdict"), k(s)];
+    let fraction = |key: &str, x: f64, hi: f64| {
+        if x > 0.0 && x <= hi {
+            Ok(x)
+        } else {
+            Err(ctx.err(&at(key), format!("must be in (0, {hi}], got {x}")))
+        }
+    };
+    if let Some(w) = v.settle_window {
+        // Two judged segments plus the scale phase must fit in the window.
+        settings.settle_window = fraction("settle_window", w, 0.25)?;
+    }
+    if let Some(t) = v.settle_tolerance {
+        settings.settle_tolerance = fraction("settle_tolerance", t, 0.5)?;
+    }
+    if let Some(t) = v.decay_tolerance {
+        settings.decay_tolerance = fraction("decay_tolerance", t, 0.5)?;
+    }
+    if let Some(c) = v.oscillation_cycles {
+        if !(1..=10_000).contains(&c) {
+            return Err(ctx.err(&at("oscillation_cycles"), format!("must be 1–10000, got {c}")));
+        }
+        settings.oscillation_cycles = c as u32;
+    }
+    if let Some(f) = v.divergence_factor {
+        if !(f.is_finite() && f > 1.0) {
+            return Err(ctx.err(&at("divergence_factor"), format!("must be above 1, got {f}")));
+        }
+        settings.divergence_factor = f;
+    }
+    if let Some(b) = v.divergence_bound {
+        settings.divergence_bound = positive(ctx, &at("divergence_bound"), b)?;
+    }
+    let Some(list) = &v.failures else { return Ok(None) };
+    let names = || SampleStatus::ALL.map(|s| s.as_str()).join(", ");
+    let mut out = Vec::new();
+    for (i, n) in list.iter().enumerate() {
+        let key = [k("verdict"), k("failures"), Seg::Index(i)];
+        let s = SampleStatus::parse(n)
+            .ok_or_else(|| ctx.err(&key, format!("unknown status `{n}`; statuses: {}", names())))?;
+        if matches!(s, SampleStatus::Stable | SampleStatus::Settled) {
+            return Err(ctx.err(&key, format!("`{n}` is a success by definition")));
+        }
+        if out.contains(&s) {
+            return Err(ctx.err(&key, format!("`{n}` is listed twice")));
+        }
+        out.push(s);
+    }
+    Ok(Some(out))
 }
 
 fn validate_uncertain(

@@ -1,6 +1,7 @@
 //! The f64 closed-loop step function of the CPU backend: one (sample, controller) run from
-//! t = 0 to the end of the window, with the metrics accumulated on the fly (memory O(steps)
-//! only for the signals whose settling time is asked, and only while the run lasts).
+//! t = 0 to the end of the window, with every metric and the verdict accumulated on the fly
+//! in O(1) memory per signal (figure histories, when asked, are bounded by
+//! [`Recorder`]).
 //!
 //! Order within simulation step k (t = k·dt), shared with `sim::stability`:
 //! 1. references x_ref(t) and disturbances w(t) from the scenario (gust, reference channels,
@@ -13,27 +14,24 @@
 //! 4. transport delay: u_plant = u_app from `delay_steps` steps ago (zero before);
 //! 5. outputs y = C x + D u_plant + Dw w; at a period start the Kalman predictor updates from
 //!    the measured outputs with the input it applied (u_app);
-//! 6. metrics on the signal vector [y; u_plant; u_hold; a; a_cmd];
-//! 7. x ← A x + B u_plant + Bw w; divergence check.
+//! 6. metrics on the signal vector [y; u_plant; u_hold; a; a_cmd]; verdict tracks on
+//!    [x; a_cmd] and the divergence tests on x (see [`crate::sim::verdict`]);
+//! 7. x ← A x + B u_plant + Bw w.
 
 use nalgebra::DVector;
 
 use super::super::plan::{Plan, Sample};
 use super::super::qp::QpSolver;
 use super::super::signal::{LimiterChannel, MetricKind};
+use super::super::trajectory::{Recorder, Trajectory};
+use super::super::verdict::{
+    Evidence, Reason, ScaleWatch, Segments, Track, VerdictSettings, judge_tail,
+};
 use super::super::{QpCounters, SampleOutcome, SampleStatus, SolveTimes};
 use crate::control::{Controller, Estimator, Law};
 
-/// Signal histories of one run (for figures).
-#[derive(Debug, Clone, PartialEq)]
-pub struct Trajectory {
-    /// Time of each step (s).
-    pub time_s: Vec<f64>,
-    /// One history per signal, in `Plan::signals` order.
-    pub signals: Vec<Vec<f64>>,
-}
-
-/// Per-metric accumulator.
+/// Per-metric accumulator, O(1): settling time is exact without a history (see
+/// [`Acc::push`]).
 #[derive(Debug, Clone)]
 struct Acc {
     peak: f64,
@@ -46,11 +44,16 @@ struct Acc {
     reference: f64,
     err_max: f64,
     err_min: f64,
-    errors: Vec<f64>,
+    /// Largest |s − ref| so far.
+    err_peak: f64,
+    /// Whether the signal steps (|ref − first| not negligible); known from step 0.
+    stepped: bool,
+    /// Last step whose error was outside the settling band.
+    last_out: Option<u64>,
 }
 
 impl Acc {
-    fn new(reference: f64, keep_errors: bool, steps: usize) -> Self {
+    fn new(reference: f64) -> Self {
         Acc {
             peak: 0.0,
             peak_t: 0.0,
@@ -62,7 +65,70 @@ impl Acc {
             reference,
             err_max: f64::NEG_INFINITY,
             err_min: f64::INFINITY,
-            errors: if keep_errors { Vec::with_capacity(steps) } else { Vec::new() },
+            err_peak: 0.0,
+            stepped: false,
+            last_out: None,
+        }
+    }
+
+    /// Adds the value of step k at time t.
+    ///
+    /// Settling band: 2% of the step |ref − s(0)| — fixed from step 0 — or, for a zero step,
+    /// 2% of the final peak error P. The last step outside the band is exact in O(1) for the
+    /// latter too: the running peak only grows, the step that sets the final peak is itself
+    /// outside 2% P (|e| = P), and from then on the running band is the final one, so
+    /// tracking "outside 2% of the running peak" ends on the same last step.
+    #[inline]
+    fn push(&mut self, s: f64, t: f64) {
+        let k = self.count;
+        if k == 0 {
+            self.first = s;
+            let step = (self.reference - s).abs();
+            self.stepped = step > 1e-12 * self.reference.abs().max(1.0);
+        }
+        let mag = s.abs();
+        if mag > self.peak {
+            self.peak = mag;
+            self.peak_t = t;
+        }
+        self.sum_sq += s * s;
+        self.max = self.max.max(s);
+        self.min = self.min.min(s);
+        self.count += 1;
+        let e = s - self.reference;
+        self.err_max = self.err_max.max(e);
+        self.err_min = self.err_min.min(e);
+        let ae = e.abs();
+        if ae > self.err_peak {
+            self.err_peak = ae;
+        }
+        let band = if self.stepped {
+            0.02 * (self.reference - self.first).abs()
+        } else {
+            0.02 * self.err_peak
+        };
+        if ae > band {
+            self.last_out = Some(k);
+        }
+    }
+
+    fn overshoot(&self) -> f64 {
+        if self.stepped {
+            if self.reference > self.first {
+                self.err_max.max(0.0)
+            } else {
+                (-self.err_min).max(0.0)
+            }
+        } else {
+            self.err_max.abs().max(self.err_min.abs())
+        }
+    }
+
+    fn settling_time(&self, dt: f64) -> f64 {
+        match self.last_out {
+            None => 0.0,
+            Some(last) if last + 1 >= self.count => f64::NAN,
+            Some(last) => (last + 1) as f64 * dt,
         }
     }
 }
@@ -90,8 +156,27 @@ fn row_major(blocks: &[&nalgebra::DMatrix<f64>]) -> Vec<f64> {
         .collect()
 }
 
+/// Tolerance of `limit_fraction` per actuator: `fraction` of its range, or of its largest
+/// finite limit (at least 1) when one side is open.
+fn limit_tolerances(lower: &[f64], upper: &[f64], fraction: f64) -> Vec<f64> {
+    lower
+        .iter()
+        .zip(upper)
+        .map(|(&lo, &hi)| {
+            if lo.is_finite() && hi.is_finite() {
+                fraction * (hi - lo)
+            } else {
+                let m =
+                    [lo, hi].iter().filter(|v| v.is_finite()).fold(1.0f64, |m, v| m.max(v.abs()));
+                fraction * m
+            }
+        })
+        .collect()
+}
+
 /// Runs sample `sample` of `plan` with controller `ci`; `qp` must be a solver for that
 /// controller's design when its law is `Qp`. `rho` is the precomputed linear spectral radius.
+/// With `record = Some(n)` the first n steps of every signal are recorded (bounded).
 #[allow(clippy::too_many_arguments, reason = "one run's inputs; grouped by the caller")]
 pub fn run(
     plan: &Plan,
@@ -100,9 +185,10 @@ pub fn run(
     rho: f64,
     mut qp: Option<&mut QpSolver>,
     solve_times: &mut SolveTimes,
-    record: bool,
+    record: Option<usize>,
 ) -> (SampleOutcome, Option<Trajectory>) {
     let set = &plan.settings;
+    let vs: &VerdictSettings = &set.verdict;
     let variant = &plan.variants[sample.variant];
     let scenario = &plan.scenarios[sample.scenario];
     let ctrl: &Controller = &plan.controllers[ci].designs[variant.design];
@@ -148,6 +234,9 @@ pub fn run(
     let mut sig = vec![0.0; plan.signals.len()];
     let mut sat_counts = vec![0u64; na];
     let mut any_sat_steps = 0u64;
+    let mut at_limit_counts = vec![0u64; na];
+    let mut any_at_limit_steps = 0u64;
+    let limit_tol = limit_tolerances(&act.lower, &act.upper, set.limit_tolerance);
     let mut limited = false;
     let mut qp_counters = QpCounters::default();
 
@@ -156,23 +245,23 @@ pub fn run(
     let mut accs: Vec<Acc> = plan
         .metrics
         .iter()
-        .map(|m| {
-            let r = if plan.signals.is_output(m.signal) { y_ref[m.signal] } else { 0.0 };
-            Acc::new(r, m.kind == MetricKind::SettlingTime, set.steps)
-        })
+        .map(|m| Acc::new(if plan.signals.is_output(m.signal) { y_ref[m.signal] } else { 0.0 }))
         .collect();
     let mut exceed_counts = vec![0u64; plan.metrics.len()];
 
-    let window =
-        ((set.settle_window * set.steps as f64).ceil() as usize).clamp(1, set.steps.max(1));
-    let mut tail: Vec<f64> = Vec::with_capacity(window * nx);
-    let mut excursion = vec![0.0f64; nx];
-    let x0 = scenario.x0.clone();
-    let mut diverged = false;
-    let mut traj = record.then(|| Trajectory {
-        time_s: Vec::with_capacity(set.steps),
-        signals: vec![Vec::with_capacity(set.steps); plan.signals.len()],
-    });
+    // Verdict: tracks on [x; a_cmd], the relative divergence watch on x − x_ref.
+    let segments = Segments::new(set.steps, vs.settle_window);
+    let mut tracks = vec![Track::default(); nx + na];
+    let mut base: Vec<f64> = scenario.x0.iter().map(|v| v.abs()).collect();
+    for st in &scenario.reference {
+        base[st.state] = base[st.state].max(st.value.abs());
+    }
+    let window_s = vs.settle_window * set.steps as f64 * dt;
+    let scale_until = (((scenario.excitation_end_s() + window_s) / dt).ceil() as usize)
+        .min(set.steps.saturating_sub(1));
+    let mut watch = ScaleWatch::new(base, scale_until, vs.divergence_factor);
+    let mut stopped: Option<(Reason, f64)> = None;
+    let mut recorder = record.map(|n| Recorder::new(plan.signals.len(), n.min(set.steps)));
     let (io, co, ao) =
         (plan.signals.input_offset(), plan.signals.cmd_offset(), plan.signals.actuator_offset());
     let n_act_sig = plan.signals.actuators;
@@ -188,6 +277,20 @@ pub fn run(
         if let (Some(tb), Some(st)) = (&scenario.turbulence, turb_state.as_mut()) {
             w[tb.channel] += tb.filter.c[0] * st[0] + tb.filter.c[1] * st[1];
             tb.filter.step(st, tb.eta(k + 1));
+        }
+        // Divergence of the state the step starts from.
+        let norm = x.amax();
+        if !norm.is_finite() || x.iter().any(|v| v.is_nan()) {
+            stopped = Some((Reason::NonFinite, t));
+            break;
+        }
+        if norm > vs.divergence_bound {
+            stopped = Some((Reason::BeyondBound, t));
+            break;
+        }
+        if watch.beyond(k, x.iter().zip(x_ref.iter()).map(|(a, b)| a - b)) {
+            stopped = Some((Reason::BeyondScale, t));
+            break;
         }
         let tick = k % ctrl.period_steps == 0;
         if tick {
@@ -218,6 +321,7 @@ pub fn run(
         // The controller's allocation (nominal trim) demands; the true actuators respond.
         affine(&m_alloc, u_hold.as_slice(), ctrl.actuation.trim.as_slice(), a_cmd.as_mut_slice());
         let mut any = false;
+        let mut any_at = false;
         for j in 0..na {
             let step = act.rate_limit_per_s[j] * dt;
             let mut v = a_cmd[j];
@@ -232,11 +336,18 @@ pub fn run(
                 sat_counts[j] += 1;
                 any = true;
             }
+            if v >= act.upper[j] - limit_tol[j] || v <= act.lower[j] + limit_tol[j] {
+                at_limit_counts[j] += 1;
+                any_at = true;
+            }
             a[j] = v;
         }
         if any {
             any_sat_steps += 1;
             limited = true;
+        }
+        if any_at {
+            any_at_limit_steps += 1;
         }
         if act.mixer {
             for j in 0..na {
@@ -293,123 +404,81 @@ pub fn run(
         sig[plan.signals.excess_index()] = excess;
         for (mi, m) in plan.metrics.iter().enumerate() {
             let s = sig[m.signal];
-            let acc = &mut accs[mi];
-            if k == 0 {
-                acc.first = s;
-            }
-            let mag = s.abs();
-            if mag > acc.peak {
-                acc.peak = mag;
-                acc.peak_t = t;
-            }
-            acc.sum_sq += s * s;
-            acc.max = acc.max.max(s);
-            acc.min = acc.min.min(s);
-            acc.count += 1;
-            let e = s - acc.reference;
-            acc.err_max = acc.err_max.max(e);
-            acc.err_min = acc.err_min.min(e);
-            if m.kind == MetricKind::SettlingTime {
-                acc.errors.push(e.abs());
-            }
+            accs[mi].push(s, t);
             if let Some((lo, hi)) = m.limits
                 && (s < lo || s > hi)
             {
                 exceed_counts[mi] += 1;
             }
         }
-        if let Some(tr) = traj.as_mut() {
-            tr.time_s.push(t);
-            for (h, v) in tr.signals.iter_mut().zip(&sig) {
-                h.push(*v);
-            }
+        let phase = segments.phase(k);
+        for (tr, v) in tracks.iter_mut().zip(x.iter().chain(a_cmd.iter())) {
+            tr.push(*v, phase);
+        }
+        if let Some(r) = recorder.as_mut() {
+            r.push(k, t, &sig);
         }
         // Plant update.
         matvec(&m_x, &z, x_next.as_mut_slice());
         std::mem::swap(&mut x, &mut x_next);
-        let norm = x.amax();
-        if !norm.is_finite() || norm > set.divergence_bound {
-            diverged = true;
-            break;
-        }
-        for j in 0..nx {
-            excursion[j] = excursion[j].max((x[j] - x0[j]).abs());
-        }
-        if k + window >= set.steps {
-            tail.extend(x.iter());
-        }
     }
 
-    let status = if diverged {
-        SampleStatus::Diverged
-    } else if qp_counters.failures > 0 {
-        SampleStatus::SolverFailed
-    } else if !limited && !matches!(ctrl.law, Law::Qp(_)) {
-        if rho < 1.0 { SampleStatus::Stable } else { SampleStatus::Unstable }
-    } else {
-        let rows = tail.len() / nx.max(1);
-        let settled = (0..nx).all(|j| {
-            let last = x[j];
-            let dev = (0..rows).map(|r| (tail[r * nx + j] - last).abs()).fold(0.0, f64::max);
-            dev <= set.settle_tolerance * excursion[j] + 1e-9 * (1.0 + last.abs())
-        });
-        if settled { SampleStatus::Settled } else { SampleStatus::NotSettled }
+    let linear = !limited && !matches!(ctrl.law, Law::Qp(_)) && rho.is_finite();
+    let (status, evidence) = match stopped {
+        _ if linear && rho >= 1.0 => (
+            SampleStatus::Unstable,
+            Evidence { stopped_s: stopped.map(|s| s.1), ..Evidence::of(Reason::SpectralRadius) },
+        ),
+        Some((reason, at)) => {
+            (SampleStatus::Diverged, Evidence { stopped_s: Some(at), ..Evidence::of(reason) })
+        }
+        None if linear => (SampleStatus::Stable, Evidence::of(Reason::SpectralRadius)),
+        None if qp_counters.failures > 0 => {
+            (SampleStatus::SolverFailed, Evidence::of(Reason::SolverFailure))
+        }
+        None if scenario.persistent() => (SampleStatus::Bounded, Evidence::of(Reason::Bounded)),
+        None => judge_tail(&tracks, vs),
     };
 
+    let complete = stopped.is_none();
     let metrics = plan
         .metrics
         .iter()
         .zip(&accs)
         .enumerate()
         .map(|(mi, (m, acc))| {
-            if diverged || acc.count == 0 {
+            if !complete || acc.count == 0 {
                 return f64::NAN;
             }
             let n = acc.count as f64;
+            let fraction = |counts: &[u64], any: u64| match plan.signals.limiter_channel(m.signal) {
+                Some(LimiterChannel::Actuator(j)) => counts[j] as f64 / n,
+                Some(LimiterChannel::Input(j)) => {
+                    if act.mixer {
+                        any as f64 / n
+                    } else {
+                        counts[j] as f64 / n
+                    }
+                }
+                None => f64::NAN,
+            };
             match m.kind {
                 MetricKind::Peak => acc.peak,
                 MetricKind::Rms => (acc.sum_sq / n).sqrt(),
                 MetricKind::Max => acc.max,
                 MetricKind::Min => acc.min,
                 MetricKind::PeakTime => acc.peak_t,
-                MetricKind::Overshoot => {
-                    let step = acc.reference - acc.first;
-                    if step.abs() > 1e-12 * acc.reference.abs().max(1.0) {
-                        if step > 0.0 { acc.err_max.max(0.0) } else { (-acc.err_min).max(0.0) }
-                    } else {
-                        acc.err_max.abs().max(acc.err_min.abs())
-                    }
-                }
-                MetricKind::SettlingTime => {
-                    let step = (acc.reference - acc.first).abs();
-                    let peak_err = acc.err_max.abs().max(acc.err_min.abs());
-                    let band = if step > 1e-12 * acc.reference.abs().max(1.0) {
-                        0.02 * step
-                    } else {
-                        0.02 * peak_err
-                    };
-                    match acc.errors.iter().rposition(|&e| e > band) {
-                        None => 0.0,
-                        Some(last) if last + 1 >= acc.errors.len() => f64::NAN,
-                        Some(last) => (last + 1) as f64 * dt,
-                    }
-                }
-                MetricKind::SaturationFraction => match plan.signals.limiter_channel(m.signal) {
-                    Some(LimiterChannel::Actuator(j)) => sat_counts[j] as f64 / n,
-                    Some(LimiterChannel::Input(_)) => {
-                        if act.mixer {
-                            any_sat_steps as f64 / n
-                        } else {
-                            let j = m.signal - io;
-                            sat_counts[j] as f64 / n
-                        }
-                    }
-                    None => f64::NAN,
-                },
+                MetricKind::Overshoot => acc.overshoot(),
+                MetricKind::SettlingTime => acc.settling_time(dt),
+                MetricKind::SaturationFraction => fraction(&sat_counts, any_sat_steps),
+                MetricKind::LimitFraction => fraction(&at_limit_counts, any_at_limit_steps),
                 MetricKind::Exceedance => exceed_counts[mi] as f64 / n,
                 MetricKind::ReductionPeak | MetricKind::ReductionRms => f64::NAN,
             }
         })
         .collect();
-    (SampleOutcome { status, spectral_radius: rho, limited, metrics, qp: qp_counters }, traj)
+    (
+        SampleOutcome { status, evidence, spectral_radius: rho, limited, metrics, qp: qp_counters },
+        recorder.map(Recorder::finish),
+    )
 }

@@ -15,7 +15,8 @@ use rayon::prelude::*;
 use super::qp::{QpSettings, QpSolver};
 use super::stability;
 use super::{
-    Backend, Outcomes, Plan, Precision, Progress, SampleOutcome, SimError, SolveTimes, Unsupported,
+    Backend, Outcomes, Plan, Precision, Progress, SampleOutcome, SimError, SolveTimes, Trajectory,
+    Unsupported,
 };
 use crate::control::Law;
 
@@ -52,14 +53,15 @@ impl CpuBackend {
             .collect()
     }
 
-    /// Re-runs one (sample, controller) with its trajectory recorded (nominal and worst-case
-    /// figures).
+    /// Re-runs one (sample, controller) with the first `record_steps` steps of its trajectory
+    /// recorded (nominal and worst-case figures; bounded memory).
     pub fn trajectory(
         &self,
         plan: &Plan,
         sample: usize,
         controller: usize,
-    ) -> Result<(SampleOutcome, closed_loop::Trajectory), SimError> {
+        record_steps: usize,
+    ) -> Result<(SampleOutcome, Trajectory), SimError> {
         let s = plan.samples[sample];
         let v = &plan.variants[s.variant];
         let design = &plan.controllers[controller].designs[v.design];
@@ -71,7 +73,15 @@ impl CpuBackend {
             _ => None,
         };
         let mut times = SolveTimes::new();
-        let (o, t) = closed_loop::run(plan, s, controller, rho, solver.as_mut(), &mut times, true);
+        let (o, t) = closed_loop::run(
+            plan,
+            s,
+            controller,
+            rho,
+            solver.as_mut(),
+            &mut times,
+            Some(record_steps),
+        );
         Ok((o, t.expect("recording was asked")))
     }
 }
@@ -126,10 +136,10 @@ impl Backend for CpuBackend {
                         _ => None,
                     };
                     let (o, _) =
-                        closed_loop::run(plan, *s, ci, rho_ci, solver, &mut w.times[ci], false);
+                        closed_loop::run(plan, *s, ci, rho_ci, solver, &mut w.times[ci], None);
                     row.push(o);
                 }
-                progress.inc(nc as u64);
+                progress.inc(1);
                 w.results.push((i, row));
                 w
             })

@@ -2,6 +2,8 @@
 //! backend → reductions, statistics, checks → [`Results`] (what the report writers render).
 //! No files and no printing here; progress goes through [`Progress`].
 
+pub mod memory;
+
 use std::sync::Arc;
 use std::time::Instant;
 
@@ -11,11 +13,10 @@ use crate::control::{self, Controller, ControllerSpec, EstimatorSpec, LawSpec};
 use crate::model::gust::{GustDesign, OneMinusCosine};
 use crate::sampling::{self, Design};
 use crate::sim::cpu::CpuBackend;
-use crate::sim::cpu::closed_loop::Trajectory;
 use crate::sim::{
     Backend, ControllerSet, GustInput, MetricKind, MetricSpec, Outcomes, Plan, Progress,
-    ReferenceStep, Sample, SampleOutcome, SampleStatus, Scenario, TurbulenceInput, Variant,
-    stability,
+    ReferenceStep, Sample, SampleOutcome, SampleStatus, Scenario, Trajectory, TurbulenceInput,
+    Variant, stability,
 };
 use crate::stats::{self, MetricSummary, Worst};
 use crate::study::{ActsOn, Check, Quantity, ScenarioSpec, Statistic, Study, UncertainTarget};
@@ -55,21 +56,88 @@ pub struct MetricResult {
     pub spearman: Vec<(String, Option<f64>)>,
 }
 
+/// How many samples of one controller got one status.
+#[derive(Debug, Clone, PartialEq)]
+pub struct StatusCount {
+    /// The status.
+    pub status: SampleStatus,
+    /// Samples with it.
+    pub count: u64,
+    /// Fraction of the samples.
+    pub fraction: f64,
+    /// 95% Clopper–Pearson interval of that fraction.
+    pub ci95: (f64, f64),
+    /// Whether the study counts it as a failure.
+    pub failure: bool,
+}
+
 /// Stability counts of one controller over the Monte Carlo.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StabilityResult {
     /// Samples.
     pub samples: u64,
-    /// Failures (unstable or diverged).
-    pub unstable: u64,
-    /// Counts per status.
-    pub by_status: Vec<(SampleStatus, u64)>,
+    /// Samples whose status is in the study's failure set.
+    pub failures: u64,
+    /// Counts per status present, in [`SampleStatus::ALL`] order.
+    pub by_status: Vec<StatusCount>,
     /// Failure probability estimate.
     pub p_fail: f64,
     /// 95% Clopper–Pearson interval.
     pub ci95: (f64, f64),
     /// Smallest and largest spectral radius of the linear(ised) loop.
     pub rho_range: (f64, f64),
+}
+
+impl StabilityResult {
+    /// Counts `runs` against the failure set `failures`.
+    pub fn of(runs: &[SampleOutcome], failures: &[SampleStatus]) -> Self {
+        let n = runs.len() as u64;
+        let by_status: Vec<StatusCount> = SampleStatus::ALL
+            .iter()
+            .filter_map(|&status| {
+                let count = runs.iter().filter(|o| o.status == status).count() as u64;
+                (count > 0).then(|| StatusCount {
+                    status,
+                    count,
+                    fraction: count as f64 / n as f64,
+                    ci95: stats::clopper_pearson(count, n, 0.95),
+                    failure: failures.contains(&status),
+                })
+            })
+            .collect();
+        let failed: u64 = by_status.iter().filter(|c| c.failure).map(|c| c.count).sum();
+        let rhos = runs.iter().map(|o| o.spectral_radius).filter(|r| r.is_finite());
+        let rho_range =
+            rhos.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| (lo.min(r), hi.max(r)));
+        StabilityResult {
+            samples: n,
+            failures: failed,
+            by_status,
+            p_fail: if n > 0 { failed as f64 / n as f64 } else { f64::NAN },
+            ci95: stats::clopper_pearson(failed, n, 0.95),
+            rho_range,
+        }
+    }
+}
+
+/// Why a sample is shown as a worst case.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum WorstBy {
+    /// The worst failing sample (by failure severity, then spectral radius).
+    Failure(SampleStatus),
+    /// The worst sample by a metric (index into `Results::metrics`).
+    Metric(usize),
+}
+
+/// A worst sample of one controller, re-run with its trajectory.
+#[derive(Debug, Clone)]
+pub struct WorstCase {
+    /// Sample index.
+    pub sample: usize,
+    /// Why it is shown.
+    pub by: WorstBy,
+    /// Signal histories (bounded).
+    pub trajectory: Arc<Trajectory>,
 }
 
 /// QP solve statistics of one controller.
@@ -117,8 +185,8 @@ pub struct ControllerResult {
     pub qp: Option<QpResult>,
     /// Nominal runs, one per scenario.
     pub nominal: Vec<NominalRun>,
-    /// Worst sample (by the first metric) re-run with its trajectory.
-    pub worst: Option<(usize, Trajectory)>,
+    /// Worst samples: the worst failing one (if any), then the worst by each metric.
+    pub worst: Vec<WorstCase>,
     /// Nominal design.
     pub design: Arc<Controller>,
     /// Closed-loop eigenvalues of the nominal loop (discrete, per controller period).
@@ -184,8 +252,6 @@ pub struct PlanSize {
     pub controllers: usize,
     /// Steps per run.
     pub steps: usize,
-    /// Bytes of per-sample results kept.
-    pub result_bytes: u64,
 }
 
 fn with_open_loop(study: &Study) -> (Vec<ControllerSpec>, Vec<MetricSpec>) {
@@ -248,7 +314,7 @@ fn apply_reductions(pairs: &[(usize, usize)], closed: &mut SampleOutcome, open: 
 
 /// The plan size without running.
 pub fn plan_size(study: &Study, opts: &RunOptions) -> PlanSize {
-    let (specs, metrics) = with_open_loop(study);
+    let (specs, _) = with_open_loop(study);
     let cells: usize =
         study.uncertain.iter().filter_map(|u| u.grid.as_ref().map(|g| g.len())).product();
     let parameter_samples = opts.samples.unwrap_or(study.samples) * cells;
@@ -260,7 +326,6 @@ pub fn plan_size(study: &Study, opts: &RunOptions) -> PlanSize {
         samples,
         controllers: specs.len(),
         steps: study.sim.steps,
-        result_bytes: (samples * specs.len() * (metrics.len() * 8 + 48)) as u64,
     }
 }
 
@@ -539,6 +604,9 @@ pub fn run(
         signals: plan.signals.clone(),
         metrics: plan.metrics.clone(),
     };
+    let steps_until = |t: f64| ((t / study.sim.dt_s).round() as usize + 1).min(study.sim.steps);
+    let plot_steps = steps_until(study.plot_until_s);
+    let worst_steps = if study.worst_whole_window { study.sim.steps } else { plot_steps };
     let mut controllers = Vec::new();
     for (ci, spec) in specs.iter().enumerate() {
         let runs = &outcomes.runs[ci];
@@ -565,27 +633,7 @@ pub fn run(
                 .collect();
             mres.push(MetricResult { summary, worst_params, spearman });
         }
-        let n = runs.len() as u64;
-        let unstable = runs.iter().filter(|o| o.status.is_failure()).count() as u64;
-        let mut by_status: Vec<(SampleStatus, u64)> = Vec::new();
-        for o in runs {
-            match by_status.iter_mut().find(|(s, _)| *s == o.status) {
-                Some((_, c)) => *c += 1,
-                None => by_status.push((o.status, 1)),
-            }
-        }
-        by_status.sort();
-        let rhos = runs.iter().map(|o| o.spectral_radius).filter(|r| r.is_finite());
-        let rho_range =
-            rhos.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| (lo.min(r), hi.max(r)));
-        let stability = StabilityResult {
-            samples: n,
-            unstable,
-            by_status,
-            p_fail: if n > 0 { unstable as f64 / n as f64 } else { f64::NAN },
-            ci95: stats::clopper_pearson(unstable, n, 0.95),
-            rho_range,
-        };
+        let stability = StabilityResult::of(runs, &study.failures);
         let design = nominal_designs[ci].clone();
         let qp = design.qp_size.filter(|_| matches!(design.law, control::Law::Qp(_))).map(|size| {
             let t = &outcomes.solve_times[ci];
@@ -603,13 +651,26 @@ pub fn run(
         });
         let mut nominal = Vec::new();
         for (j, s) in study.scenarios.iter().enumerate() {
-            let (outcome, trajectory) = backend.trajectory(&nominal_plan, j, ci)?;
+            let (outcome, trajectory) = backend.trajectory(&nominal_plan, j, ci, plot_steps)?;
             nominal.push(NominalRun { scenario: s.name.clone(), outcome, trajectory });
         }
-        let worst = match mres.first().and_then(|m| m.summary.worst_index) {
-            Some(w) => Some((w, backend.trajectory(&plan, w, ci)?.1)),
-            None => None,
-        };
+        let mut worst: Vec<WorstCase> = Vec::new();
+        let mut picks: Vec<(usize, WorstBy)> = Vec::new();
+        if let Some((w, status)) = worst_failure(runs, &study.failures) {
+            picks.push((w, WorstBy::Failure(status)));
+        }
+        for (mi, m) in mres.iter().enumerate() {
+            if let Some(w) = m.summary.worst_index {
+                picks.push((w, WorstBy::Metric(mi)));
+            }
+        }
+        for (w, by) in picks {
+            let trajectory = match worst.iter().find(|c| c.sample == w) {
+                Some(c) => c.trajectory.clone(),
+                None => Arc::new(backend.trajectory(&plan, w, ci, worst_steps)?.1),
+            };
+            worst.push(WorstCase { sample: w, by, trajectory });
+        }
         let eigenvalues = crate::linalg::eigenvalues(&stability::monodromy(
             &nominal_plan.variants[0],
             &design,
@@ -688,6 +749,36 @@ pub fn run(
         criteria,
         timings,
     })
+}
+
+/// Severity of a failure mode, for picking the worst failing sample.
+fn failure_severity(s: SampleStatus) -> u8 {
+    match s {
+        SampleStatus::Diverged => 6,
+        SampleStatus::LimitCycle => 5,
+        SampleStatus::SolverFailed => 4,
+        SampleStatus::Unstable => 3,
+        SampleStatus::Converging => 2,
+        _ => 1,
+    }
+}
+
+/// The worst failing sample: the most severe failure mode, then the largest spectral radius,
+/// then the lowest index.
+fn worst_failure(
+    runs: &[SampleOutcome],
+    failures: &[SampleStatus],
+) -> Option<(usize, SampleStatus)> {
+    runs.iter()
+        .enumerate()
+        .filter(|(_, o)| failures.contains(&o.status))
+        .max_by(|(ia, a), (ib, b)| {
+            failure_severity(a.status)
+                .cmp(&failure_severity(b.status))
+                .then(a.spectral_radius.total_cmp(&b.spectral_radius))
+                .then(ib.cmp(ia))
+        })
+        .map(|(i, o)| (i, o.status))
 }
 
 /// The sampling design's name.

@@ -1,0 +1,154 @@
+//! Verdicts on real loops: the shipped Citation `mpc_fast` limit cycles (checked against an
+//! independent re-implementation of that loop: on the study's first 64 samples exactly the
+//! 20 whose unconstrained law has ρ > 1 ride a ±0.5 rad, 5 Hz bang-bang cycle, and one with
+//! ρ = 0.99964 is still decaying at 250 s), a slow exponential divergence far below any
+//! absolute bound, a fast one stopped at its own scale, and a QP law riding its limit.
+
+mod common;
+
+use std::sync::Arc;
+
+use squall::run::{self, Quiet, Results, RunOptions};
+use squall::sim::{Reason, SampleStatus};
+
+fn metric(r: &Results, name: &str) -> usize {
+    r.metrics.iter().position(|m| m.name == name).unwrap_or_else(|| panic!("no metric {name}"))
+}
+
+#[test]
+fn citation_mpc_fast_limit_cycles_exactly_where_its_unconstrained_law_is_unstable() {
+    let mut study = common::shipped_study("citation_altitude.toml");
+    study.controllers.retain(|c| c.name == "mpc_fast");
+    study.claims.clear();
+    study.criteria.clear();
+    let r = run::run(Arc::new(study), &RunOptions { samples: Some(64), seed: None }, &Quiet)
+        .expect("run");
+    let runs = &r.outcomes.runs[0];
+    let cmd = r.plan.signals.index("cmd:de").expect("cmd:de");
+    let limit = metric(&r, "limit_fraction:de");
+    let sat = metric(&r, "saturation_fraction:de");
+    let mut cycles = 0;
+    for (i, o) in runs.iter().enumerate() {
+        let rho = o.spectral_radius;
+        if rho > 1.0 {
+            cycles += 1;
+            assert_eq!(
+                o.status,
+                SampleStatus::LimitCycle,
+                "sample {i}, ρ = {rho}: {:?}",
+                o.evidence
+            );
+            // The elevator command itself decides: 5 Hz over the last 25 s.
+            let ev = o.evidence;
+            let nx = r.plan.variants[r.plan.samples[i].variant].plant.nx();
+            assert_eq!(ev.signal, Some(nx), "sample {i}: decided by cmd:de ({cmd}), {ev:?}");
+            assert!((ev.cycles - 125.0).abs() <= 1.0, "sample {i}: {} cycles", ev.cycles);
+            assert!((ev.ratio - 1.0).abs() < 0.02, "sample {i}: ratio {}", ev.ratio);
+            // It rides the ±0.5 rad limit (the QP, not the limiter, enforces it).
+            assert!(o.metrics[limit] > 0.8, "sample {i}: at the limit {}", o.metrics[limit]);
+            assert!(o.metrics[sat] < 1e-3, "sample {i}: the limiter clipped {}", o.metrics[sat]);
+        } else if rho > 0.9995 {
+            assert_eq!(o.status, SampleStatus::Converging, "sample {i}, ρ = {rho}");
+            assert!(o.evidence.ratio < 0.98 && o.evidence.ratio > 0.8, "{:?}", o.evidence);
+        } else {
+            assert_eq!(o.status, SampleStatus::Settled, "sample {i}, ρ = {rho}: {:?}", o.evidence);
+        }
+    }
+    assert_eq!(cycles, 20, "the independent re-implementation finds 20 limit cycles");
+    let c = &r.controllers[0];
+    assert_eq!(c.stability.failures, 20);
+    let lc = c.stability.by_status.iter().find(|s| s.status == SampleStatus::LimitCycle);
+    let lc = lc.expect("a limit-cycle count");
+    assert!(lc.failure && lc.count == 20 && lc.ci95.0 < 20.0 / 64.0 && lc.ci95.1 > 20.0 / 64.0);
+    // The worst failing sample is shown first, then the worst by each metric.
+    assert!(matches!(
+        c.worst.first().map(|w| w.by),
+        Some(run::WorstBy::Failure(SampleStatus::LimitCycle))
+    ));
+    assert_eq!(c.worst.len(), 1 + r.metrics.len());
+    let _ = cmd;
+}
+
+/// A one-state unstable plant x' = a x + u, |u| ≤ 0.1, under an LQR that saturates from
+/// x0 = 10 (it asks for more than the limit can give: a·x0 > 0.1), so the loop is nonlinear
+/// and judged by simulation.
+fn unstable_saturated(a: f64, duration_s: f64) -> Results {
+    let model = format!(
+        r#"{{"continuous": true, "A": [[{a}]], "B": [[1.0]], "C": [[1.0]], "states": ["x"],
+            "inputs": ["u"], "outputs": ["y"], "input_limits": {{"u": [-0.1, 0.1]}}}}"#
+    );
+    let text = format!(
+        r#"[study]
+name = "unstable"
+samples = 1
+dt_s = 0.01
+duration_s = {duration_s}
+[plant]
+file = "m.json"
+[[scenario]]
+name = "offset"
+initial = {{ x = 10.0 }}
+[[controller]]
+name = "lqr"
+kind = "lqr"
+q = [1.0]
+r = [1.0]
+[metrics]
+list = ["peak:y", "limit_fraction:u", "saturation_fraction:u"]
+"#
+    );
+    let study =
+        common::parse_with_files("unstable.toml", &text, &[("m.json", &model)]).expect("study");
+    run::run(Arc::new(study), &RunOptions::default(), &Quiet).expect("run")
+}
+
+#[test]
+fn a_slow_exponential_divergence_far_below_any_bound_is_diverged() {
+    // x = 5 + 5 e^{0.02 t}: 747 at 250 s, 57× its scale (its value at the end of the scale
+    // phase, 10% of the window: 5 + 5 e^{0.5} = 13.2) — far below 1000× and any absolute
+    // bound, but growing by e^{0.02·25} = 1.65 from one judged segment to the next.
+    let r = unstable_saturated(0.02, 250.0);
+    let o = &r.controllers[0].nominal[0].outcome;
+    assert_eq!(o.status, SampleStatus::Diverged, "{:?}", o.evidence);
+    assert_eq!(o.evidence.reason, Reason::Growing);
+    assert!((o.evidence.ratio - (0.02f64 * 25.0).exp()).abs() < 0.01, "{:?}", o.evidence);
+    let peak = o.metrics[metric(&r, "peak:y")];
+    let expect = 5.0 + 5.0 * (0.02f64 * 249.99).exp();
+    assert!((peak - expect).abs() < 0.05 * expect, "peak {peak} vs {expect}");
+    assert!(peak < 1e4, "far below 1000× its scale");
+    assert!(o.spectral_radius < 1.0, "the unconstrained loop is stable; saturation is not");
+    assert_eq!(r.controllers[0].stability.failures, 1);
+}
+
+#[test]
+fn a_fast_divergence_stops_when_the_state_leaves_its_own_scale() {
+    // x = 2 + 8 e^{0.05 t}. Its scale is its largest error up to the end of the scale phase
+    // (10% of the window after the excitation, here 25 s): σ = 2 + 8 e^{1.25}; it passes
+    // 1000 σ at t = ln((1000 σ − 2)/8)/0.05 = 164.5 s.
+    let r = unstable_saturated(0.05, 250.0);
+    let o = &r.controllers[0].nominal[0].outcome;
+    assert_eq!((o.status, o.evidence.reason), (SampleStatus::Diverged, Reason::BeyondScale));
+    let t = o.evidence.stopped_s.expect("stopped");
+    let sigma = 2.0 + 8.0 * 1.25f64.exp();
+    let expect = ((1000.0 * sigma - 2.0) / 8.0).ln() / 0.05;
+    assert!((t - expect).abs() < 0.1, "stopped at {t}, expected {expect}");
+    assert!(o.metrics[0].is_nan(), "the window was not simulated: no metrics");
+}
+
+#[test]
+fn a_qp_law_riding_its_limit_is_at_the_limit_without_the_limiter_clipping() {
+    // The nominal Citation `mpc_fast` run: its first moves ride −0.5 rad (QP-enforced, up
+    // to solver tolerance inside the limit), then it settles.
+    let mut study = common::shipped_study("citation_altitude.toml");
+    study.controllers.retain(|c| c.name == "mpc_fast");
+    study.claims.clear();
+    study.criteria.clear();
+    let r = run::run(Arc::new(study), &RunOptions { samples: Some(1), seed: None }, &Quiet)
+        .expect("run");
+    let o = &r.controllers[0].nominal[0].outcome;
+    assert_eq!(o.status, SampleStatus::Settled, "{:?}", o.evidence);
+    let at = o.metrics[metric(&r, "limit_fraction:de")];
+    let clipped = o.metrics[metric(&r, "saturation_fraction:de")];
+    assert!(at > 0.0 && at < 0.05, "at the limit {at}");
+    assert!(clipped < at / 10.0, "the limiter clipped {clipped} of the steps");
+}
