@@ -9,6 +9,7 @@
 //! - [`sampling`] draws the uncertain parameters, reproducibly;
 //! - [`sim`] turns all of it into a [`sim::Plan`] and simulates it on a backend;
 //! - [`stats`] aggregates per-sample metrics;
+//! - [`mod@unit`] holds the unit vocabulary, conversions (deg → rad) and how units are written;
 //! - [`report`] renders results to JSON, CSV, Markdown and SVG (as strings and bytes; only
 //!   the writer in [`report::write`] touches the file system).
 //!
@@ -25,6 +26,7 @@ pub mod sampling;
 pub mod sim;
 pub mod stats;
 pub mod study;
+pub mod unit;
 
 pub use error::Error;
 

@@ -8,7 +8,7 @@
 
 use nalgebra::DMatrix;
 
-use super::plant::{Actuation, ModelFamily, ParamInfo, Plant, param};
+use super::plant::{Actuation, ModelFamily, ParamInfo, Plant, Units, param};
 use super::{ModelError, StateSpace};
 
 /// Built-in `citation` model.
@@ -111,6 +111,12 @@ impl ModelFamily for Citation {
             actuation,
             reference_inputs: vec![],
             notes: CITATION_NOTES.iter().map(|s| s.to_string()).collect(),
+            units: Units::of(
+                &["m/s", "m/s", "rad/s", "rad", "m"],
+                &["rad"],
+                &["m/s"],
+                &["m/s", "m/s", "rad/s", "rad", "m", "rad", "rad"],
+            ),
         })
     }
 }

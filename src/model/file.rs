@@ -6,18 +6,22 @@
 //! {"continuous": true, "A": [[..],..], "B": [[..],..], "C": [[..],..], "D": [[..],..],
 //!  "states": [..], "inputs": [..], "outputs": [..],
 //!  "disturbance_inputs": ["wg"], "input_limits": {"de": [-0.5, 0.5]},
-//!  "rate_limits": {"de": 1.0}}
+//!  "rate_limits": {"de": 1.0}, "units": {"x1": "m", "de": "rad", "y": "m"}}
 //! ```
 //! `dt` (seconds) is required when `continuous` is false. Matrices are arrays of rows.
 //! `B` and `D` have one column per name in `inputs`; the columns named in
 //! `disturbance_inputs` are split off as disturbance channels (driven by the scenario, not
-//! by the law). Limits are optional, in the input's units (rate: per second).
+//! by the law). Limits are optional, in the input's units (rate: per second). `units` is
+//! optional: per name (a state, input — control or disturbance — or output; a name that is
+//! both a state and an output gets the one unit), SI with angles in rad; a name not listed
+//! has no known unit (`""`), and a key that names nothing is an error.
 //!
 //! NPZ (`numpy.savez`): the same single-model fields as arrays (see [`FileModel::from_npz`]).
 //!
 //! Family: `{"parameter": "mach", "models": [{"at": 0.3, ..single model..}, ..]}` with
 //! strictly increasing `at` and identical names and sizes at every point. Building at a value
-//! outside the grid is an error (no extrapolation).
+//! outside the grid is an error (no extrapolation). A family gives `units` once, beside
+//! `parameter` (the names are the same at every point); `units` inside `models[i]` is refused.
 
 use std::collections::BTreeMap;
 
@@ -50,6 +54,8 @@ struct ModelJson {
     rate_limits: BTreeMap<String, f64>,
     #[serde(default)]
     at: Option<f64>,
+    #[serde(default)]
+    units: BTreeMap<String, String>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -57,6 +63,8 @@ struct ModelJson {
 struct FamilyJson {
     parameter: String,
     models: Vec<ModelJson>,
+    #[serde(default)]
+    units: BTreeMap<String, String>,
 }
 
 /// A model read from a file: one plant, or a family over one scheduling parameter.
@@ -169,13 +177,40 @@ fn plant_from_json(m: &ModelJson, context: &str) -> Result<Plant, ModelError> {
         }
         actuation.rate_limit_per_s[i] = *rate;
     }
-    Ok(Plant { model, actuation, reference_inputs: vec![], notes: vec![] })
+    let units = super::Units::unknown(&model, &actuation);
+    let mut plant = Plant { model, actuation, reference_inputs: vec![], notes: vec![], units };
+    set_units(&mut plant, &m.units, context)?;
+    Ok(plant)
+}
+
+/// Applies a file's `units` map, refusing a key that names no state, input or output.
+fn set_units(
+    plant: &mut Plant,
+    units: &BTreeMap<String, String>,
+    context: &str,
+) -> Result<(), ModelError> {
+    for (name, unit) in units {
+        if !plant.set_unit(name, unit) {
+            let m = &plant.model;
+            let names: Vec<&str> = [&m.states, &m.inputs, &m.disturbances, &m.outputs]
+                .into_iter()
+                .flatten()
+                .map(String::as_str)
+                .collect();
+            return Err(ModelError::Invalid(format!(
+                "{context}units.{name}: `{name}` is not a state, input or output; names are: {}",
+                names.join(", ")
+            )));
+        }
+    }
+    Ok(())
 }
 
 impl FileModel {
     /// Reads a single model from an `.npz` archive (`numpy.savez`): entries `A`, `B`, `C`,
     /// optional `D`, `dt` (discrete), `states`, `inputs`, `outputs`, `disturbance_inputs`.
-    /// Limits are not part of the format: give them in the study (`[plant] input_limits`).
+    /// Limits and units are not part of the format: give them in the study (`[plant]
+    /// input_limits`, `[plant] units`); without, every unit is unknown.
     pub fn from_npz(name: &str, bytes: &[u8]) -> Result<Self, ModelError> {
         let err = |message: String| ModelError::File { path: name.into(), message };
         let m = super::npz::model_from_npz(bytes).map_err(err)?;
@@ -193,6 +228,7 @@ impl FileModel {
             input_limits: BTreeMap::new(),
             rate_limits: BTreeMap::new(),
             at: None,
+            units: BTreeMap::new(),
         };
         let plant = plant_from_json(&json, "").map_err(|e| err(e.to_string()))?;
         Ok(FileModel { name: name.into(), params: vec![], points: vec![(0.0, plant)] })
@@ -218,7 +254,17 @@ impl FileModel {
                     path: name.into(),
                     message: format!("models[{i}] lacks `at` (the value of {})", fam.parameter),
                 })?;
-                let plant = plant_from_json(m, &format!("{name}: models[{i}]."))
+                if !m.units.is_empty() {
+                    return Err(ModelError::File {
+                        path: name.into(),
+                        message: format!(
+                            "models[{i}].units: a family gives `units` once, beside `parameter`"
+                        ),
+                    });
+                }
+                let mut plant = plant_from_json(m, &format!("{name}: models[{i}]."))
+                    .map_err(|e| ModelError::File { path: name.into(), message: e.to_string() })?;
+                set_units(&mut plant, &fam.units, "")
                     .map_err(|e| ModelError::File { path: name.into(), message: e.to_string() })?;
                 if let Some((prev, p0)) = points.last() {
                     let p0: &Plant = p0;
@@ -359,5 +405,47 @@ mod tests {
         let ragged = SINGLE.replace("[0, -2]", "[0]");
         let e = FileModel::from_json("r.json", &ragged).err().expect("error").to_string();
         assert!(e.contains("row 1"), "{e}");
+    }
+
+    #[test]
+    fn units_are_read_per_name_and_missing_ones_are_unknown() {
+        let text = SINGLE.replace(
+            "\"input_limits\"",
+            "\"units\": {\"x1\": \"m\", \"u\": \"rad\", \"wg\": \"m/s\"}, \"input_limits\"",
+        );
+        let p = FileModel::from_json("u.json", &text).expect("parse").build(&[]).expect("build");
+        assert_eq!(p.units.states, vec!["m", ""]);
+        assert_eq!(p.units.inputs, vec!["rad"]);
+        assert_eq!(p.units.disturbances, vec!["m/s"]);
+        assert_eq!(p.units.outputs, vec![""], "`y` is not listed: unknown");
+        assert_eq!(p.units.actuators, vec!["rad"], "without a mixer the actuator is the input");
+        let typo = text.replace("\"x1\": \"m\"", "\"x3\": \"m\"");
+        let e = FileModel::from_json("t.json", &typo).err().expect("unknown name").to_string();
+        assert!(e.contains("t.json") && e.contains("units.x3") && e.contains("x1, x2"), "{e}");
+    }
+
+    #[test]
+    fn family_units_are_given_once_beside_the_parameter() {
+        let point = |at: f64, extra: &str| {
+            format!(
+                r#"{{"at": {at}, "continuous": true, "A": [[-1]], "B": [[1]], "C": [[1]],
+                "states": ["x"], "inputs": ["u"], "outputs": ["y"]{extra}}}"#
+            )
+        };
+        let fam = |units: &str, extra: &str| {
+            format!(
+                r#"{{"parameter": "mach", {units} "models": [{}, {}]}}"#,
+                point(0.3, extra),
+                point(0.5, "")
+            )
+        };
+        let m = FileModel::from_json("f.json", &fam(r#""units": {"y": "rad"},"#, ""))
+            .expect("family with units");
+        assert_eq!(m.build(&[0.4]).expect("build").units.outputs, vec!["rad"]);
+        let e = FileModel::from_json("f.json", &fam("", r#", "units": {"y": "rad"}"#))
+            .err()
+            .expect("units inside a point")
+            .to_string();
+        assert!(e.contains("models[0].units") && e.contains("beside `parameter`"), "{e}");
     }
 }

@@ -2,8 +2,9 @@
 //! rotor mixer and per-rotor thrust limits, as a `ModelFamily` over mass, inertias, drag and
 //! rotor constants.
 //!
-//! States [φ, φ', θ, θ', ψ, ψ', z, z', ∫φ, ∫θ, ∫ψ, ∫z]; inputs the virtual wrench deviation
-//! [Fz, Mx, My, Mz] (N, N m). The integrators integrate the *tracking error*: the references
+//! States [φ, φ', θ, θ', ψ, ψ', z, z', ∫φ, ∫θ, ∫ψ, ∫z] (rad, rad/s, …, m, m/s, rad s, …,
+//! m s); inputs the virtual wrench deviation [Fz, Mx, My, Mz] (N, N m); references (rad, m).
+//! The integrators integrate the *tracking error*: the references
 //! φ_ref, θ_ref, ψ_ref, z_ref enter as disturbance channels on the integrator rows (−1), so a
 //! commanded attitude is an equilibrium. Outputs are the twelve states (C = I as in the seed).
 //! Actuators are the six rotor thrusts T1..T6 (N, absolute): the mixer maps the wrench to
@@ -11,7 +12,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use super::plant::{Actuation, ModelFamily, ParamInfo, Plant, param};
+use super::plant::{Actuation, ModelFamily, ParamInfo, Plant, Units, param};
 use super::state_space::numbered;
 use super::{ModelError, StateSpace};
 
@@ -133,9 +134,22 @@ impl ModelFamily for Hexacopter {
             rate_limit_per_s: vec![f64::INFINITY; 6],
             mixer: true,
         };
+        // The integrators integrate a tracking error over time: rad s and m s.
+        let kinematic = ["rad", "rad/s", "rad", "rad/s", "rad", "rad/s", "m", "m/s"];
+        let state_units: Vec<&str> =
+            kinematic.iter().copied().chain(["rad s", "rad s", "rad s", "m s"]).collect();
+        let mut units = Units::of(
+            &state_units,
+            &["N", "N m", "N m", "N m"],
+            &["rad", "rad", "rad", "m"],
+            &state_units,
+        );
+        // Rotor thrusts, absolute (the limits k_f n² are thrusts too).
+        units.actuators = vec!["N".to_string(); 6];
         Ok(Plant {
             model,
             actuation,
+            units,
             reference_inputs: vec![(0, 0), (2, 1), (4, 2), (6, 3)],
             notes: vec![
                 "Linear hover model of Suicmez & Kutay (eq. 7–8); the integrators integrate the \

@@ -10,7 +10,7 @@ pub mod npz;
 pub mod plant;
 pub mod state_space;
 
-pub use plant::{Actuation, ModelFamily, ParamInfo, Plant};
+pub use plant::{Actuation, ModelFamily, ParamInfo, Plant, Units};
 pub use state_space::StateSpace;
 
 /// Errors building or reading a model.

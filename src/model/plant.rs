@@ -1,6 +1,7 @@
 //! `Plant`: a state-space model together with what sits between the law and it — the
 //! actuators (limits, rate limits, an optional mixer) — and the reference wiring; and the
-//! `ModelFamily` trait that builds a plant for a parameter vector.
+//! `ModelFamily` trait that builds a plant for a parameter vector. The units of the plant's
+//! signals ([`Units`]) travel with it.
 
 use nalgebra::{DMatrix, DVector};
 
@@ -58,6 +59,50 @@ impl Actuation {
     }
 }
 
+/// The unit of every signal of a plant, aligned with the names of its model and actuators:
+/// SI with angles in radians (`"m"`, `"m/s"`, `"rad"`, `"rad/s"`, `"N"`, `"N m"`, `"1"`
+/// dimensionless; see [`crate::unit`]), `""` where unknown. Units never change with the
+/// parameters; they are what the reports write beside every number.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct Units {
+    /// Per state (nx).
+    pub states: Vec<String>,
+    /// Per control input (nu).
+    pub inputs: Vec<String>,
+    /// Per disturbance input (nw).
+    pub disturbances: Vec<String>,
+    /// Per output (ny).
+    pub outputs: Vec<String>,
+    /// Per actuator (na); equal to `inputs` without a mixer.
+    pub actuators: Vec<String>,
+}
+
+impl Units {
+    /// Every unit unknown (`""`), sized for `model` and `actuation`.
+    pub fn unknown(model: &StateSpace, actuation: &Actuation) -> Self {
+        let blank = |n: usize| vec![String::new(); n];
+        Units {
+            states: blank(model.nx()),
+            inputs: blank(model.nu()),
+            disturbances: blank(model.nw()),
+            outputs: blank(model.ny()),
+            actuators: blank(actuation.len()),
+        }
+    }
+
+    /// Units given as a list of strings (built-in models).
+    pub fn of(states: &[&str], inputs: &[&str], disturbances: &[&str], outputs: &[&str]) -> Self {
+        let v = |s: &[&str]| s.iter().map(|u| u.to_string()).collect::<Vec<_>>();
+        Units {
+            states: v(states),
+            inputs: v(inputs),
+            disturbances: v(disturbances),
+            outputs: v(outputs),
+            actuators: v(inputs),
+        }
+    }
+}
+
 /// A plant ready to simulate or design on: a model plus its actuation and reference wiring.
 #[derive(Debug, Clone)]
 pub struct Plant {
@@ -70,6 +115,35 @@ pub struct Plant {
     pub reference_inputs: Vec<(usize, usize)>,
     /// Notes to print in every report (model provenance, flags on questionable data).
     pub notes: Vec<String>,
+    /// Units of the states, inputs, disturbances, outputs and actuators.
+    pub units: Units,
+}
+
+impl Plant {
+    /// Sets the unit of every signal called `name` — a state, control or disturbance input,
+    /// output or actuator (a state and the output that reads it usually share a name, and
+    /// an actuator without a mixer is its input). False when nothing is called `name`.
+    pub fn set_unit(&mut self, name: &str, unit: &str) -> bool {
+        let m = &self.model;
+        let u = &mut self.units;
+        let mut found = false;
+        for (names, units) in [
+            (&m.states, &mut u.states),
+            (&m.inputs, &mut u.inputs),
+            (&m.disturbances, &mut u.disturbances),
+            (&m.outputs, &mut u.outputs),
+            (&self.actuation.names, &mut u.actuators),
+        ] {
+            units.resize(names.len(), String::new());
+            for (n, slot) in names.iter().zip(units.iter_mut()) {
+                if n == name {
+                    *slot = unit.to_string();
+                    found = true;
+                }
+            }
+        }
+        found
+    }
 }
 
 /// One named parameter of a model family, with its nominal value.

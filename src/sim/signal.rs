@@ -10,6 +10,11 @@
 //! (max over actuators of max(lower − a, a − upper, 0), actuator units; 0 when every command
 //! is within them). Clipping by the plant variant's true limits shows in
 //! `saturation_fraction:`.
+//!
+//! Every signal has the unit its model gives ([`crate::model::Units`]): outputs theirs,
+//! inputs and commands the input's, actuators theirs; the extremes and `cmd:limit_excess`
+//! the actuators' unit when they all share one (else unknown, `""`). A metric's unit follows
+//! from its kind ([`MetricSpec::unit`]).
 
 use crate::model::Plant;
 
@@ -18,6 +23,8 @@ use crate::model::Plant;
 pub struct SignalSet {
     /// All names.
     pub names: Vec<String>,
+    /// The unit of each signal (aligned with `names`; `""` unknown).
+    pub units: Vec<String>,
     /// Number of outputs (the first block).
     pub outputs: usize,
     /// Number of inputs.
@@ -44,7 +51,30 @@ impl SignalSet {
             );
         }
         names.push("cmd:limit_excess".into());
-        SignalSet { names, outputs: m.ny(), inputs: m.nu(), actuators }
+        // A units list shorter than its names (a hand-built plant) leaves the rest unknown.
+        let u = &plant.units;
+        let each = |list: &[String], n: usize| -> Vec<String> {
+            (0..n).map(|i| list.get(i).cloned().unwrap_or_default()).collect()
+        };
+        let act_units = each(&u.actuators, plant.actuation.len());
+        let shared = match act_units.split_first() {
+            Some((first, rest)) if rest.iter().all(|x| x == first) => first.clone(),
+            _ => String::new(),
+        };
+        let mut units = each(&u.outputs, m.ny());
+        units.extend(each(&u.inputs, m.nu()));
+        units.extend(each(&u.inputs, m.nu()));
+        if actuators > 0 {
+            units.extend(act_units.iter().cloned());
+            units.extend(act_units.iter().cloned());
+            units.extend(std::iter::repeat_n(shared.clone(), 4));
+        }
+        units.push(shared);
+        SignalSet { names, units, outputs: m.ny(), inputs: m.nu(), actuators }
+    }
+    /// The unit of signal `i` (`""` unknown).
+    pub fn unit(&self, i: usize) -> &str {
+        self.units.get(i).map_or("", String::as_str)
     }
     /// Number of signals.
     pub fn len(&self) -> usize {
@@ -184,4 +214,113 @@ pub struct MetricSpec {
     pub signal: usize,
     /// Limits for `Exceedance` (lower, upper).
     pub limits: Option<(f64, f64)>,
+}
+
+impl MetricSpec {
+    /// The unit of this metric's values, from its kind: the signal's unit for peak, rms, max,
+    /// min and overshoot; `s` for peak and settling times; `1` (a fraction of the steps) for
+    /// saturation_fraction and exceedance; `%` for the reductions.
+    pub fn unit(&self, signals: &SignalSet) -> String {
+        match self.kind {
+            MetricKind::Peak
+            | MetricKind::Rms
+            | MetricKind::Max
+            | MetricKind::Min
+            | MetricKind::Overshoot => signals.unit(self.signal).to_string(),
+            MetricKind::PeakTime | MetricKind::SettlingTime => "s".into(),
+            MetricKind::SaturationFraction | MetricKind::Exceedance => "1".into(),
+            MetricKind::ReductionPeak | MetricKind::ReductionRms => "%".into(),
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model;
+
+    fn plant(name: &str) -> Plant {
+        let m = model::builtin(name).expect("built-in");
+        m.build(&m.nominal()).expect("build")
+    }
+
+    #[test]
+    fn every_signal_of_the_builtin_models_has_a_unit() {
+        for name in model::BUILTIN {
+            let p = plant(name);
+            let u = &p.units;
+            let m = &p.model;
+            assert_eq!(u.states.len(), m.nx(), "{name}");
+            assert_eq!(u.inputs.len(), m.nu(), "{name}");
+            assert_eq!(u.disturbances.len(), m.nw(), "{name}");
+            assert_eq!(u.outputs.len(), m.ny(), "{name}");
+            assert_eq!(u.actuators.len(), p.actuation.len(), "{name}");
+            for list in [&u.states, &u.inputs, &u.disturbances, &u.outputs, &u.actuators] {
+                assert!(list.iter().all(|x| !x.is_empty()), "{name}: {u:?}");
+            }
+            let s = SignalSet::of(&p);
+            assert_eq!(s.units.len(), s.names.len(), "{name}");
+            for (n, x) in s.names.iter().zip(&s.units) {
+                assert!(!x.is_empty(), "{name}: signal {n} has no unit");
+            }
+        }
+    }
+
+    #[test]
+    fn signal_units_follow_the_model() {
+        let s = SignalSet::of(&plant("citation"));
+        let at = |n: &str| s.unit(s.index(n).expect(n)).to_string();
+        assert_eq!(at("alpha"), "rad");
+        assert_eq!(at("h"), "m");
+        assert_eq!(at("q"), "rad/s");
+        assert_eq!(at("de"), "rad");
+        assert_eq!(at("cmd:de"), "rad");
+        assert_eq!(at("cmd:limit_excess"), "rad", "the one actuator's unit");
+        let s = SignalSet::of(&plant("hexacopter_linear"));
+        let at = |n: &str| s.unit(s.index(n).expect(n)).to_string();
+        assert_eq!(at("Mx"), "N m");
+        assert_eq!(at("cmd:Fz"), "N");
+        assert_eq!(at("int_z"), "m s");
+        assert_eq!(at("T3"), "N");
+        assert_eq!(at("cmd:actuator_max"), "N");
+        assert_eq!(at("cmd:limit_excess"), "N", "all six rotors share N");
+    }
+
+    #[test]
+    fn limit_excess_has_no_unit_when_actuators_differ() {
+        let mut p = plant("hexacopter_linear");
+        p.units.actuators[0] = "rpm".into();
+        let s = SignalSet::of(&p);
+        assert_eq!(s.unit(s.excess_index()), "");
+        assert_eq!(s.unit(s.index("actuator_max").expect("max")), "");
+        assert_eq!(s.unit(s.index("T1").expect("T1")), "rpm");
+    }
+
+    #[test]
+    fn metric_unit_follows_its_kind() {
+        let s = SignalSet::of(&plant("citation"));
+        let alpha = s.index("alpha").expect("alpha");
+        let unit = |prefix: &str| {
+            let kind = MetricKind::parse(prefix).expect(prefix);
+            MetricSpec { name: format!("{prefix}:alpha"), kind, signal: alpha, limits: None }
+                .unit(&s)
+        };
+        let table = [
+            ("peak", "rad"),
+            ("rms", "rad"),
+            ("max", "rad"),
+            ("min", "rad"),
+            ("overshoot", "rad"),
+            ("peak_time", "s"),
+            ("settling_time", "s"),
+            ("saturation_fraction", "1"),
+            ("exceedance", "1"),
+            ("reduction_peak", "%"),
+            ("reduction_rms", "%"),
+        ];
+        for prefix in MetricKind::PREFIXES {
+            let want = table.iter().find(|t| t.0 == *prefix).map(|t| t.1);
+            assert_eq!(Some(unit(prefix).as_str()), want, "{prefix} (a new kind needs a row)");
+        }
+    }
 }

@@ -86,6 +86,10 @@ pub struct PlantSection {
     /// Rate limits per actuator (units per second), overriding the model's.
     #[serde(default)]
     pub rate_limits: BTreeMap<String, f64>,
+    /// Units per state, input, output or actuator name, overriding the model's (NPZ model
+    /// files carry none).
+    #[serde(default)]
+    pub units: BTreeMap<String, String>,
 }
 
 /// `[simulation]`.
@@ -274,6 +278,9 @@ pub struct MetricsSection {
     /// Limits per signal for `exceedance:` metrics and figure lines: [lower, upper].
     #[serde(default)]
     pub limits: BTreeMap<String, [f64; 2]>,
+    /// The unit a limit is stated in, per signal (default the signal's unit), e.g. `deg`.
+    #[serde(default)]
+    pub limit_units: BTreeMap<String, String>,
     /// Signals drawn in the time-history figures (default: the metrics' signals).
     #[serde(default)]
     pub plot: Option<Vec<String>>,
@@ -311,4 +318,8 @@ pub struct CheckSection {
     pub op: String,
     /// Threshold.
     pub value: f64,
+    /// The unit `value` is stated in (default the quantity's unit), e.g. `deg` for an angle
+    /// in rad; converted to the quantity's unit.
+    #[serde(default)]
+    pub unit: Option<String>,
 }

@@ -188,8 +188,14 @@ pub struct Check {
     pub denominator: Option<Quantity>,
     /// Comparison.
     pub op: CheckOp,
-    /// Threshold.
+    /// Threshold, in `unit`.
     pub value: f64,
+    /// Unit of the measured quantity and of `value`: the metric's ([`MetricSpec::unit`]),
+    /// `1` for p_fail and for a ratio; `""` when the model gives none.
+    pub unit: String,
+    /// The threshold as the study stated it, when in another unit (`value = 14, unit =
+    /// "deg"` gives `Some((14.0, "deg"))` and `value` = 14 π/180).
+    pub stated: Option<(f64, String)>,
 }
 
 /// A checked study.
@@ -215,7 +221,7 @@ pub struct Study {
     pub nominal: Vec<f64>,
     /// Internal-model parameter vector.
     pub internal: Vec<f64>,
-    /// Nominal plant (with the study's limit overrides).
+    /// Nominal plant (with the study's limit and unit overrides).
     pub nominal_plant: Plant,
     /// Actuator limit overrides: (actuator, position limits, rate limit).
     pub limit_overrides: Vec<LimitOverride>,
@@ -273,6 +279,8 @@ impl Study {
     pub fn plant(&self, params: &[f64]) -> Result<Plant, crate::model::ModelError> {
         let mut p = self.model.build(params)?;
         apply_limits(&mut p, &self.limit_overrides);
+        // Units do not depend on the parameters: the nominal plant's carry the overrides.
+        p.units = self.nominal_plant.units.clone();
         Ok(p)
     }
 }
@@ -434,6 +442,7 @@ pub fn validate(
         limit_overrides.push(LimitOverride { actuator: j, position: None, rate: Some(*rate) });
     }
     apply_limits(&mut nominal_plant, &limit_overrides);
+    set_study_units(&ctx, &raw.plant.units, &mut nominal_plant)?;
     let m = &nominal_plant.model;
     let (nx, nu) = (m.nx(), m.nu());
 
@@ -612,18 +621,39 @@ pub fn validate(
     let msec = raw.metrics.clone().unwrap_or_default();
     let mut limits = BTreeMap::new();
     for (n, [lo, hi]) in &msec.limits {
-        if signals.index(n).is_none() {
+        let Some(si) = signals.index(n) else {
             return Err(ctx.err(
                 &[k("metrics"), k("limits"), k(n)],
                 format!("`{n}` is not a signal; signals are: {}", signals.names.join(", ")),
             ));
-        }
+        };
         if !(lo < hi) {
             return Err(
                 ctx.err(&[k("metrics"), k("limits"), k(n)], "lower limit must be below upper")
             );
         }
-        limits.insert(n.clone(), (*lo, *hi));
+        let (lo, hi) = match msec.limit_units.get(n) {
+            None => (*lo, *hi),
+            Some(from) => {
+                let to = signals.unit(si);
+                let conv = |v: f64| {
+                    crate::unit::convert(v, from, to).map_err(|e| {
+                        ctx.err(
+                            &[k("metrics"), k("limit_units"), k(n)],
+                            format!("{e} (`{n}` is in `{to}`)"),
+                        )
+                    })
+                };
+                (conv(*lo)?, conv(*hi)?)
+            }
+        };
+        limits.insert(n.clone(), (lo, hi));
+    }
+    if let Some(n) = msec.limit_units.keys().find(|n| !msec.limits.contains_key(*n)) {
+        return Err(ctx.err(
+            &[k("metrics"), k("limit_units"), k(n)],
+            format!("`{n}` has no limits: add `{n} = [lo, hi]` to [metrics] limits"),
+        ));
     }
     let list = if msec.list.is_empty() {
         m.outputs.iter().flat_map(|o| [format!("peak:{o}"), format!("rms:{o}")]).collect()
@@ -815,7 +845,26 @@ pub fn validate(
                 ));
             }
         };
-        Ok(Check { text: c.text.clone(), quantity, denominator, op, value: c.value })
+        // A ratio is dimensionless whatever its parts are; p_fail is a probability.
+        let unit = match (&denominator, quantity.metric) {
+            (Some(_), _) | (None, None) => "1".to_string(),
+            (None, Some(mi)) => metrics[mi].unit(&signals),
+        };
+        let (value, stated) = match &c.unit {
+            None => (c.value, None),
+            Some(from) => {
+                let v = crate::unit::convert(c.value, from, &unit).map_err(|e| {
+                    let what = match (&denominator, quantity.metric) {
+                        (Some(_), _) => "a ratio, unit `1`".to_string(),
+                        (None, None) => "p_fail, unit `1`".to_string(),
+                        (None, Some(mi)) => format!("`{}`, unit `{unit}`", metrics[mi].name),
+                    };
+                    ctx.err(&at("unit"), format!("{e} (the check compares {what})"))
+                })?;
+                (v, (from != &unit).then(|| (c.value, from.clone())))
+            }
+        };
+        Ok(Check { text: c.text.clone(), quantity, denominator, op, value, unit, stated })
     };
     let claims = raw
         .claim
@@ -855,6 +904,37 @@ pub fn validate(
         claims,
         criteria,
     })
+}
+
+/// Applies `[plant] units` (overriding the model's), refusing a name the plant lacks.
+fn set_study_units(
+    ctx: &Ctx,
+    units: &BTreeMap<String, String>,
+    plant: &mut Plant,
+) -> Result<(), crate::Error> {
+    for (n, unit) in units {
+        if !plant.set_unit(n, unit) {
+            let pm = &plant.model;
+            let mut names: Vec<&str> = Vec::new();
+            for name in
+                [&pm.states, &pm.inputs, &pm.disturbances, &pm.outputs, &plant.actuation.names]
+                    .into_iter()
+                    .flatten()
+            {
+                if !names.contains(&name.as_str()) {
+                    names.push(name);
+                }
+            }
+            return Err(ctx.err(
+                &[k("plant"), k("units"), k(n)],
+                format!(
+                    "`{n}` is not a state, input, output or actuator; names are: {}",
+                    names.join(", ")
+                ),
+            ));
+        }
+    }
+    Ok(())
 }
 
 fn validate_uncertain(
@@ -1186,4 +1266,96 @@ fn validate_controller(
         return Err(ctx.err(&at("name"), "must be non-empty, without commas or quotes"));
     }
     Ok(ControllerSpec { name: c.name.clone(), period_steps, estimator, law })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::super::{Study, no_files, parse};
+
+    const MINIMAL: &str = include_str!("../../studies/minimal.toml");
+
+    fn with(extra: &str) -> Result<Study, crate::Error> {
+        parse("minimal.toml", &format!("{MINIMAL}\n{extra}"), &no_files)
+    }
+
+    /// The 1-based line of the first line of `extra` in `with(extra)`.
+    fn first_extra_line() -> usize {
+        MINIMAL.lines().count() + 2
+    }
+
+    const STALL_CLAIM: &str = "[[claim]]\ntext = \"stall\"\ncontroller = \"lqr\"\n\
+                               metric = \"peak:alpha\"\nop = \"<\"\nvalue = 14\nunit = \"deg\"\n";
+
+    #[test]
+    fn claim_in_degrees_is_converted_to_the_metric_unit_and_keeps_what_was_stated() {
+        let s = with(STALL_CLAIM).expect("valid");
+        let c = &s.claims[0];
+        // 14° = 14 π / 180 rad = 0.2443461 rad; peak:alpha is in rad.
+        assert!((c.value - 14f64.to_radians()).abs() < 1e-15, "{}", c.value);
+        assert_eq!(c.unit, "rad");
+        assert_eq!(c.stated, Some((14.0, "deg".to_string())));
+        // Stated in the metric's own unit: nothing to show besides.
+        let s =
+            with(&STALL_CLAIM.replace("value = 14\nunit = \"deg\"", "value = 0.2\nunit = \"rad\""))
+                .expect("valid");
+        assert_eq!(s.claims[0].stated, None);
+        assert!((s.claims[0].value - 0.2).abs() < 1e-16);
+    }
+
+    #[test]
+    fn claim_unit_of_another_dimension_or_unknown_names_key_and_line() {
+        let unit_line = first_extra_line() + 6;
+        let e = with(&STALL_CLAIM.replace("peak:alpha", "rms:h")).err().expect("deg for metres");
+        let msg = e.to_string();
+        assert!(msg.contains(&format!("minimal.toml:{unit_line}: `claim[0].unit`")), "{msg}");
+        assert!(msg.contains("`deg`") && msg.contains("`m`") && msg.contains("rms:h"), "{msg}");
+        let e = with(&STALL_CLAIM.replace("\"deg\"", "\"degree\"")).err().expect("unknown unit");
+        assert!(e.to_string().contains("unknown unit `degree`"), "{e}");
+        let ratio = STALL_CLAIM.replace("op = \"<\"", "relative_to = \"mpc\"\nop = \"<\"");
+        let e = with(&ratio).err().expect("a ratio has no angle unit");
+        assert!(e.to_string().contains("a ratio, unit `1`"), "{e}");
+    }
+
+    #[test]
+    fn check_units_are_the_metric_unit_or_one() {
+        let s = with(&STALL_CLAIM.replace("unit = \"deg\"\n", "")).expect("valid");
+        assert_eq!(s.claims[0].unit, "rad");
+        assert!((s.claims[0].value - 14.0).abs() < 1e-15, "no unit: taken as the metric's");
+        // minimal.toml's criterion reads peak:cmd:de (rad); p_fail and ratios are `1`.
+        assert_eq!(s.criteria[0].unit, "rad");
+        let pf = "[[claim]]\ntext = \"p\"\ncontroller = \"mpc\"\nmetric = \"p_fail\"\n\
+                  op = \"<\"\nvalue = 1\nunit = \"%\"\n";
+        let s = with(pf).expect("valid");
+        assert_eq!(s.claims[0].unit, "1");
+        assert!((s.claims[0].value - 0.01).abs() < 1e-16, "1 % = 0.01");
+    }
+
+    #[test]
+    fn limits_may_be_stated_in_degrees() {
+        let text = MINIMAL.replace(
+            "plot = [",
+            "limits = { alpha = [-14, 14] }\nlimit_units = { alpha = \"deg\" }\nplot = [",
+        );
+        let s = parse("m.toml", &text, &no_files).expect("valid");
+        let (lo, hi) = s.limits["alpha"];
+        assert!((hi - 14f64.to_radians()).abs() < 1e-15 && (lo + hi).abs() < 1e-16);
+        let bad = text.replace("alpha = \"deg\"", "alpha = \"ft\"");
+        let e = parse("m.toml", &bad, &no_files).err().expect("ft for rad");
+        assert!(e.to_string().contains("metrics.limit_units.alpha"), "{e}");
+        let orphan = text.replace("alpha = \"deg\"", "h = \"ft\"");
+        let e = parse("m.toml", &orphan, &no_files).err().expect("no limits for h");
+        assert!(e.to_string().contains("`h` has no limits"), "{e}");
+    }
+
+    #[test]
+    fn plant_units_override_the_model_and_unknown_names_are_refused() {
+        let text =
+            MINIMAL.replace("model = \"citation\"", "model = \"citation\"\nunits = { h = \"ft\" }");
+        let s = parse("m.toml", &text, &no_files).expect("valid");
+        assert_eq!(s.signals.unit(s.signals.index("h").expect("h")), "ft");
+        assert_eq!(s.plant(&s.nominal).expect("plant").units.states[4], "ft");
+        let bad = text.replace("h = \"ft\"", "hh = \"ft\"");
+        let e = parse("m.toml", &bad, &no_files).err().expect("unknown name");
+        assert!(e.to_string().contains("plant.units.hh") && e.to_string().contains("theta"), "{e}");
+    }
 }
