@@ -219,7 +219,8 @@ fn cmd_run(
         Ok(0)
     } else {
         for c in results.criteria.iter().filter(|c| !c.holds) {
-            eprintln!("criterion FAILED: {} (measured {})", c.check.text, c.measured);
+            let measured = squall::report::markdown::with_unit(c.measured, &c.check.unit);
+            eprintln!("criterion FAILED: {} (measured {measured})", c.check.text);
         }
         Ok(1)
     }

@@ -63,6 +63,7 @@ fn minimal_study_runs_end_to_end_and_writes_every_output() {
             assert!(m[k].is_number(), "{k} missing for {}", c["name"]);
         }
         assert!(m["worst"]["params"]["Mde"].is_number());
+        assert_eq!(m["unit"], "rad", "peak:cmd:de carries the elevator's unit");
         assert!(c["stability"]["ci95"].as_array().is_some_and(|a| a.len() == 2));
     }
     assert!(ctrls[1]["qp"]["solves"].as_u64().is_some_and(|n| n > 0), "MPC must report QP solves");
@@ -70,6 +71,10 @@ fn minimal_study_runs_end_to_end_and_writes_every_output() {
         serde_json::from_slice(&std::fs::read(out_dir.join("design.json")).expect("read"))
             .expect("design.json parses");
     assert_eq!(design["plant"]["A"].as_array().map(Vec::len), Some(5));
+    assert_eq!(summary["signals"]["h"]["unit"], "m");
+    assert_eq!(design["plant"]["units"]["states"][3], "rad", "theta");
+    let report = std::fs::read_to_string(out_dir.join("report.md")).expect("report.md");
+    assert!(report.contains(" peak:cmd:de [rad] |"), "metric headers carry units");
     assert!(
         design["controllers"][0]["closed_loop_eigenvalues"]
             .as_array()

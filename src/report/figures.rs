@@ -2,9 +2,11 @@
 //! scenario and signal, limits drawn), worst-case time histories per controller, and
 //! histograms of each metric over the Monte Carlo.
 
+use super::markdown::with_unit;
 use super::svg::{Histogram, LinePlot, Series, small_multiples};
 use crate::run::Results;
 use crate::sim::cpu::closed_loop::Trajectory;
+use crate::unit;
 
 /// File-name-safe form of a name (`cmd:de` → `cmd_de`).
 pub fn slug(name: &str) -> String {
@@ -15,8 +17,9 @@ pub fn slug(name: &str) -> String {
 /// command or actuator signal.
 fn limit_lines(r: &Results, signal: usize) -> Vec<(f64, String)> {
     let name = &r.plan.signals.names[signal];
+    let u = r.plan.signals.unit(signal);
     if let Some((lo, hi)) = r.study.limits.get(name) {
-        return vec![(*lo, format!("{lo}")), (*hi, format!("{hi}"))];
+        return vec![(*lo, with_unit(*lo, u)), (*hi, with_unit(*hi, u))];
     }
     let act = &r.study.nominal_plant.actuation;
     let base = name.strip_prefix("cmd:").unwrap_or(name);
@@ -33,7 +36,7 @@ fn limit_lines(r: &Results, signal: usize) -> Vec<(f64, String)> {
     [(lo, "min"), (hi, "max")]
         .into_iter()
         .filter(|(v, _)| v.is_finite())
-        .map(|(v, l)| (v, format!("{l} {v:.3} (nominal)")))
+        .map(|(v, l)| (v, format!("{l} {v:.3}{} (nominal)", unit::suffix(u))))
         .collect()
 }
 
@@ -45,7 +48,8 @@ fn history(
     until_s: f64,
 ) -> String {
     let name = &r.plan.signals.names[signal];
-    let mut plot = LinePlot::new(title, "time (s)", name.as_str());
+    let y_label = unit::label(name, r.plan.signals.unit(signal));
+    let mut plot = LinePlot::new(title, "time [s]", y_label);
     for (i, (label, t)) in runs.iter().enumerate() {
         let n = t.time_s.partition_point(|&x| x <= until_s + 1e-9);
         let mut s = Series::new(*label, t.time_s[..n].to_vec(), t.signals[signal][..n].to_vec());
@@ -101,7 +105,7 @@ pub fn figures(r: &Results) -> Vec<(String, String)> {
     for (mi, m) in r.metrics.iter().enumerate() {
         let mut h = Histogram::new(
             format!("{} over {} samples", m.name, r.plan.samples.len()),
-            m.name.as_str(),
+            unit::label(&m.name, &m.unit(&r.plan.signals)),
         );
         for (ci, c) in r.controllers.iter().enumerate() {
             h.groups.push((

@@ -24,6 +24,7 @@ fn rows(m: &DMatrix<f64>) -> Value {
 }
 
 fn summary_value(
+    unit: &str,
     s: &MetricSummary,
     worst_params: &[(String, f64)],
     spearman: &[(String, Option<f64>)],
@@ -33,6 +34,7 @@ fn summary_value(
     let rho: Map<String, Value> =
         spearman.iter().map(|(n, v)| (n.clone(), v.map_or(Value::Null, num))).collect();
     json!({
+        "unit": unit,
         "count": s.count, "skipped": s.skipped,
         "mean": num(s.mean), "std": num(s.std), "min": num(s.min), "max": num(s.max),
         "p05": num(s.p05), "p50": num(s.p50), "p95": num(s.p95), "p99": num(s.p99),
@@ -60,11 +62,17 @@ fn check_value(c: &CheckResult, r: &Results) -> Value {
         "relative_to": c.check.denominator.as_ref().map(|d| quantity_value(d, r)),
         "op": c.check.op.symbol(), "value": num(c.check.value),
         "measured": num(c.measured), "holds": c.holds,
+        // `value` and `measured` are in `unit`; `stated` is the threshold as written.
+        "unit": c.check.unit,
+        "stated": c.check.stated.as_ref().map(|(v, u)| json!({"value": num(*v), "unit": u})),
     })
 }
 
 /// `summary.json`.
 pub fn summary(r: &Results) -> Value {
+    let sig = &r.plan.signals;
+    let signals: Map<String, Value> =
+        (0..sig.len()).map(|i| (sig.names[i].clone(), json!({"unit": sig.unit(i)}))).collect();
     let controllers: Vec<Value> = r
         .controllers
         .iter()
@@ -74,7 +82,9 @@ pub fn summary(r: &Results) -> Value {
                 .iter()
                 .zip(&c.metrics)
                 .map(|(m, mr)| {
-                    (m.name.clone(), summary_value(&mr.summary, &mr.worst_params, &mr.spearman))
+                    let unit = m.unit(&r.plan.signals);
+                    let v = summary_value(&unit, &mr.summary, &mr.worst_params, &mr.spearman);
+                    (m.name.clone(), v)
                 })
                 .collect();
             let by_status: Map<String, Value> = c
@@ -128,6 +138,7 @@ pub fn summary(r: &Results) -> Value {
         "seed": r.seed,
         "design": crate::run::design_name(r.study.design),
         "parameters": r.param_names,
+        "signals": signals,
         "controllers": controllers,
         "claims": r.claims.iter().map(|c| check_value(c, r)).collect::<Vec<_>>(),
         "criteria": r.criteria.iter().map(|c| check_value(c, r)).collect::<Vec<_>>(),
@@ -144,7 +155,12 @@ pub fn design(r: &Results) -> Value {
             "A": rows(&p.a), "B": rows(&p.b), "Bw": rows(&p.bw), "C": rows(&p.c), "D": rows(&p.d),
             "Dw": rows(&p.dw), "dt": num(r.study.sim.dt_s),
             "states": p.states, "inputs": p.inputs, "disturbances": p.disturbances,
-            "outputs": p.outputs, "notes": plant.notes,
+            "outputs": p.outputs, "actuators": plant.actuation.names, "notes": plant.notes,
+            "units": {
+                "states": plant.units.states, "inputs": plant.units.inputs,
+                "disturbances": plant.units.disturbances, "outputs": plant.units.outputs,
+                "actuators": plant.units.actuators,
+            },
         }),
         Err(e) => json!({"error": e.to_string()}),
     };

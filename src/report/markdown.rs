@@ -7,6 +7,7 @@ use std::fmt::Write;
 use super::figures::slug;
 use crate::run::{Results, design_name};
 use crate::stats::samples_needed;
+use crate::unit;
 
 /// Compact number formatting for tables.
 pub fn fmt(v: f64) -> String {
@@ -22,6 +23,31 @@ pub fn fmt(v: f64) -> String {
         format!("{v:.1}")
     } else {
         format!("{v:.4}")
+    }
+}
+
+/// A value with its unit, and in degrees too when it is an angle (or a rate) in radians:
+/// `0.6806 rad (39.00°)`, `2000 m`, `0.25` (a fraction).
+pub fn with_unit(v: f64, unit: &str) -> String {
+    let mut s = format!("{}{}", fmt(v), unit::suffix(unit));
+    // Two decimals read well for angles; beyond 10⁴° (the first LQR's 2000 rad elevator
+    // command) degrees add nothing.
+    if let Some((d, deg)) = unit::degrees(v, unit)
+        && d.abs() < 1e4
+    {
+        let _ = write!(s, " ({d:.2}{deg})");
+    }
+    s
+}
+
+/// A check's threshold in the quantity's unit, with the value as the study stated it when
+/// that was another unit: `0.2443 rad (14°)`.
+pub fn threshold(c: &crate::study::Check) -> String {
+    match &c.stated {
+        Some((v, u)) => {
+            format!("{}{} ({})", fmt(c.value), unit::suffix(&c.unit), unit::stated(*v, u))
+        }
+        None => with_unit(c.value, &c.unit),
     }
 }
 
@@ -83,9 +109,9 @@ pub fn report(r: &Results) -> String {
                 o,
                 "| {} | {qty} | {} | {} {} | {} |",
                 ch.text,
-                fmt(c.measured),
+                with_unit(c.measured, &ch.unit),
                 ch.op.symbol(),
-                fmt(ch.value),
+                threshold(ch),
                 if c.holds { "yes" } else { "**no**" }
             );
         }
@@ -98,9 +124,9 @@ pub fn report(r: &Results) -> String {
                 o,
                 "- {} — measured {} (needs {} {}): {}",
                 c.check.text,
-                fmt(c.measured),
+                with_unit(c.measured, &c.check.unit),
                 c.check.op.symbol(),
-                fmt(c.check.value),
+                threshold(&c.check),
                 if c.holds { "pass" } else { "**FAIL**" }
             );
         }
@@ -113,7 +139,7 @@ pub fn report(r: &Results) -> String {
         let mut head = "| controller | status | ρ |".to_string();
         let mut rule = "|---|---|---|".to_string();
         for m in &r.metrics {
-            let _ = write!(head, " {} |", m.name);
+            let _ = write!(head, " {} |", unit::label(&m.name, &m.unit(&r.plan.signals)));
             rule.push_str("---|");
         }
         let _ = writeln!(o, "{head}\n{rule}");
@@ -165,12 +191,18 @@ pub fn report(r: &Results) -> String {
                 crate::study::ActsOn::Both => "plant and internal model (redesigned per sample)",
             };
             let scale = if u.relative { "× nominal" } else { "absolute" };
-            let _ = writeln!(o, "| {} | {dist} | {scale} | {acts} |", u.name);
+            // The parameter's meaning and unit, as the model documents it.
+            let doc = match u.target {
+                crate::study::UncertainTarget::Param(p) => s.model.parameters()[p].doc.clone(),
+                crate::study::UncertainTarget::GustGradient => "gust gradient H, m".into(),
+            };
+            let _ = writeln!(o, "| {} ({doc}) | {dist} | {scale} | {acts} |", u.name);
         }
         o.push('\n');
     }
     for (mi, m) in r.metrics.iter().enumerate() {
-        let _ = writeln!(o, "### `{}`\n", m.name);
+        let m_unit = m.unit(&r.plan.signals);
+        let _ = writeln!(o, "### `{}`{}\n", m.name, unit::label("", &m_unit));
         let _ = writeln!(
             o,
             "| controller | mean | std | p05 | p50 | p95 | p99 | max | worst sample | strongest driver (Spearman) |\n|---|---|---|---|---|---|---|---|---|---|"
@@ -187,7 +219,8 @@ pub fn report(r: &Results) -> String {
             let worst = sm.worst_index.map_or("—".into(), |w| {
                 let params: Vec<String> =
                     mr.worst_params.iter().map(|(n, v)| format!("{n}={}", fmt(*v))).collect();
-                format!("#{w} = {} ({})", fmt(sm.worst_value), params.join(", "))
+                let value = format!("{}{}", fmt(sm.worst_value), unit::suffix(&m_unit));
+                format!("#{w} = {value} ({})", params.join(", "))
             });
             let _ = writeln!(
                 o,

@@ -42,3 +42,67 @@ pub fn render_all(r: &Results, provenance: &json::Provenance) -> Vec<(String, Ve
     }
     files
 }
+
+#[cfg(test)]
+mod tests {
+    use std::sync::Arc;
+
+    use super::{figures, json, markdown};
+    use crate::run::{self, Quiet, RunOptions};
+
+    /// minimal.toml (4 samples) with a claim stated in degrees.
+    fn minimal_results() -> run::Results {
+        let text = format!(
+            "{}\n[[claim]]\ntext = \"alpha below stall\"\ncontroller = \"mpc\"\n\
+             metric = \"peak:alpha\"\nop = \"<\"\nvalue = 14\nunit = \"deg\"\n",
+            include_str!("../../studies/minimal.toml")
+        );
+        let study =
+            crate::study::parse("minimal.toml", &text, &crate::study::no_files).expect("study");
+        run::run(Arc::new(study), &RunOptions { samples: Some(4), seed: None }, &Quiet)
+            .expect("run")
+    }
+
+    #[test]
+    fn units_appear_in_tables_axes_claims_and_json() {
+        let r = minimal_results();
+        let md = markdown::report(&r);
+        for header in [
+            "| overshoot:h [m] |",
+            " settling_time:h [s] |",
+            " peak:alpha [rad] |",
+            " peak:cmd:de [rad] |",
+            "### `peak:alpha` [rad]",
+            "### `settling_time:h` [s]",
+        ] {
+            assert!(md.contains(header), "report.md lacks `{header}`:\n{md}");
+        }
+        // The claim's threshold in rad and as stated; the measured angle in rad and degrees.
+        let claim = md.lines().find(|l| l.starts_with("| alpha below stall |")).expect("claim");
+        assert!(claim.contains("< 0.2443 rad (14°)"), "{claim}");
+        assert!(claim.contains(" rad (") && claim.contains("°) |"), "{claim}");
+        let criterion = md.lines().find(|l| l.contains("MPC keeps")).expect("criterion");
+        assert!(criterion.contains("(needs ≤ 0.5000 rad (28.65°))"), "{criterion}");
+
+        let figs = figures::figures(&r);
+        let fig = |path: &str| &figs.iter().find(|(p, _)| p == path).expect(path).1;
+        let h = fig("figures/nominal_altitude_step_h.svg");
+        assert!(h.contains(">time [s]<") && h.contains(">h [m]<"), "axis labels of h");
+        assert!(fig("figures/nominal_altitude_step_cmd_de.svg").contains(">cmd:de [rad]<"));
+        assert!(fig("figures/hist_peak_alpha.svg").contains(">peak:alpha [rad]<"));
+
+        let s = json::summary(&r);
+        assert_eq!(s["signals"]["alpha"]["unit"], "rad");
+        assert_eq!(s["signals"]["cmd:limit_excess"]["unit"], "rad");
+        assert_eq!(s["controllers"][0]["metrics"]["settling_time:h"]["unit"], "s");
+        assert_eq!(s["controllers"][0]["metrics"]["overshoot:h"]["unit"], "m");
+        let c = &s["claims"][0];
+        assert_eq!(c["unit"], "rad");
+        assert_eq!(c["stated"]["unit"], "deg");
+        assert!((c["value"].as_f64().expect("value") - 14f64.to_radians()).abs() < 1e-15);
+        let d = json::design(&r);
+        assert_eq!(d["plant"]["units"]["states"][4], "m");
+        assert_eq!(d["plant"]["units"]["inputs"][0], "rad");
+        assert_eq!(d["plant"]["units"]["outputs"][5], "rad");
+    }
+}
