@@ -3,9 +3,11 @@
 //! failing sample and the worst by each metric), and histograms of each metric over the
 //! Monte Carlo.
 
+use super::markdown::with_unit;
 use super::svg::{Histogram, LinePlot, Series, small_multiples};
 use crate::run::{ControllerResult, Results, WorstBy, WorstCase};
 use crate::sim::Trajectory;
+use crate::unit;
 
 /// File-name-safe form of a name (`cmd:de` → `cmd_de`).
 pub fn slug(name: &str) -> String {
@@ -16,8 +18,9 @@ pub fn slug(name: &str) -> String {
 /// command or actuator signal.
 fn limit_lines(r: &Results, signal: usize) -> Vec<(f64, String)> {
     let name = &r.plan.signals.names[signal];
+    let u = r.plan.signals.unit(signal);
     if let Some((lo, hi)) = r.study.limits.get(name) {
-        return vec![(*lo, format!("{lo}")), (*hi, format!("{hi}"))];
+        return vec![(*lo, with_unit(*lo, u)), (*hi, with_unit(*hi, u))];
     }
     let act = &r.study.nominal_plant.actuation;
     let base = name.strip_prefix("cmd:").unwrap_or(name);
@@ -34,13 +37,14 @@ fn limit_lines(r: &Results, signal: usize) -> Vec<(f64, String)> {
     [(lo, "min"), (hi, "max")]
         .into_iter()
         .filter(|(v, _)| v.is_finite())
-        .map(|(v, l)| (v, format!("{l} {v:.3} (nominal)")))
+        .map(|(v, l)| (v, format!("{l} {v:.3}{} (nominal)", unit::suffix(u))))
         .collect()
 }
 
 fn history(r: &Results, title: &str, signal: usize, runs: &[(&str, &Trajectory)]) -> String {
     let name = &r.plan.signals.names[signal];
-    let mut plot = LinePlot::new(title, "time (s)", name.as_str());
+    let y_label = unit::label(name, r.plan.signals.unit(signal));
+    let mut plot = LinePlot::new(title, "time [s]", y_label);
     for (i, (label, t)) in runs.iter().enumerate() {
         let mut s = Series::new(*label, t.time_s[signal].clone(), t.signals[signal].clone());
         if i % 2 == 1 {
@@ -114,7 +118,7 @@ pub fn figures(r: &Results) -> Vec<(String, String)> {
     for (mi, m) in r.metrics.iter().enumerate() {
         let mut h = Histogram::new(
             format!("{} over {} samples", m.name, r.plan.samples.len()),
-            m.name.as_str(),
+            unit::label(&m.name, &m.unit(&r.plan.signals)),
         );
         for (ci, c) in r.controllers.iter().enumerate() {
             h.groups.push((
