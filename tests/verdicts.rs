@@ -65,7 +65,10 @@ fn citation_mpc_fast_limit_cycles_exactly_where_its_unconstrained_law_is_unstabl
         c.worst.first().map(|w| w.by),
         Some(run::WorstBy::Failure(SampleStatus::LimitCycle))
     ));
-    assert_eq!(c.worst.len(), 1 + r.metrics.len());
+    // (metrics equal on every sample, like saturation_fraction:de here, have no worst sample)
+    let varying = c.metrics.iter().filter(|m| m.summary.max > m.summary.min).count();
+    assert_eq!(c.worst.len(), 1 + varying);
+    assert!(varying >= 5, "{varying}");
     let _ = cmd;
 }
 

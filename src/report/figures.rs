@@ -84,7 +84,7 @@ pub fn worst_title(r: &Results, ci: usize, w: &WorstCase) -> String {
             c.name,
             w.sample,
             r.metrics[mi].name,
-            super::markdown::fmt(o.metrics[mi])
+            super::markdown::with_unit(o.metrics[mi], &r.metrics[mi].unit(&r.plan.signals))
         ),
     }
 }

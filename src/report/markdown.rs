@@ -61,6 +61,11 @@ fn quantity_label(r: &Results, q: &crate::study::Quantity) -> String {
     format!("{stat} `{metric}` of {}", r.controllers[q.controller].name)
 }
 
+/// A fraction as a percentage without trailing zeros (0.1 → "10").
+fn pct(v: f64) -> String {
+    format!("{}", (v * 100.0 * 1e9).round() / 1e9)
+}
+
 /// The verdict rule in words, with the study's knobs.
 fn verdict_rule(r: &Results) -> String {
     let v = &r.study.sim.verdict;
@@ -79,13 +84,13 @@ fn verdict_rule(r: &Results) -> String {
          *bounded*: turbulence never lets a loop settle; only the divergence tests apply. \
          *solver_failed*: a QP solve returned no solution (the previous command was held). \
          The worst signal decides; samples.csv gives it with its range ratio and cycles.",
-        fmt(v.divergence_factor),
-        fmt(v.settle_window * 100.0),
-        fmt(v.settle_window * 100.0),
-        fmt(v.decay_tolerance * 100.0),
-        fmt(v.settle_tolerance * 100.0),
-        fmt(v.decay_tolerance * 100.0),
-        fmt(v.decay_tolerance * 100.0),
+        v.divergence_factor,
+        pct(v.settle_window),
+        pct(v.settle_window),
+        pct(v.decay_tolerance),
+        pct(v.settle_tolerance),
+        pct(v.decay_tolerance),
+        pct(v.decay_tolerance),
         2 * v.oscillation_cycles,
         v.oscillation_cycles,
     )
@@ -154,41 +159,62 @@ fn worst_section(o: &mut String, r: &Results) {
     if r.controllers.iter().all(|c| c.worst.is_empty()) {
         return;
     }
+    let s = &r.study;
+    let until = if s.worst_whole_window { s.sim.steps as f64 * s.sim.dt_s } else { s.plot_until_s };
     let _ = writeln!(
         o,
-        "## Worst cases\n\nPer controller: the worst failing sample (most severe failure mode, then largest ρ), then the worst sample by each metric. Figures end at {} s{}.\n",
-        fmt(if r.study.worst_whole_window {
-            r.study.sim.steps as f64 * r.study.sim.dt_s
-        } else {
-            r.study.plot_until_s
-        }),
-        if r.study.worst_whole_window {
+        "## Worst cases\n\nPer controller: the worst failing sample (most severe failure mode, then largest ρ), then the worst sample by each metric, re-run with its time histories. Figures end at {} s{}.\n",
+        fmt(until),
+        if s.worst_whole_window {
             " (the whole window)"
         } else {
             " (`[metrics] worst_whole_window = true` shows the whole window)"
         }
     );
+    let _ = writeln!(
+        o,
+        "| controller | shown for | sample | status | verdict | ρ | figure |\n|---|---|---|---|---|---|---|"
+    );
+    let mut failing = Vec::new();
     for (ci, c) in r.controllers.iter().enumerate() {
         for w in &c.worst {
-            let ev = &r.outcomes.runs[ci][w.sample].evidence;
-            let why = match ev.signal {
+            let run = &r.outcomes.runs[ci][w.sample];
+            let ev = &run.evidence;
+            let verdict = match ev.signal {
                 Some(i) => format!(
-                    "; verdict: {} {} (range ratio {}, {} cycles in the last segment)",
+                    "{} {} (range ratio {}, {} cycles in the last segment)",
                     super::csv::tracked_name(&r.plan.variants[r.plan.samples[w.sample].variant], i),
                     ev.reason.as_str(),
                     fmt(ev.ratio),
                     fmt(ev.cycles)
                 ),
-                None => format!("; verdict: {}", ev.reason.as_str()),
+                None => ev.reason.as_str().to_string(),
             };
+            let shown = match w.by {
+                crate::run::WorstBy::Failure(st) => format!("**failure: {}**", st.as_str()),
+                crate::run::WorstBy::Metric(mi) => format!(
+                    "`{}` = {}",
+                    r.metrics[mi].name,
+                    with_unit(run.metrics[mi], &r.metrics[mi].unit(&r.plan.signals))
+                ),
+            };
+            let file = super::figures::worst_file(r, c, w);
             let _ = writeln!(
                 o,
-                "- {}{why}\n\n  ![{}](figures/{})\n",
-                super::figures::worst_title(r, ci, w),
+                "| {} | {shown} | #{} | {} | {verdict} | {} | [svg](figures/{file}) |",
                 c.name,
-                super::figures::worst_file(r, c, w)
+                w.sample,
+                run.status.as_str(),
+                fmt(run.spectral_radius)
             );
+            if matches!(w.by, crate::run::WorstBy::Failure(_)) {
+                failing.push((super::figures::worst_title(r, ci, w), file));
+            }
         }
+    }
+    o.push('\n');
+    for (title, file) in failing {
+        let _ = writeln!(o, "{title}:\n\n![{title}](figures/{file})\n");
     }
 }
 

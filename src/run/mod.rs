@@ -659,8 +659,11 @@ pub fn run(
         if let Some((w, status)) = worst_failure(runs, &study.failures) {
             picks.push((w, WorstBy::Failure(status)));
         }
+        // A metric equal on every sample has no worst sample to show.
         for (mi, m) in mres.iter().enumerate() {
-            if let Some(w) = m.summary.worst_index {
+            if let Some(w) = m.summary.worst_index
+                && m.summary.max > m.summary.min
+            {
                 picks.push((w, WorstBy::Metric(mi)));
             }
         }
