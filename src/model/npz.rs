@@ -1,12 +1,13 @@
-//! NumPy `.npz` model files: a dependency-light reader for the archives written by
+//! NumPy `.npz` model files: a reader for the archives written by
 //! `numpy.savez` / `numpy.savez_compressed`, and the mapping of their named arrays onto the
 //! fields of squall's model format ([`NpzModel`]).
 //!
 //! This module owns three layers, bottom up:
 //!
-//! * **ZIP container** ([`read_npz`]): just the subset numpy produces — one disk, entries
-//!   stored (method 0) or deflated (method 8, inflated by `miniz_oxide`), ZIP64 extra fields
-//!   and the ZIP64 end-of-central-directory record. Every entry's CRC-32 is checked.
+//! * **ZIP container** ([`read_npz`]): the `zip` crate (stored and deflated entries, ZIP64,
+//!   CRC-32 checked), with the decompressed size of each entry and of the whole archive
+//!   capped ([`MAX_ENTRY_BYTES`], [`MAX_ARCHIVE_BYTES`]) so that a hostile file cannot make
+//!   it allocate without bound.
 //! * **`.npy` arrays** ([`parse_npy`]): format versions 1.0/2.0/3.0, numeric dtypes of either
 //!   byte order converted to `f64`, bools, fixed-width unicode (and byte) strings, C or
 //!   Fortran order (always returned in C order). Object (pickled) arrays are refused: loading
@@ -111,10 +112,6 @@ impl<'a> Reader<'a> {
         Ok(u32::from_le_bytes(self.array()?))
     }
 
-    fn u64(&mut self) -> Result<u64, String> {
-        Ok(u64::from_le_bytes(self.array()?))
-    }
-
     fn rest(&self) -> &'a [u8] {
         self.buf.get(self.pos..).unwrap_or(&[])
     }
@@ -136,389 +133,139 @@ fn to_usize(v: u64, what: &str) -> Result<usize, String> {
 }
 
 // ---------------------------------------------------------------------------------------
-// CRC-32
+// ZIP container (the `zip` crate)
 // ---------------------------------------------------------------------------------------
 
-/// Lookup table for the reflected IEEE polynomial 0xEDB88320, built at compile time.
-const CRC_TABLE: [u32; 256] = {
-    let mut table = [0u32; 256];
-    let mut i = 0;
-    while i < 256 {
-        let mut c = i as u32;
-        let mut k = 0;
-        while k < 8 {
-            c = if c & 1 != 0 { 0xEDB8_8320 ^ (c >> 1) } else { c >> 1 };
-            k += 1;
-        }
-        table[i] = c;
-        i += 1;
-    }
-    table
-};
+/// Cap on the decompressed size of one entry. A model's matrices are kilobytes; the cap is
+/// far above any real model (a 5000 × 5000 `A` is 200 MB) and keeps a deflate bomb, whose
+/// output can be ~1000× its input, from exhausting memory.
+pub const MAX_ENTRY_BYTES: u64 = 256 << 20;
+/// Cap on the decompressed size of all entries together (same reason as [`MAX_ENTRY_BYTES`]).
+pub const MAX_ARCHIVE_BYTES: u64 = 512 << 20;
+/// Local-file-header signature `PK\x03\x04`: a file that starts with it but has no end
+/// record is a zip cut short, not some other kind of file.
+const ZIP_MAGIC: &[u8] = b"PK\x03\x04";
 
-/// CRC-32/IEEE (the zip checksum). Implemented here because `miniz_oxide` only exposes
-/// Adler-32, and a stored (method 0) entry has no other integrity check at all: a flipped
-/// byte in a matrix would otherwise be read silently as a different number.
-fn crc32(data: &[u8]) -> u32 {
-    let mut c = !0u32;
-    for &b in data {
-        c = CRC_TABLE[((c ^ u32::from(b)) & 0xFF) as usize] ^ (c >> 8);
+/// Says what is wrong with an archive the `zip` crate could not open.
+fn open_error(bytes: &[u8], err: &zip::result::ZipError) -> String {
+    let eocd_missing = matches!(err, zip::result::ZipError::InvalidArchive(m)
+        if m.contains("EOCD") || m.contains("end of central directory"));
+    match (bytes.starts_with(ZIP_MAGIC), eocd_missing) {
+        (true, true) => format!(
+            "truncated zip archive: the end-of-central-directory record was not found \
+             ({} bytes; the file may be cut short)",
+            bytes.len()
+        ),
+        (false, _) if eocd_missing || bytes.len() < 22 => format!(
+            "not a zip archive: no end-of-central-directory record found in {} bytes (an .npz \
+             is the zip archive numpy.savez writes)",
+            bytes.len()
+        ),
+        _ => format!("corrupt zip archive: {err}"),
     }
-    !c
 }
 
-// ---------------------------------------------------------------------------------------
-// ZIP container
-// ---------------------------------------------------------------------------------------
-
-const SIG_LOCAL: u32 = 0x0403_4b50;
-const SIG_CENTRAL: u32 = 0x0201_4b50;
-const SIG_EOCD: u32 = 0x0605_4b50;
-const SIG_ZIP64_EOCD: u32 = 0x0606_4b50;
-const SIG_ZIP64_LOCATOR: u32 = 0x0706_4b50;
-/// Fixed part of the end-of-central-directory record.
-const EOCD_LEN: usize = 22;
-/// Fixed part of a ZIP64 end-of-central-directory locator.
-const ZIP64_LOCATOR_LEN: usize = 20;
-/// Value of a 32-bit field that means "the real value is in the ZIP64 extra field".
-const ZIP64_MARK32: u32 = 0xFFFF_FFFF;
-/// Same for 16-bit fields (disk numbers, entry counts).
-const ZIP64_MARK16: u16 = 0xFFFF;
-/// Extra-field id of the ZIP64 extended information.
-const ZIP64_EXTRA_ID: u16 = 0x0001;
-
-/// What the central directory says about one entry.
-struct CentralEntry {
-    name: String,
-    flags: u16,
-    method: u16,
-    crc: u32,
-    compressed: u64,
-    uncompressed: u64,
-    local_offset: u64,
-}
-
-/// Finds the end-of-central-directory record, which sits at the very end of the archive
-/// followed only by an optional comment of at most 65535 bytes.
-fn find_eocd(buf: &[u8]) -> Result<usize, String> {
-    if buf.len() < EOCD_LEN {
-        return Err(format!(
-            "not a zip/.npz archive: {} bytes is shorter than an end-of-central-directory \
-             record ({EOCD_LEN} bytes); the file may be truncated",
-            buf.len()
-        ));
-    }
-    let last = buf.len() - EOCD_LEN;
-    let lowest = last.saturating_sub(0xFFFF);
-    for pos in (lowest..=last).rev() {
-        let mut r = Reader::at(buf, pos, "end-of-central-directory record");
-        if r.u32()? != SIG_EOCD {
-            continue;
-        }
-        let mut c = Reader::at(buf, pos + EOCD_LEN - 2, "end-of-central-directory record");
-        let comment = usize::from(c.u16()?);
-        if pos + EOCD_LEN + comment <= buf.len() {
-            return Ok(pos);
-        }
-    }
-    Err("end-of-central-directory record not found: not a zip/.npz archive, or the file is \
-         truncated"
-        .to_string())
-}
-
-/// Returns the body of the ZIP64 extended-information extra field, if present.
-fn zip64_extra<'a>(extra: &'a [u8], ctx: &str) -> Result<Option<&'a [u8]>, String> {
-    let mut r = Reader::at(extra, 0, format!("{ctx}: extra field"));
-    let mut found = None;
-    while !r.rest().is_empty() {
-        let id = r.u16()?;
-        let len = usize::from(r.u16()?);
-        let body = r.bytes(len)?;
-        if id == ZIP64_EXTRA_ID && found.is_none() {
-            found = Some(body);
-        }
-    }
-    Ok(found)
-}
-
-/// Resolves sizes (and the offset, for central headers) through the ZIP64 extra field.
-///
-/// Per the spec the extra field holds, in this order, only those values whose fixed field is
-/// 0xFFFFFFFF. numpy (via `zipfile` with `force_zip64=True`) puts both sizes in every *local*
-/// header this way, while its *central* directory only uses ZIP64 for > 4 GiB entries — so
-/// both shapes occur in ordinary files. If the mark is set but no extra field exists, the
-/// 32-bit value is taken literally (as Python's `zipfile` does).
-fn resolve_zip64(
-    extra: &[u8],
-    uncompressed: u32,
-    compressed: u32,
-    offset: Option<u32>,
-    ctx: &str,
-) -> Result<(u64, u64, Option<u64>), String> {
-    let body = zip64_extra(extra, ctx)?;
-    let mut r = Reader::at(body.unwrap_or(&[]), 0, format!("{ctx}: ZIP64 extra field"));
-    let mut pick = |v: u32, what: &str| -> Result<u64, String> {
-        if v == ZIP64_MARK32 && body.is_some() {
-            r.u64().map_err(|_| format!("{ctx}: ZIP64 extra field is too short for the {what}"))
-        } else {
-            Ok(u64::from(v))
-        }
-    };
-    let u = pick(uncompressed, "uncompressed size")?;
-    let c = pick(compressed, "compressed size")?;
-    let o = match offset {
-        Some(o) => Some(pick(o, "local header offset")?),
-        None => None,
-    };
-    Ok((u, c, o))
-}
-
-/// Decodes an entry name: UTF-8 when flag bit 11 says so (what Python writes for non-ASCII
-/// names), otherwise bytes taken as UTF-8 where valid (true for ASCII), lossily if not.
-fn decode_name(raw: &[u8], flags: u16) -> Result<String, String> {
-    if flags & 0x0800 != 0 {
-        String::from_utf8(raw.to_vec())
-            .map_err(|_| format!("entry name {raw:02x?} is flagged UTF-8 but is not valid UTF-8"))
+/// Says what went wrong reading one entry's data.
+fn read_error(name: &str, err: &std::io::Error) -> String {
+    let text = err.to_string();
+    if text.contains("checksum") {
+        format!(
+            "entry '{name}': CRC-32 mismatch: the data does not match its checksum; the file is corrupt"
+        )
+    } else if err.kind() == std::io::ErrorKind::UnexpectedEof || text.contains("end of file") {
+        format!("entry '{name}': truncated data (the file may be cut short): {text}")
     } else {
-        Ok(String::from_utf8_lossy(raw).into_owned())
+        format!("entry '{name}': data is corrupt: {text}")
     }
-}
-
-/// Reads the central directory (located via the classic or the ZIP64 end record).
-fn central_directory(buf: &[u8]) -> Result<Vec<CentralEntry>, String> {
-    let eocd = find_eocd(buf)?;
-    let mut r = Reader::at(buf, eocd + 4, "end-of-central-directory record");
-    let disk = r.u16()?;
-    let cd_disk = r.u16()?;
-    let n_this_disk = r.u16()?;
-    let n_total = r.u16()?;
-    let cd_size32 = r.u32()?;
-    let cd_offset32 = r.u32()?;
-
-    let mut count = u64::from(n_total);
-    let mut cd_size = u64::from(cd_size32);
-    let mut cd_offset = u64::from(cd_offset32);
-    // The central directory must end before whichever end record comes first.
-    let mut cd_limit = eocd;
-
-    let has_locator = eocd >= ZIP64_LOCATOR_LEN
-        && Reader::at(buf, eocd - ZIP64_LOCATOR_LEN, "ZIP64 locator").u32()? == SIG_ZIP64_LOCATOR;
-    if has_locator {
-        // ZIP64: the classic record holds 0xFFFF/0xFFFFFFFF placeholders; the real values
-        // are in the ZIP64 end record that the locator (just before the classic one) points
-        // to.
-        let mut l = Reader::at(buf, eocd - ZIP64_LOCATOR_LEN + 4, "ZIP64 locator");
-        let z64_disk = l.u32()?;
-        let z64_offset = l.u64()?;
-        let disks = l.u32()?;
-        if z64_disk != 0 || disks > 1 {
-            return Err(format!(
-                "multi-disk zip archives are not supported (ZIP64 locator: disk {z64_disk}, \
-                 {disks} disks)"
-            ));
-        }
-        let z64_pos = to_usize(z64_offset, "ZIP64 end record offset")?;
-        if z64_pos >= eocd - ZIP64_LOCATOR_LEN {
-            return Err(format!(
-                "ZIP64 locator points to offset {z64_offset}, which is not before the locator \
-                 (at {})",
-                eocd - ZIP64_LOCATOR_LEN
-            ));
-        }
-        let mut z = Reader::at(buf, z64_pos, "ZIP64 end-of-central-directory record");
-        let sig = z.u32()?;
-        if sig != SIG_ZIP64_EOCD {
-            return Err(format!(
-                "ZIP64 locator points to offset {z64_offset}, but the signature there is \
-                 0x{sig:08x}, not 0x{SIG_ZIP64_EOCD:08x}"
-            ));
-        }
-        let _record_size = z.u64()?;
-        let _made_by = z.u16()?;
-        let _needed = z.u16()?;
-        let disk64 = z.u32()?;
-        let cd_disk64 = z.u32()?;
-        let n_this64 = z.u64()?;
-        let n_total64 = z.u64()?;
-        cd_size = z.u64()?;
-        cd_offset = z.u64()?;
-        if disk64 != 0 || cd_disk64 != 0 || n_this64 != n_total64 {
-            return Err(format!(
-                "multi-disk zip archives are not supported (ZIP64 end record: disk {disk64}, \
-                 central directory on disk {cd_disk64}, {n_this64} of {n_total64} entries \
-                 here)"
-            ));
-        }
-        count = n_total64;
-        cd_limit = z64_pos;
-    } else if disk != 0 || cd_disk != 0 || n_this_disk != n_total {
-        return Err(format!(
-            "multi-disk zip archives are not supported (disk {disk}, central directory on \
-             disk {cd_disk}, {n_this_disk} of {n_total} entries here)"
-        ));
-    } else if n_total == ZIP64_MARK16 || cd_size32 == ZIP64_MARK32 || cd_offset32 == ZIP64_MARK32 {
-        return Err("end-of-central-directory record has ZIP64 placeholders but there is no \
-                    ZIP64 locator before it"
-            .to_string());
-    }
-
-    let start = to_usize(cd_offset, "central directory offset")?;
-    let size = to_usize(cd_size, "central directory size")?;
-    let end = start.checked_add(size).filter(|&e| e <= cd_limit).ok_or_else(|| {
-        format!(
-            "central directory (offset {cd_offset}, {cd_size} bytes) runs past the end record \
-             at offset {cd_limit}; the file may be truncated or corrupt"
-        )
-    })?;
-    let cd = buf.get(start..end).unwrap_or(&[]);
-
-    let mut entries = Vec::new();
-    let mut pos = 0usize;
-    // Each record consumes at least 46 bytes or fails, so a bogus count cannot loop long.
-    for i in 0..count {
-        let ctx = format!("central directory record {i}");
-        let mut r = Reader::at(cd, pos, ctx.clone());
-        let sig = r.u32()?;
-        if sig != SIG_CENTRAL {
-            return Err(format!(
-                "{ctx} (offset {}): signature 0x{sig:08x}, expected 0x{SIG_CENTRAL:08x}",
-                start + pos
-            ));
-        }
-        let _made_by = r.u16()?;
-        let _needed = r.u16()?;
-        let flags = r.u16()?;
-        let method = r.u16()?;
-        let _time = r.u16()?;
-        let _date = r.u16()?;
-        let crc = r.u32()?;
-        let compressed32 = r.u32()?;
-        let uncompressed32 = r.u32()?;
-        let name_len = usize::from(r.u16()?);
-        let extra_len = usize::from(r.u16()?);
-        let comment_len = usize::from(r.u16()?);
-        let disk_start = r.u16()?;
-        let _internal = r.u16()?;
-        let _external = r.u32()?;
-        let offset32 = r.u32()?;
-        let name = decode_name(r.bytes(name_len)?, flags)?;
-        let extra = r.bytes(extra_len)?;
-        let _comment = r.bytes(comment_len)?;
-        pos = r.pos;
-
-        let ctx = format!("entry '{name}' (central directory)");
-        let (uncompressed, compressed, offset) =
-            resolve_zip64(extra, uncompressed32, compressed32, Some(offset32), &ctx)?;
-        if disk_start != 0 && disk_start != ZIP64_MARK16 {
-            return Err(format!(
-                "entry '{name}': starts on disk {disk_start}; multi-disk archives are not supported"
-            ));
-        }
-        entries.push(CentralEntry {
-            name,
-            flags,
-            method,
-            crc,
-            compressed,
-            uncompressed,
-            local_offset: offset.unwrap_or(u64::from(offset32)),
-        });
-    }
-    Ok(entries)
-}
-
-/// Returns the uncompressed, CRC-checked bytes of one entry.
-fn entry_data(buf: &[u8], e: &CentralEntry) -> Result<Vec<u8>, String> {
-    let name = &e.name;
-    if e.flags & 0x0001 != 0 {
-        return Err(format!("entry '{name}': encrypted zip entries are not supported"));
-    }
-    let local = to_usize(e.local_offset, "local header offset")?;
-    let mut r = Reader::at(buf, local, format!("entry '{name}': local header"));
-    let sig = r.u32()?;
-    if sig != SIG_LOCAL {
-        return Err(format!(
-            "entry '{name}': local header at offset {local} has signature 0x{sig:08x}, \
-             expected 0x{SIG_LOCAL:08x}"
-        ));
-    }
-    // Sizes are taken from the central directory: the local copies may be 0 (data
-    // descriptor, flag bit 3, written when the output is not seekable) or 0xFFFFFFFF
-    // pointing into a ZIP64 extra field (numpy's force_zip64). Only the name and the
-    // variable-length part are needed here.
-    r.bytes(22)?;
-    let name_len = usize::from(r.u16()?);
-    let extra_len = usize::from(r.u16()?);
-    let local_name = r.bytes(name_len)?;
-    if local_name != name.as_bytes() && String::from_utf8_lossy(local_name) != name.as_str() {
-        return Err(format!(
-            "entry '{name}': local header names it '{}' (archive corrupt)",
-            String::from_utf8_lossy(local_name)
-        ));
-    }
-    r.bytes(extra_len)?;
-    let compressed = to_usize(e.compressed, "compressed size")?;
-    let uncompressed = to_usize(e.uncompressed, "uncompressed size")?;
-    let raw = r.bytes(compressed).map_err(|_| {
-        format!(
-            "entry '{name}': {compressed} bytes of data at offset {} run past the end of the \
-             archive ({} bytes); the file may be truncated",
-            r.pos,
-            buf.len()
-        )
-    })?;
-
-    let data = match e.method {
-        0 => {
-            if compressed != uncompressed {
-                return Err(format!(
-                    "entry '{name}': stored (uncompressed) but sizes differ: {compressed} \
-                     bytes stored, {uncompressed} declared"
-                ));
-            }
-            raw.to_vec()
-        }
-        8 if raw.is_empty() => {
-            // Even an empty payload deflates to a few bytes; zero means a broken header (and
-            // keeps the inflater from being asked to grow an empty buffer).
-            return Err(format!("entry '{name}': deflate data is empty (0 compressed bytes)"));
-        }
-        8 => {
-            // The declared size caps the output, so a corrupt stream cannot balloon memory.
-            let out = miniz_oxide::inflate::decompress_to_vec_with_limit(raw, uncompressed)
-                .map_err(|err| format!("entry '{name}': deflate data is corrupt: {err}"))?;
-            if out.len() != uncompressed {
-                return Err(format!(
-                    "entry '{name}': inflated to {} bytes, but {uncompressed} were declared",
-                    out.len()
-                ));
-            }
-            out
-        }
-        m => {
-            return Err(format!(
-                "entry '{name}': compression method {m} is not supported (expected 0 = stored \
-                 or 8 = deflate, as numpy writes)"
-            ));
-        }
-    };
-    let got = crc32(&data);
-    if got != e.crc {
-        return Err(format!(
-            "entry '{name}': CRC-32 mismatch: expected 0x{:08x} (central directory), found \
-             0x{got:08x}; the file is corrupt",
-            e.crc
-        ));
-    }
-    Ok(data)
 }
 
 /// Every entry of a zip archive as (name, uncompressed bytes), in central-directory order.
+///
+/// Only the methods numpy writes are read (0 = stored, 8 = deflate); the declared sizes are
+/// checked against [`MAX_ENTRY_BYTES`] and [`MAX_ARCHIVE_BYTES`] before anything is inflated,
+/// and no entry is read past its declared size, so memory stays bounded whatever the file
+/// claims. The `zip` crate checks every entry's CRC-32 (a stored entry has no other
+/// integrity check: a flipped byte in a matrix would otherwise be read as another number).
 fn zip_entries(bytes: &[u8]) -> Result<Vec<(String, Vec<u8>)>, String> {
-    central_directory(bytes)?
-        .into_iter()
-        .map(|e| entry_data(bytes, &e).map(|d| (e.name, d)))
-        .collect()
+    use std::io::Read;
+    use zip::CompressionMethod;
+
+    let mut archive =
+        zip::ZipArchive::new(std::io::Cursor::new(bytes)).map_err(|e| open_error(bytes, &e))?;
+    if archive.has_duplicate_names() {
+        // The crate keeps one entry per name, so the repeated name itself is no longer known.
+        let listed: Vec<String> =
+            archive.file_names().filter_map(Result::ok).map(|n| n.into_owned()).collect();
+        return Err(format!(
+            "the central directory lists an entry name more than once (entries: {}); numpy \
+             never writes that: the file is corrupt",
+            listed.join(", ")
+        ));
+    }
+    let mut out = Vec::new();
+    let mut total = 0u64;
+    for i in 0..archive.len() {
+        let meta = archive.by_index_data(i).map_err(|e| format!("entry {i}: {e}"))?;
+        let name = match meta.name() {
+            Ok(n) => n.into_owned(),
+            Err(e) => return Err(format!("entry {i}: its name is not readable: {e}")),
+        };
+        if meta.encrypted() {
+            return Err(format!("entry '{name}': encrypted zip entries are not supported"));
+        }
+        match meta.compression() {
+            CompressionMethod::Stored | CompressionMethod::Deflated => {}
+            #[allow(deprecated, reason = "the only way to get the number of an unknown method")]
+            CompressionMethod::Unsupported(m) => {
+                return Err(format!(
+                    "entry '{name}': compression method {m} ({}) is not supported (expected 0 = \
+                     stored or 8 = deflate, as numpy writes)",
+                    CompressionMethod::name_from_u16(m)
+                ));
+            }
+            other => {
+                return Err(format!(
+                    "entry '{name}': compression method {other} is not supported (expected \
+                     stored or deflate, as numpy writes)"
+                ));
+            }
+        }
+        let size = meta.size();
+        if size > MAX_ENTRY_BYTES {
+            return Err(format!(
+                "entry '{name}': declares {size} bytes uncompressed; entries above \
+                 {MAX_ENTRY_BYTES} bytes are refused"
+            ));
+        }
+        total = total.saturating_add(size);
+        if total > MAX_ARCHIVE_BYTES {
+            return Err(format!(
+                "the entries declare more than {MAX_ARCHIVE_BYTES} bytes uncompressed in all; \
+                 refused"
+            ));
+        }
+        if meta.compression() == CompressionMethod::Deflated && meta.compressed_size() == 0 {
+            // Even an empty payload deflates to a few bytes; zero means a broken header.
+            return Err(format!("entry '{name}': deflate data is empty (0 compressed bytes)"));
+        }
+        let mut entry = archive.by_index(i).map_err(|e| format!("entry '{name}': {e}"))?;
+        let mut data = Vec::new();
+        // One byte past the declared size, so that a stream that inflates to more shows.
+        (&mut entry)
+            .take(size.saturating_add(1))
+            .read_to_end(&mut data)
+            .map_err(|e| read_error(&name, &e))?;
+        if data.len() as u64 != size {
+            return Err(format!(
+                "entry '{name}': inflated to {}{} bytes, but {size} were declared; the file is \
+                 corrupt",
+                data.len(),
+                if data.len() as u64 > size { "+" } else { "" }
+            ));
+        }
+        out.push((name, data));
+    }
+    Ok(out)
 }
 
 /// Reads every entry of an .npz archive: (name without the ".npy" suffix, array), in archive
@@ -1434,44 +1181,34 @@ mod tests {
         assert_eq!(m.disturbance_inputs, ["wg"], "{which}");
     }
 
-    /// A plain (classic, non-ZIP64) stored zip, as other writers produce.
-    fn zip_stored(entries: &[(&str, Vec<u8>)]) -> Vec<u8> {
-        let mut out = Vec::new();
-        let mut central = Vec::new();
+    /// A plain (classic, non-ZIP64) zip, as other writers produce: stored entries, or
+    /// deflated ones with `deflate`.
+    fn zip_with(entries: &[(&str, Vec<u8>)], deflate: bool) -> Vec<u8> {
+        use std::io::Write;
+        let method =
+            if deflate { zip::CompressionMethod::Deflated } else { zip::CompressionMethod::Stored };
+        let options = zip::write::SimpleFileOptions::default().compression_method(method);
+        let mut w = zip::ZipWriter::new(std::io::Cursor::new(Vec::new()));
         for (name, data) in entries {
-            let offset = out.len() as u32;
-            let crc = crc32(data);
-            let len = data.len() as u32;
-            let name_len = name.len() as u16;
-            out.extend(SIG_LOCAL.to_le_bytes());
-            out.extend([20, 0, 0, 0, 0, 0, 0, 0, 0, 0]); // version, flags, method, time, date
-            out.extend(crc.to_le_bytes());
-            out.extend(len.to_le_bytes());
-            out.extend(len.to_le_bytes());
-            out.extend(name_len.to_le_bytes());
-            out.extend(0u16.to_le_bytes());
-            out.extend(name.as_bytes());
-            out.extend(data);
-            central.extend(SIG_CENTRAL.to_le_bytes());
-            central.extend([20, 0, 20, 0, 0, 0, 0, 0, 0, 0, 0, 0]);
-            central.extend(crc.to_le_bytes());
-            central.extend(len.to_le_bytes());
-            central.extend(len.to_le_bytes());
-            central.extend(name_len.to_le_bytes());
-            central.extend([0u8; 12]); // extra, comment, disk, internal, external attributes
-            central.extend(offset.to_le_bytes());
-            central.extend(name.as_bytes());
+            w.start_file(*name, options).unwrap();
+            w.write_all(data).unwrap();
         }
-        let cd_offset = out.len() as u32;
-        out.extend(&central);
-        out.extend(SIG_EOCD.to_le_bytes());
-        out.extend([0u8; 4]);
-        out.extend((entries.len() as u16).to_le_bytes());
-        out.extend((entries.len() as u16).to_le_bytes());
-        out.extend((central.len() as u32).to_le_bytes());
-        out.extend(cd_offset.to_le_bytes());
-        out.extend(0u16.to_le_bytes());
-        out
+        w.finish().unwrap().into_inner()
+    }
+
+    fn zip_stored(entries: &[(&str, Vec<u8>)]) -> Vec<u8> {
+        zip_with(entries, false)
+    }
+
+    /// Offset of the first central-directory header (signature `PK\x01\x02`).
+    fn central_offset(bytes: &[u8]) -> usize {
+        bytes.windows(4).position(|w| w == b"PK\x01\x02").unwrap()
+    }
+
+    /// Compression methods of every entry, from the `zip` crate's reading of the archive.
+    fn methods(bytes: &[u8]) -> Vec<zip::CompressionMethod> {
+        let archive = zip::ZipArchive::new(std::io::Cursor::new(bytes)).unwrap();
+        (0..archive.len()).map(|i| archive.by_index_data(i).unwrap().compression()).collect()
     }
 
     /// An .npy v1.0 file with the given header dict text and data.
@@ -1531,15 +1268,6 @@ mod tests {
         model_from_npz(&zip_stored(entries)).unwrap_err()
     }
 
-    // --- CRC -----------------------------------------------------------------------------
-
-    #[test]
-    fn crc32_standard_check_values() {
-        assert_eq!(crc32(b"123456789"), 0xCBF4_3926);
-        assert_eq!(crc32(b""), 0);
-        assert_eq!(crc32(b"The quick brown fox jumps over the lazy dog"), 0x414F_A339);
-    }
-
     // --- fixtures ------------------------------------------------------------------------
 
     #[test]
@@ -1547,8 +1275,9 @@ mod tests {
         // The fixture really has numpy's quirk: ZIP64 placeholders in the local header
         // (compressed size at offset 18) but a classic central directory.
         assert_eq!(MODEL_SAVEZ[18..22], [0xFF; 4]);
-        let cd = central_directory(MODEL_SAVEZ).unwrap();
-        assert!(cd.iter().all(|e| e.method == 0 && e.compressed != u64::from(ZIP64_MARK32)));
+        assert!(methods(MODEL_SAVEZ).iter().all(|m| *m == zip::CompressionMethod::Stored));
+        let cd = central_offset(MODEL_SAVEZ);
+        assert_ne!(MODEL_SAVEZ[cd + 20..cd + 24], [0xFF; 4], "classic central directory");
 
         let entries = read_npz(MODEL_SAVEZ).unwrap();
         let names: Vec<&str> = entries.iter().map(|(n, _)| n.as_str()).collect();
@@ -1564,24 +1293,24 @@ mod tests {
 
     #[test]
     fn savez_compressed_model_matches_expected() {
-        let cd = central_directory(MODEL_COMPRESSED).unwrap();
-        assert!(cd.iter().all(|e| e.method == 8), "fixture should be deflated");
+        let deflated = methods(MODEL_COMPRESSED);
+        assert!(deflated.iter().all(|m| *m == zip::CompressionMethod::Deflated), "{deflated:?}");
         check_named_model(&model_from_npz(MODEL_COMPRESSED).unwrap(), "savez_compressed");
         assert_eq!(read_npz(MODEL_COMPRESSED).unwrap(), read_npz(MODEL_SAVEZ).unwrap());
     }
 
     #[test]
     fn data_descriptor_entries_read() {
-        let cd = central_directory(STREAMED).unwrap();
-        assert!(cd.iter().all(|e| e.flags & 0x0008 != 0), "fixture should use data descriptors");
+        // General-purpose flag bit 3 of the first local header: sizes follow the data.
+        assert!(STREAMED[6] & 0x08 != 0, "fixture should use data descriptors");
         check_named_model(&model_from_npz(STREAMED).unwrap(), "streamed");
     }
 
     #[test]
     fn zip64_central_directory_and_end_record_read() {
-        let eocd = find_eocd(ZIP64_FULL).unwrap();
-        let locator = &ZIP64_FULL[eocd - ZIP64_LOCATOR_LEN..eocd];
-        assert_eq!(locator[..4], SIG_ZIP64_LOCATOR.to_le_bytes());
+        // The ZIP64 end record (PK\x06\x06) and its locator (PK\x06\x07) are there.
+        assert!(ZIP64_FULL.windows(4).any(|w| w == b"PK\x06\x06"));
+        assert!(ZIP64_FULL.windows(4).any(|w| w == b"PK\x06\x07"));
         check_named_model(&model_from_npz(ZIP64_FULL).unwrap(), "zip64_full");
     }
 
@@ -1687,7 +1416,7 @@ mod tests {
 
     #[test]
     fn unsupported_compression_method_is_named() {
-        let cd = MODEL_SAVEZ.windows(4).position(|w| w == SIG_CENTRAL.to_le_bytes()).unwrap();
+        let cd = central_offset(MODEL_SAVEZ);
         let mut bytes = MODEL_SAVEZ.to_vec();
         bytes[cd + 10] = 12; // bzip2
         let err = read_npz(&bytes).unwrap_err();
@@ -1697,7 +1426,8 @@ mod tests {
     #[test]
     fn garbage_is_not_a_zip() {
         assert!(read_npz(b"").unwrap_err().contains("not a zip"));
-        assert!(read_npz(&[0u8; 100]).unwrap_err().contains("not found"));
+        let err = read_npz(&[0u8; 100]).unwrap_err();
+        assert!(err.contains("not a zip") && err.contains("end-of-central-directory"), "{err}");
         let npy_not_zip = matrix_npy(1, 1);
         assert!(read_npz(&npy_not_zip).is_err());
     }
@@ -1711,6 +1441,36 @@ mod tests {
         let bad = zip_stored(&[("notes.txt", b"hello".to_vec())]);
         let err = read_npz(&bad).unwrap_err();
         assert!(err.contains("notes.txt") && err.contains("not an .npy"), "{err}");
+    }
+
+    #[test]
+    fn declared_sizes_above_the_cap_are_refused_before_inflating() {
+        // One stored entry whose central-directory sizes are patched to 1 GiB: refused from
+        // the declaration alone, without reading (or allocating) anything.
+        let mut bytes = zip_stored(&[("A.npy", matrix_npy(1, 1))]);
+        let cd = central_offset(&bytes);
+        let big = (1u32 << 30).to_le_bytes();
+        bytes[cd + 20..cd + 24].copy_from_slice(&big);
+        bytes[cd + 24..cd + 28].copy_from_slice(&big);
+        let err = read_npz(&bytes).unwrap_err();
+        assert!(err.contains("A.npy") && err.contains("refused"), "{err}");
+    }
+
+    #[test]
+    fn deflate_stream_longer_than_declared_is_refused() {
+        // A deflated entry of 64 KiB of zeros whose declared uncompressed size is patched to
+        // 100 bytes: a bomb that lies about its size stops at the declared size + 1.
+        let mut bytes = zip_with(&[("A.npy", vec![0u8; 1 << 16])], true);
+        let cd = central_offset(&bytes);
+        bytes[cd + 24..cd + 28].copy_from_slice(&100u32.to_le_bytes());
+        let err = read_npz(&bytes).unwrap_err();
+        assert!(err.contains("A.npy"), "{err}");
+        // ... and one that inflates to less than declared is named as such.
+        let mut bytes = zip_with(&[("A.npy", vec![0u8; 1 << 16])], true);
+        let cd = central_offset(&bytes);
+        bytes[cd + 24..cd + 28].copy_from_slice(&(1u32 << 17).to_le_bytes());
+        let err = read_npz(&bytes).unwrap_err();
+        assert!(err.contains("A.npy"), "{err}");
     }
 
     // --- .npy parsing ----------------------------------------------------------------------
@@ -1885,8 +1645,13 @@ mod tests {
         let err = model_err(&with(("states.npy", matrix_npy(1, 2))));
         assert!(err.contains("'states'") && err.contains("strings"), "{err}");
 
-        let err = model_err(&with(("A.npy", matrix_npy(2, 2))));
-        assert!(err.contains("'A'") && err.contains("more than once"), "{err}");
+        // Zip writers refuse duplicate names; rename a second entry in place instead.
+        let mut dup = zip_stored(&with(("Z.npy", matrix_npy(2, 2))));
+        while let Some(p) = dup.windows(5).position(|w| w == b"Z.npy") {
+            dup[p] = b'A';
+        }
+        let err = model_from_npz(&dup).unwrap_err();
+        assert!(err.contains("A.npy") && err.contains("more than once"), "{err}");
 
         let huge_empty = npy(
             "{'descr': '<f8', 'fortran_order': False, 'shape': (0, 1152921504606846976), }",
