@@ -56,9 +56,9 @@ const B13: [f64; 14] = [
 /// Matrix exponential `e^A` of a square matrix.
 ///
 /// Uses Higham's (2005) scaling-and-squaring Padé algorithm. An empty matrix gives an empty
-/// matrix. If `A` contains NaN or infinity, or the Padé denominator is numerically singular
-/// (which the degree selection rules out for finite input), the result is filled with NaN rather
-/// than panicking. Overflow of the true exponential yields infinities, as `f64::exp` does.
+/// matrix. If `A` contains NaN or infinity, its 1-norm overflows, or the Padé denominator is
+/// numerically singular (which the degree selection rules out for finite input), the result is
+/// filled with NaN rather than panicking. Overflow of the true exponential yields infinities, as `f64::exp` does.
 ///
 /// # Panics
 /// If `A` is not square.
@@ -72,6 +72,11 @@ pub fn expm(a: &DMatrix<f64>) -> DMatrix<f64> {
         return DMatrix::from_element(n, n, f64::NAN);
     }
     let norm = norm1(a);
+    if !norm.is_finite() {
+        // Finite entries whose column sum overflows: the scaling exponent below would be
+        // log2(∞), saturating to 2^31 squarings (a hang, not an answer).
+        return DMatrix::from_element(n, n, f64::NAN);
+    }
     let ident = DMatrix::<f64>::identity(n, n);
 
     // Low degrees need only a few products; pick the cheapest degree whose θ covers ‖A‖₁.
@@ -212,6 +217,13 @@ mod tests {
         a[(0, 1)] = f64::NAN;
         assert!(expm(&a).iter().all(|v| v.is_nan()));
         a[(0, 1)] = f64::INFINITY;
+        assert!(expm(&a).iter().all(|v| v.is_nan()));
+    }
+
+    #[test]
+    fn overflowing_norm_gives_nan_without_hanging() {
+        // Each entry is finite, the column sum is not.
+        let a = DMatrix::from_element(2, 2, 1.5e308);
         assert!(expm(&a).iter().all(|v| v.is_nan()));
     }
 }

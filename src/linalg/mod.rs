@@ -43,6 +43,7 @@ mod lyapunov;
 mod zoh;
 
 pub use care::{care, lqr_gain};
+pub(crate) use checks::{fmt_eig, uncontrollable_mode};
 pub use dare::{dare, dlqr_gain};
 pub use eig::{eigenvalues, spectral_radius, try_eigenvalues};
 pub use expm::expm;
@@ -81,6 +82,17 @@ pub enum LinalgError {
         iterations: usize,
         /// Last relative residual (or NaN where none was defined).
         residual: f64,
+    },
+    /// The data span so many orders of magnitude that the iteration's intermediate products
+    /// overflow (or would, so that a structural diagnosis cannot be trusted): e.g. `B R⁻¹ Bᵀ`
+    /// is not finite. `detail` names the largest entries; rescaling the model's states or
+    /// inputs (other units) or the weights is the remedy.
+    #[error("{what}: the problem is too badly scaled for the Riccati solver: {detail}")]
+    BadlyScaled {
+        /// The routine that failed.
+        what: &'static str,
+        /// Which data are out of scale, and by how much.
+        detail: String,
     },
     /// Inputs of incompatible shapes, or violating a structural requirement (e.g. `Q` not
     /// symmetric).

@@ -6,12 +6,13 @@ pub mod citation;
 pub mod file;
 pub mod gust;
 pub mod hexacopter;
+mod json_tokens;
 pub mod npz;
 pub mod plant;
 pub mod state_space;
 
 pub use plant::{Actuation, ModelFamily, ParamInfo, Plant};
-pub use state_space::StateSpace;
+pub use state_space::{MAX_ENTRY, StateSpace};
 
 /// Errors building or reading a model.
 #[derive(Debug, thiserror::Error)]
