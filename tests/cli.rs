@@ -155,7 +155,10 @@ fn non_stabilisable_design_is_reported_with_its_cause() {
             1,
         )
     });
-    expect_error(&p, &["controller `lqr`", "stabilising"]);
+    expect_error(
+        &p,
+        &["controller `lqr`", "not stabilisable from the control inputs [de]", "moves it"],
+    );
 }
 
 #[test]

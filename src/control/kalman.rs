@@ -66,7 +66,7 @@ pub fn design(
         + DMatrix::<f64>::identity(nx, nx) * settings.state_noise;
     let rv = DMatrix::<f64>::identity(measured.len(), measured.len()) * settings.sensor_noise;
     let p = linalg::dare(&internal.a.transpose(), &cm.transpose(), &qw, &rv)
-        .map_err(|e| DesignError::Riccati { controller: format!("{name} (Kalman)"), cause: e })?;
+        .map_err(|e| dual_failure(name, internal, &cm, settings, e))?;
     let s = &cm * &p * cm.transpose() + rv;
     let l = linalg::solve(&s.transpose(), &(&cm * &p * internal.a.transpose()))
         .ok_or_else(|| DesignError::Invalid {
@@ -75,4 +75,85 @@ pub fn design(
         })?
         .transpose();
     Ok(KalmanPredictor { measured, model: internal.clone(), l })
+}
+
+/// The error for a failed dual DARE (Aᵀ, C_mᵀ): in the estimator's own terms — a mode the
+/// measured outputs cannot see (detectability, not the stabilisability of the LQR), or the
+/// scale of the noise settings — rather than the dual problem's.
+fn dual_failure(
+    name: &str,
+    internal: &StateSpace,
+    cm: &DMatrix<f64>,
+    settings: &KalmanSettings,
+    cause: linalg::LinalgError,
+) -> DesignError {
+    let measured = settings.measured.join(", ");
+    // PBH on (A, C_m): a mode with |λ| ≥ 1 (the DARE's own margin) and C_m v = 0.
+    let unstable = |re: f64, im: f64| re.hypot(im) >= 1.0 - 1e-7;
+    if let Some(mode) =
+        linalg::uncontrollable_mode(&internal.a.transpose(), &cm.transpose(), &unstable)
+    {
+        let step = internal.dt_s.map_or(String::new(), |dt| format!(" per step of {dt} s"));
+        return DesignError::Invalid {
+            controller: name.into(),
+            message: format!(
+                "the Kalman predictor cannot be designed: (A, C) is not detectable from the \
+                 measured outputs [{measured}]: the mode λ = {} (|λ| = {:.6}{step}) is unstable \
+                 and invisible to them; measure an output that sees it",
+                linalg::fmt_eig(mode),
+                mode.0.hypot(mode.1)
+            ),
+        };
+    }
+    match cause {
+        linalg::LinalgError::BadlyScaled { detail, .. } => DesignError::Invalid {
+            controller: name.into(),
+            message: format!(
+                "the Kalman predictor cannot be designed: its dual Riccati equation (A → Aᵀ, \
+                 B → the measured rows of C [{measured}], Q → process noise, R → sensor_noise = \
+                 {:e}) is too badly scaled: {detail}",
+                settings.sensor_noise
+            ),
+        },
+        cause => DesignError::Riccati { controller: format!("{name} (Kalman)"), cause },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::state_space::matrix;
+
+    #[test]
+    fn an_unstable_mode_the_measurements_cannot_see_is_named_as_undetectable() {
+        // x1[k+1] = 1.1 x1 (unstable), x2[k+1] = 0.5 x2, only y = x2 measured: (A, C) is not
+        // detectable. The dual DARE's own wording would be "(A, B) not stabilisable".
+        let m = StateSpace {
+            a: matrix(&[&[1.1, 0.0], &[0.0, 0.5]]),
+            b: matrix(&[&[1.0], &[1.0]]),
+            bw: DMatrix::zeros(2, 0),
+            c: matrix(&[&[1.0, 0.0], &[0.0, 1.0]]),
+            d: DMatrix::zeros(2, 1),
+            dw: DMatrix::zeros(2, 0),
+            dt_s: Some(0.1),
+            states: vec!["x1".into(), "x2".into()],
+            inputs: vec!["u".into()],
+            disturbances: vec![],
+            outputs: vec!["y1".into(), "y2".into()],
+        };
+        let settings = |measured: &[&str]| KalmanSettings {
+            measured: measured.iter().map(|s| s.to_string()).collect(),
+            disturbance_noise: 1.0,
+            state_noise: 1e-6,
+            sensor_noise: 1e-4,
+        };
+        let e = design("lqg", &m, &settings(&["y2"])).expect_err("undetectable").to_string();
+        assert_eq!(
+            e,
+            "controller `lqg`: the Kalman predictor cannot be designed: (A, C) is not detectable \
+             from the measured outputs [y2]: the mode λ = 1.100000e0 (|λ| = 1.100000 per step of \
+             0.1 s) is unstable and invisible to them; measure an output that sees it"
+        );
+        assert!(design("lqg", &m, &settings(&["y1"])).is_ok());
+    }
 }

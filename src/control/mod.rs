@@ -123,19 +123,26 @@ pub struct Controller {
 }
 
 /// Designs `spec` on the internal plant (continuous or discrete) for simulation step `dt_s`.
+///
+/// Refused with a message naming the controller and the cause: a discrete model whose `dt`
+/// differs from `dt_s` or from the controller period (a discrete model cannot be resampled);
+/// an LQR/LQG/MPC on a model without control inputs; weights of the wrong size or
+/// definiteness; a Riccati equation without a stabilising solution (the uncontrollable or,
+/// for the Kalman predictor, undetectable mode named); and any design whose numbers come out
+/// non-finite.
 pub fn design(
     spec: &ControllerSpec,
     internal: &Plant,
     dt_s: f64,
 ) -> Result<Controller, DesignError> {
     let name = spec.name.as_str();
+    let invalid = |message: String| DesignError::Invalid { controller: name.into(), message };
     if spec.period_steps == 0 {
-        return Err(DesignError::Invalid {
-            controller: name.into(),
-            message: "the controller period must be at least one simulation step".into(),
-        });
+        return Err(invalid("the controller period must be at least one simulation step".into()));
     }
     let period = dt_s * spec.period_steps as f64;
+    check_discrete_periods(&internal.model, dt_s, spec.period_steps).map_err(invalid)?;
+    check_dimensions(spec, &internal.model).map_err(invalid)?;
     let discrete = internal
         .model
         .discretise(period)
@@ -144,22 +151,30 @@ pub fn design(
     let layout = ThetaLayout { nx, nw, nu };
     let check = |m: &DMatrix<f64>, n: usize, what: &str| -> Result<(), DesignError> {
         if m.nrows() != n || m.ncols() != n {
-            return Err(DesignError::Invalid {
-                controller: name.into(),
-                message: format!("{what} is {}×{}, the model needs {n}×{n}", m.nrows(), m.ncols()),
-            });
+            return Err(invalid(format!(
+                "{what} is {}×{}, the model needs {n}×{n}",
+                m.nrows(),
+                m.ncols()
+            )));
         }
-        let sym = (m - m.transpose()).norm() <= 1e-12 * m.norm().max(1.0);
-        let min_eig = if sym { m.clone().symmetric_eigenvalues().min() } else { f64::NAN };
-        let ok = if what.starts_with('R') { min_eig > 0.0 } else { min_eig >= 0.0 };
+        if n == 0 {
+            // Nothing to weight (an empty R on a model without controls is refused above).
+            return Ok(());
+        }
+        let positive = what.starts_with('R');
+        let sym = m.iter().all(|v| v.is_finite())
+            && (m - m.transpose()).norm() <= 1e-12 * m.norm().max(1.0);
+        // Bounded iterations: nalgebra's `symmetric_eigenvalues` has none.
+        let min_eig = sym
+            .then(|| nalgebra::SymmetricEigen::try_new(m.clone(), f64::EPSILON, 10_000))
+            .flatten()
+            .map_or(f64::NAN, |e| e.eigenvalues.min());
+        let ok = if positive { min_eig > 0.0 } else { min_eig >= 0.0 };
         if !ok {
-            return Err(DesignError::Invalid {
-                controller: name.into(),
-                message: format!(
-                    "{what} must be symmetric positive {}definite",
-                    if what.starts_with('R') { "" } else { "semi-" }
-                ),
-            });
+            return Err(invalid(format!(
+                "{what} must be finite, symmetric positive {}definite",
+                if positive { "" } else { "semi-" }
+            )));
         }
         Ok(())
     };
@@ -189,7 +204,7 @@ pub fn design(
             ("mpc", law, None, size)
         }
     };
-    Ok(Controller {
+    let controller = Controller {
         name: name.into(),
         kind,
         period_steps: spec.period_steps,
@@ -200,5 +215,212 @@ pub fn design(
         internal: discrete,
         qp_size,
         actuation: internal.actuation.clone(),
-    })
+    };
+    check_finite(&controller).map_err(invalid)?;
+    Ok(controller)
+}
+
+/// A discrete model can only be used at its own step, by the simulation and by every
+/// controller: resampling it would need a matrix logarithm.
+fn check_discrete_periods(
+    model: &StateSpace,
+    dt_s: f64,
+    period_steps: usize,
+) -> Result<(), String> {
+    let Some(model_dt) = model.dt_s else { return Ok(()) };
+    let same = |t: f64| ((model_dt - t) / t).abs() < 1e-12;
+    if !same(dt_s) {
+        return Err(format!(
+            "the model is discrete with dt = {model_dt} s but the simulation step dt_s is \
+             {dt_s} s, and a discrete model cannot be resampled: give a continuous model, or \
+             set the study's dt_s = {model_dt}"
+        ));
+    }
+    let period = dt_s * period_steps as f64;
+    if !same(period) {
+        // 3 × 0.01 prints as 0.030000000000000002; twelve digits are plenty for a period.
+        let period =
+            format!("{period:.12}").trim_end_matches('0').trim_end_matches('.').to_string();
+        return Err(format!(
+            "its period sample_time_s = {period} s ({period_steps} simulation steps) differs \
+             from the discrete model's dt = {model_dt} s, and a discrete model cannot be \
+             resampled: give a continuous model, or set sample_time_s = {model_dt} (or leave it \
+             out)"
+        ));
+    }
+    Ok(())
+}
+
+/// Feedback needs something to feed back and something to act with; an open loop needs
+/// neither.
+fn check_dimensions(spec: &ControllerSpec, model: &StateSpace) -> Result<(), String> {
+    let kind = match (&spec.law, &spec.estimator) {
+        (LawSpec::OpenLoop, EstimatorSpec::FullState) => return Ok(()),
+        (LawSpec::OpenLoop, EstimatorSpec::Kalman(_)) => "a Kalman predictor",
+        (LawSpec::Lqr { .. }, EstimatorSpec::FullState) => "an LQR",
+        (LawSpec::Lqr { .. }, EstimatorSpec::Kalman(_)) => "an LQG",
+        (LawSpec::Mpc(_), _) => "an MPC",
+    };
+    if model.nx() == 0 {
+        return Err(format!("{kind} needs at least one state; the model has none"));
+    }
+    if model.nu() == 0 && !matches!(spec.law, LawSpec::OpenLoop) {
+        let why = if model.disturbances.is_empty() {
+            "it has no inputs".to_string()
+        } else {
+            format!(
+                "its inputs {} are all disturbance_inputs",
+                model.disturbances.iter().map(|d| format!("`{d}`")).collect::<Vec<_>>().join(", ")
+            )
+        };
+        return Err(format!(
+            "{kind} needs at least one control input, but the model has none ({why}); use kind = \
+             \"open_loop\", or give the model a control input"
+        ));
+    }
+    Ok(())
+}
+
+/// Last line of defence: no NaN or infinity leaves the design step, whatever produced it.
+fn check_finite(c: &Controller) -> Result<(), String> {
+    fn finite(parts: &[&[f64]]) -> bool {
+        parts.iter().all(|p| p.iter().all(|v| v.is_finite()))
+    }
+    let m = &c.internal;
+    let mut parts: Vec<(&str, bool)> =
+        vec![("the internal model", finite(&[m.a.as_slice(), m.b.as_slice(), m.bw.as_slice()]))];
+    if let Some(k) = &c.state_gain {
+        parts.push(("the state gain K", finite(&[k.as_slice()])));
+    }
+    if let Estimator::Kalman(k) = &c.estimator {
+        parts.push(("the Kalman gain L", finite(&[k.l.as_slice()])));
+    }
+    match &c.law {
+        Law::Zero => {}
+        Law::Affine(a) => {
+            parts.push(("the law's gain", finite(&[a.k.as_slice(), a.k0.as_slice()])))
+        }
+        Law::Qp(q) => {
+            let u = &q.unconstrained;
+            parts.push((
+                "the MPC's QP",
+                finite(&[
+                    q.h.as_slice(),
+                    q.f.as_slice(),
+                    q.g.as_slice(),
+                    q.w.as_slice(),
+                    q.s.as_slice(),
+                    u.k.as_slice(),
+                    u.k0.as_slice(),
+                ]),
+            ));
+        }
+    }
+    match parts.iter().find(|(_, ok)| !ok) {
+        None => Ok(()),
+        Some((what, _)) => {
+            let largest = m.a.iter().chain(m.b.iter()).fold(0.0f64, |acc, v| acc.max(v.abs()));
+            Err(format!(
+                "the design produced NaN or infinity in {what}: the model or the weights are \
+                 too badly scaled (largest |entry| of the discrete A and B: {largest:.1e}); \
+                 rescale the model's states or inputs, or the weights"
+            ))
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::Actuation;
+    use crate::model::state_space::matrix;
+
+    /// ẋ = diag(a) x + B u + Bw w, y = x, with the given control and disturbance columns.
+    fn plant(a: &[f64], b: DMatrix<f64>, bw: DMatrix<f64>, dt_s: Option<f64>) -> Plant {
+        let n = a.len();
+        let names = |p: &str, k: usize| (1..=k).map(|i| format!("{p}{i}")).collect::<Vec<_>>();
+        let model = StateSpace {
+            a: DMatrix::from_diagonal(&nalgebra::DVector::from_column_slice(a)),
+            d: DMatrix::zeros(n, b.ncols()),
+            dw: DMatrix::zeros(n, bw.ncols()),
+            states: names("x", n),
+            inputs: names("u", b.ncols()),
+            disturbances: names("w", bw.ncols()),
+            outputs: names("y", n),
+            b,
+            bw,
+            c: DMatrix::identity(n, n),
+            dt_s,
+        };
+        model.validate().expect("test plant");
+        let actuation = Actuation::direct(&model.inputs);
+        Plant { model, actuation, reference_inputs: vec![], notes: vec![] }
+    }
+
+    fn lqr(period_steps: usize, nx: usize, nu: usize) -> ControllerSpec {
+        ControllerSpec {
+            name: "c".into(),
+            period_steps,
+            estimator: EstimatorSpec::FullState,
+            law: LawSpec::Lqr {
+                time: LqrTime::Discrete,
+                q: DMatrix::identity(nx, nx),
+                r: DMatrix::identity(nu, nu),
+            },
+        }
+    }
+
+    #[test]
+    fn feedback_on_a_model_whose_inputs_are_all_disturbances_is_refused() {
+        // This used to panic in the weight check (eigenvalues of the 0×0 R).
+        let p = plant(&[-1.0], DMatrix::zeros(1, 0), matrix(&[&[1.0]]), None);
+        let e = design(&lqr(1, 1, 0), &p, 0.01).expect_err("no controls").to_string();
+        assert_eq!(
+            e,
+            "controller `c`: an LQR needs at least one control input, but the model has none \
+             (its inputs `w1` are all disturbance_inputs); use kind = \"open_loop\", or give the \
+             model a control input"
+        );
+        let open = ControllerSpec { law: LawSpec::OpenLoop, ..lqr(1, 1, 0) };
+        assert_eq!(design(&open, &p, 0.01).expect("open loop").kind, "open_loop");
+    }
+
+    #[test]
+    fn discrete_model_with_another_controller_period_names_both() {
+        let p = plant(&[0.9], matrix(&[&[1.0]]), DMatrix::zeros(1, 0), Some(0.01));
+        let e = design(&lqr(2, 1, 1), &p, 0.01).expect_err("period").to_string();
+        assert_eq!(
+            e,
+            "controller `c`: its period sample_time_s = 0.02 s (2 simulation steps) differs from \
+             the discrete model's dt = 0.01 s, and a discrete model cannot be resampled: give a \
+             continuous model, or set sample_time_s = 0.01 (or leave it out)"
+        );
+        // Three steps of 0.01 print as 0.03, not 0.030000000000000002.
+        let e = design(&lqr(3, 1, 1), &p, 0.01).expect_err("period").to_string();
+        assert!(e.contains("sample_time_s = 0.03 s (3 simulation steps)"), "{e}");
+        let e = design(&lqr(1, 1, 1), &p, 0.02).expect_err("step").to_string();
+        assert!(e.contains("the simulation step dt_s is 0.02 s"), "{e}");
+        assert!(design(&lqr(1, 1, 1), &p, 0.01).is_ok());
+    }
+
+    #[test]
+    fn non_finite_weights_are_refused_not_iterated_on() {
+        // nalgebra's symmetric eigensolver has no iteration cap; NaN must not reach it.
+        let p = plant(&[-1.0], matrix(&[&[1.0]]), DMatrix::zeros(1, 0), None);
+        let mut spec = lqr(1, 1, 1);
+        spec.law = LawSpec::Lqr {
+            time: LqrTime::Discrete,
+            q: matrix(&[&[f64::NAN]]),
+            r: matrix(&[&[1.0]]),
+        };
+        let e = design(&spec, &p, 0.01).expect_err("nan").to_string();
+        assert!(e.contains("Q must be finite, symmetric positive semi-definite"), "{e}");
+    }
+
+    #[test]
+    fn a_fast_unstable_mode_is_refused_at_discretisation() {
+        let p = plant(&[4.1e5], matrix(&[&[1.0]]), DMatrix::zeros(1, 0), None);
+        let e = design(&lqr(1, 1, 1), &p, 0.002).expect_err("overflow").to_string();
+        assert!(e.starts_with("controller `c`: discretising at dt = 0.002 s: the mode λ"), "{e}");
+    }
 }

@@ -97,7 +97,7 @@ pub fn condense(
     let needs_lqr = s.terminal == Terminal::Lqr || s.after == AfterHorizon::Lqr;
     let (k_lqr, p_lqr) = if needs_lqr {
         let (k, p) = linalg::dlqr_gain(a, b, &s.q, &s.r)
-            .map_err(|e| DesignError::Riccati { controller: name.into(), cause: e })?;
+            .map_err(|e| super::lqr::riccati_failure(name, internal, e))?;
         (Some(k), Some(p))
     } else {
         (None, None)
@@ -159,10 +159,26 @@ pub fn condense(
         last_u = u;
     }
     h = (&h + h.transpose()) * 0.5;
+    if !(h.iter().chain(f.iter()).all(|v| v.is_finite())) {
+        // Prediction powers A^i overflow: an unstable internal model over a long horizon.
+        let rho = linalg::spectral_radius(a);
+        return Err(invalid(format!(
+            "the condensed MPC overflows: the internal model's spectral radius ρ = {rho:.6} \
+             raised to the prediction horizon N_p = {np} is {:.1e}; shorten the horizon or \
+             check the model's scaling",
+            rho.powf(np as f64)
+        )));
+    }
     let chol = h.clone().cholesky().ok_or_else(|| {
         invalid("the MPC Hessian is not positive definite (is R positive definite?)".into())
     })?;
     let m_of_theta = -chol.solve(&f);
+    if !m_of_theta.iter().all(|v| v.is_finite()) {
+        return Err(invalid(
+            "the MPC Hessian is numerically singular (is R positive definite and well scaled?)"
+                .into(),
+        ));
+    }
     let unconstrained =
         AffineLaw { k: m_of_theta.rows(0, nu).into_owned(), k0: DVector::zeros(nu) };
 
@@ -292,6 +308,20 @@ mod tests {
         let up = ThetaLayout { nx: 1, nw: 0, nu: 1 }.u_prev();
         assert!(c.qp.s.column(up).iter().any(|v| (v - 1.0).abs() < 1e-15));
         assert!(c.qp.w.iter().any(|v| (v - 2.0).abs() < 1e-15));
+    }
+
+    #[test]
+    fn overflowing_prediction_names_the_spectral_radius_and_horizon() {
+        // a = 100 over N_p = 200 steps: A^200 = 1e400 overflows, so does the Hessian.
+        let p = scalar_plant(100.0, 1.0);
+        let act = Actuation::direct(&p.inputs);
+        let e = condense("t", &p, &act, &settings(200, 1, Terminal::None, AfterHorizon::Hold))
+            .expect_err("overflow")
+            .to_string();
+        assert!(
+            e.contains("spectral radius ρ = 100.000000 raised to the prediction horizon N_p = 200"),
+            "{e}"
+        );
     }
 
     #[test]

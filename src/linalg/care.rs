@@ -29,7 +29,10 @@
 
 use nalgebra::DMatrix;
 
-use super::checks::{fmt_eig, riccati_inputs, uncontrollable_mode, unobservable_mode};
+use super::checks::{
+    badly_scaled, fmt_eig, input_weight_overflow, riccati_inputs, uncontrollable_mode,
+    unobservable_mode,
+};
 use super::dare::{NEWTON_MAX, REFINE_ABOVE, RICCATI_RESIDUAL_TOL, SdaFailure, input_weight, sda};
 use super::lyapunov::lyap_continuous;
 use super::{LinalgError, all_finite, symmetrise, try_eigenvalues};
@@ -274,7 +277,7 @@ pub fn care(
     if inputs.m > 0 && r.clone().cholesky().is_none() {
         return Err(LinalgError::Singular { what: "R" });
     }
-    let g = input_weight(b, &r).ok_or(LinalgError::Singular { what: "R" })?;
+    let g = input_weight(b, &r).ok_or_else(|| input_weight_overflow(WHAT, b, &r))?;
     let mut iterations = 0;
 
     let mut best = solve_sda(a, b, &q, &r, &g, &mut iterations);
@@ -298,9 +301,13 @@ pub fn care(
         }
     }
 
-    // Explain the failure. The margins are ~√ε-sized because a defective (Jordan) boundary
-    // eigenvalue is computed with an error of that order; they only affect which error is
-    // reported, never whether a solution is accepted.
+    // Explain the failure: first scale, which makes the structural tests meaningless. The
+    // margins are ~√ε-sized because a defective (Jordan) boundary eigenvalue is computed with
+    // an error of that order; they only affect which error is reported, never whether a
+    // solution is accepted.
+    if let Some(detail) = badly_scaled(a, b, &q, &r) {
+        return Err(LinalgError::BadlyScaled { what: WHAT, detail });
+    }
     let scale = a.norm().max(1.0);
     let unstable = |re: f64, _im: f64| re >= -1e-7 * scale;
     if let Some(l) = uncontrollable_mode(a, b, &unstable) {

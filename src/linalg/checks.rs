@@ -63,6 +63,61 @@ pub(crate) fn riccati_inputs(
     Ok(RiccatiInputs { n, m, q: symmetrise(q), r: symmetrise(r) })
 }
 
+/// Magnitude above which a Riccati problem's data are called badly scaled once the solver has
+/// failed. The doubling iteration multiplies up to four such factors (`E W⁻¹ G Eᵀ`), so with
+/// entries beyond 1e75 its products can overflow, and a PBH verdict relative to ‖A‖ + ‖B‖
+/// is then meaningless.
+pub(crate) const SCALE_LIMIT: f64 = 1e75;
+
+fn max_abs(m: &DMatrix<f64>) -> f64 {
+    m.iter().fold(0.0, |acc, v| acc.max(v.abs()))
+}
+
+/// After a Riccati failure: names the data beyond [`SCALE_LIMIT`] (entries of A, B, Q, R, or
+/// of R⁻¹ through R's smallest eigenvalue), or `None` if the problem is within scale and the
+/// failure has a structural or numerical cause to look for.
+pub(crate) fn badly_scaled(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+) -> Option<String> {
+    // Bounded iterations (nalgebra's `symmetric_eigenvalues` has none); NaN if it fails.
+    let r_min = if r.is_empty() {
+        1.0
+    } else {
+        nalgebra::SymmetricEigen::try_new(r.clone(), f64::EPSILON, 10_000)
+            .map_or(f64::NAN, |e| e.eigenvalues.iter().copied().fold(f64::INFINITY, f64::min))
+    };
+    let mut parts: Vec<String> = [("A", a), ("B", b), ("Q", q), ("R", r)]
+        .into_iter()
+        .map(|(name, m)| (name, max_abs(m)))
+        .filter(|&(_, v)| !(v <= SCALE_LIMIT))
+        .map(|(name, v)| format!("largest |{name}| entry {v:.1e}"))
+        .collect();
+    if !(1.0 / r_min <= SCALE_LIMIT) {
+        parts.push(format!("smallest eigenvalue of R {r_min:.1e}"));
+    }
+    (!parts.is_empty()).then(|| {
+        format!(
+            "{} (beyond {SCALE_LIMIT:.0e}, products in the iteration overflow); rescale the \
+             model's states or inputs (other units) or the weights",
+            parts.join(", ")
+        )
+    })
+}
+
+/// The error for `G = B R⁻¹ Bᵀ` not finite (R itself is positive definite).
+pub(crate) fn input_weight_overflow(
+    what: &'static str,
+    b: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+) -> LinalgError {
+    let detail = badly_scaled(&DMatrix::zeros(0, 0), b, &DMatrix::zeros(0, 0), r)
+        .unwrap_or_else(|| format!("largest |B| entry {:.1e}", max_abs(b)));
+    LinalgError::BadlyScaled { what, detail: format!("B R⁻¹ Bᵀ overflows: {detail}") }
+}
+
 /// Relative size of a singular value below which a PBH test matrix is deemed rank deficient.
 /// The eigenvalue fed to the test carries an error of about ε‖A‖·cond(λ), which makes an exactly
 /// uncontrollable mode's smallest singular value about that size; 1e-8 leaves ample margin above
@@ -95,6 +150,10 @@ fn picked_eigenvalues(a: &DMatrix<f64>, pick: &dyn Fn(f64, f64) -> bool) -> Vec<
 
 /// PBH controllability test: returns an eigenvalue λ of `A` selected by `pick` for which
 /// `[A − λI, B]` is rank deficient, i.e. a mode that no input can move.
+///
+/// B's columns are scaled to unit norm first: controllability does not depend on the input
+/// units, and without this an input matrix of 1e10 would make every mode look uncontrollable
+/// relative to the tolerance (and one of 1e-10 every mode controllable).
 pub(crate) fn uncontrollable_mode(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
@@ -102,6 +161,14 @@ pub(crate) fn uncontrollable_mode(
 ) -> Option<(f64, f64)> {
     let n = a.nrows();
     let m = b.ncols();
+    let mut b = b.clone();
+    for mut col in b.column_iter_mut() {
+        let norm = col.norm();
+        if norm > 0.0 && norm.is_finite() {
+            col /= norm;
+        }
+    }
+    let b = &b;
     let scale = (a.norm() + b.norm()).max(f64::MIN_POSITIVE);
     picked_eigenvalues(a, pick).into_iter().find(|&(re, im)| {
         let mut mr = DMatrix::zeros(n, n + m);
@@ -122,6 +189,9 @@ pub(crate) fn unobservable_mode(
     pick: &dyn Fn(f64, f64) -> bool,
 ) -> Option<(f64, f64)> {
     let n = a.nrows();
+    // Scaling Q changes neither its null space nor the test, only the tolerance: unit norm.
+    let qn = q.norm();
+    let q = &if qn > 0.0 && qn.is_finite() { q / qn } else { q.clone() };
     let scale = (a.norm() + q.norm()).max(f64::MIN_POSITIVE);
     picked_eigenvalues(a, pick).into_iter().find(|&(re, im)| {
         let mut mr = DMatrix::zeros(2 * n, n);
@@ -153,6 +223,35 @@ mod tests {
         // With B = [1, 1]ᵀ both modes are controllable.
         let b2 = DMatrix::from_row_slice(2, 1, &[1.0, 1.0]);
         assert!(uncontrollable_mode(&a, &b2, &unstable).is_none());
+    }
+
+    #[test]
+    fn pbh_verdict_does_not_depend_on_input_or_weight_units() {
+        // Both modes of diag(2, 0.5) are reached by B = [1, 1]ᵀ in any units: 1e100 used to
+        // put every mode below the tolerance (relative to ‖B‖) and 1e-12 every mode above it.
+        let a = DMatrix::from_row_slice(2, 2, &[2.0, 0.0, 0.0, 0.5]);
+        let unstable = |re: f64, im: f64| re.hypot(im) >= 1.0;
+        for scale in [1e-12, 1.0, 1e100] {
+            let b = DMatrix::from_row_slice(2, 1, &[scale, scale]);
+            assert!(uncontrollable_mode(&a, &b, &unstable).is_none(), "scale {scale}");
+            let b0 = DMatrix::from_row_slice(2, 1, &[0.0, scale]);
+            assert!(uncontrollable_mode(&a, &b0, &unstable).is_some(), "scale {scale}");
+            let q = DMatrix::from_row_slice(2, 2, &[scale, 0.0, 0.0, 0.0]);
+            assert!(unobservable_mode(&a, &q, &unstable).is_none(), "scale {scale}");
+        }
+    }
+
+    #[test]
+    fn badly_scaled_names_the_offending_data() {
+        let one = DMatrix::identity(1, 1);
+        assert!(badly_scaled(&one, &one, &one, &one).is_none());
+        let big = &one * 1e80;
+        let d = badly_scaled(&one, &big, &one, &(&one * 1e-90)).expect("scale");
+        assert!(
+            d.contains("largest |B| entry 1.0e80")
+                && d.contains("smallest eigenvalue of R 1.0e-90"),
+            "{d}"
+        );
     }
 
     #[test]

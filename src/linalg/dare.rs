@@ -26,7 +26,10 @@
 
 use nalgebra::DMatrix;
 
-use super::checks::{fmt_eig, riccati_inputs, uncontrollable_mode, unobservable_mode};
+use super::checks::{
+    badly_scaled, fmt_eig, input_weight_overflow, riccati_inputs, uncontrollable_mode,
+    unobservable_mode,
+};
 use super::lyapunov::smith;
 use super::{LinalgError, all_finite, spectral_radius, symmetrise};
 
@@ -226,10 +229,22 @@ fn refine(
     best
 }
 
+/// Residual below which a Hewer iterate that is still moving at the cap is accepted. By the
+/// Hewer identity the residual of an iterate is −ΔKᵀ(R + BᵀXB)ΔK for the last gain change ΔK,
+/// so creeping towards the stability boundary (gains still changing) leaves a residual of the
+/// size of the steps squared, while an ill-conditioned X (a fast unstable mode against a tiny
+/// Q: ‖X‖ ~ 1e7 in one direction, ~1e-6 in another) wanders in a direction the equation
+/// barely constrains with every iterate solving it to rounding (~1e-14).
+const STALLED_RESIDUAL: f64 = 1e-12;
+/// Closed-loop spectral radius a stalled iterate must stay below to be accepted: well inside
+/// the unit disc, so that no iterate near the boundary is taken for the stabilising solution.
+const STALLED_RHO: f64 = 1.0 - 1e-6;
+
 /// Hewer's iteration from the stabilising gain `k0`: X₁ solves the closed-loop Stein equation
 /// `Acᵀ X Ac − X + Q + K₀ᵀRK₀ = 0`, then Newton steps follow. Converges monotonically to the
 /// stabilising solution when (A, B) is stabilisable and no unit-circle mode is unobservable
-/// through Q; `None` unless it converges.
+/// through Q; `None` unless it converges (or stalls on an ill-conditioned X with every iterate
+/// a solution to rounding, see [`STALLED_RESIDUAL`]).
 fn hewer(
     a: &DMatrix<f64>,
     b: &DMatrix<f64>,
@@ -242,10 +257,14 @@ fn hewer(
     let x1 = smith(&ac.transpose(), &qk, "dare (Hewer step)").ok()?;
     let mut c = evaluate(a, b, q, r, x1)?;
     let mut extra: Option<usize> = None;
+    let mut best: Option<Candidate> = None;
     for _ in 0..NEWTON_MAX {
         let next = newton_step(a, b, q, r, &c)?;
         let change = (&next.x - &c.x).norm() / next.x.norm().max(f64::MIN_POSITIVE);
-        c = next;
+        let prev = std::mem::replace(&mut c, next);
+        if prev.rho < STALLED_RHO && best.as_ref().is_none_or(|b| prev.residual < b.residual) {
+            best = Some(prev);
+        }
         if change <= SDA_STOP {
             return Some(c);
         }
@@ -256,9 +275,10 @@ fn hewer(
             None => {}
         }
     }
-    // Still moving at the cap: creeping towards the stability boundary (a unit-circle mode
-    // unobservable through Q); the last iterate must not be mistaken for a solution.
-    None
+    // Still moving at the cap: either creeping towards the stability boundary (a unit-circle
+    // mode unobservable through Q), whose iterates must not be mistaken for a solution, or
+    // stalled on an ill-conditioned X whose iterates all solve the equation to rounding.
+    best.filter(|b| b.residual <= STALLED_RESIDUAL)
 }
 
 /// Stabilising solution X of the discrete algebraic Riccati equation
@@ -287,7 +307,10 @@ pub fn dare(
     if n == 0 {
         return Ok(DMatrix::zeros(0, 0));
     }
-    let g = input_weight(b, &r).ok_or(LinalgError::Singular { what: "R" })?;
+    if inputs.m > 0 && r.clone().cholesky().is_none() {
+        return Err(LinalgError::Singular { what: "R" });
+    }
+    let g = input_weight(b, &r).ok_or_else(|| input_weight_overflow(WHAT, b, &r))?;
 
     let sda_result = sda(a, &g, &q);
     let mut iterations = match &sda_result {
@@ -324,9 +347,13 @@ pub fn dare(
         }
     }
 
-    // Explain the failure. The margins are ~√ε-sized because a defective (Jordan) boundary
-    // eigenvalue is computed with an error of that order; they only affect which error is
-    // reported, never whether a solution is accepted.
+    // Explain the failure: first scale, which makes the structural tests meaningless. The
+    // margins are ~√ε-sized because a defective (Jordan) boundary eigenvalue is computed with
+    // an error of that order; they only affect which error is reported, never whether a
+    // solution is accepted.
+    if let Some(detail) = badly_scaled(a, b, &q, &r) {
+        return Err(LinalgError::BadlyScaled { what: WHAT, detail });
+    }
     let unstable = |re: f64, im: f64| re.hypot(im) >= 1.0 - 1e-7;
     if let Some(l) = uncontrollable_mode(a, b, &unstable) {
         return Err(LinalgError::NoStabilisingSolution {
@@ -496,5 +523,42 @@ mod tests {
         let x = dare(&a, &DMatrix::zeros(2, 0), &q, &DMatrix::zeros(0, 0)).expect("stable");
         let want = crate::linalg::dlyap(&a.transpose(), &q).expect("stable");
         assert!((&x - &want).norm() < 1e-13 * want.norm());
+    }
+
+    #[test]
+    fn ill_conditioned_dual_problem_with_tiny_q_is_solved() {
+        // Found by the model-file fuzzer: the Kalman dual of a 2-state model with a mode
+        // e^(2.578·3) ≈ 2294 per 3 s period, C = [−0.753, −0.077], Q = 1e-6·I, R = 1. SDA breaks
+        // down (I + GH is singular to rounding) and Hewer's iterates, each a solution to ~1e-14,
+        // wander in the direction the 1e-6 Q barely fixes, so "converged" was never reached.
+        // The stabilising solution is unique, so residual and stability identify it.
+        let ad = DMatrix::from_row_slice(
+            2,
+            2,
+            &[419.95498954754214, -2102.1752937458905, -374.2916099219648, 1874.563044791549],
+        );
+        let c = DMatrix::from_row_slice(1, 2, &[-0.752658134472891, -0.07673574155848231]);
+        let (a, b) = (ad.transpose(), c.transpose());
+        let (q, r) = (DMatrix::identity(2, 2) * 1e-6, scalar(1.0));
+        let (k, x) = dlqr_gain(&a, &b, &q, &r).expect("stabilising solution exists");
+        let (_, rel) = dare_residual(&a, &b, &q, &x, &k);
+        assert!(rel <= RICCATI_RESIDUAL_TOL, "residual {rel:e}");
+        assert!(spectral_radius(&(&a - &b * &k)) < 1.0);
+    }
+
+    #[test]
+    fn overflowing_input_weight_is_reported_as_scale_not_singular_r() {
+        // B R⁻¹ Bᵀ = 1e400 overflows although R = 1 is perfectly positive definite.
+        let err =
+            dare(&scalar(0.5), &scalar(1e200), &scalar(1.0), &scalar(1.0)).expect_err("scale");
+        assert!(
+            matches!(&err, LinalgError::BadlyScaled { detail, .. }
+                if detail.contains("B R⁻¹ Bᵀ overflows") && detail.contains("largest |B| entry 1.0e200")),
+            "{err}"
+        );
+        assert!(matches!(
+            dare(&scalar(0.5), &scalar(1.0), &scalar(1.0), &scalar(-1.0)),
+            Err(LinalgError::Singular { what: "R" })
+        ));
     }
 }
