@@ -143,9 +143,10 @@ pub fn design(
     let period = dt_s * spec.period_steps as f64;
     check_discrete_periods(&internal.model, dt_s, spec.period_steps).map_err(invalid)?;
     check_dimensions(spec, &internal.model).map_err(invalid)?;
+    let step = if spec.period_steps == 1 { "dt_s" } else { "sample_time_s" };
     let discrete = internal
         .model
-        .discretise(period)
+        .discretise_at(period, step)
         .map_err(|e| DesignError::Model { controller: name.into(), cause: e })?;
     let (nx, nu, nw) = (discrete.nx(), discrete.nu(), discrete.nw());
     let layout = ThetaLayout { nx, nw, nu };
@@ -422,5 +423,16 @@ mod tests {
         let p = plant(&[4.1e5], matrix(&[&[1.0]]), DMatrix::zeros(1, 0), None);
         let e = design(&lqr(1, 1, 1), &p, 0.002).expect_err("overflow").to_string();
         assert!(e.starts_with("controller `c`: discretising at dt = 0.002 s: the mode λ"), "{e}");
+        assert!(e.ends_with("reduce dt_s or check the model"), "{e}");
+        // At a slower controller period it is that period the user must shorten.
+        // λ = 2e4: e^40 per simulation step discretises; e^400 per 10-step period does not.
+        let p = plant(&[2e4], matrix(&[&[1.0]]), DMatrix::zeros(1, 0), None);
+        let at_step = design(&lqr(1, 1, 1), &p, 0.002).err().map(|e| e.to_string());
+        assert!(at_step.is_none_or(|e| !e.contains("discretising")));
+        let e = design(&lqr(10, 1, 1), &p, 0.002).expect_err("overflow").to_string();
+        assert!(
+            e.contains("at dt = 0.02 s") && e.ends_with("reduce sample_time_s or check the model"),
+            "{e}"
+        );
     }
 }

@@ -127,6 +127,13 @@ impl StateSpace {
     /// Errors also when the result is not finite or has an entry beyond [`MAX_ENTRY`] (a fast
     /// unstable mode, or a badly scaled `A`), naming the fastest mode and its growth per step.
     pub fn discretise(&self, dt_s: f64) -> Result<StateSpace, ModelError> {
+        self.discretise_at(dt_s, "dt_s")
+    }
+
+    /// [`discretise`](Self::discretise), with `step` the study key that sets `dt_s`
+    /// (`dt_s` for the simulation step, `sample_time_s` for a controller period), for the
+    /// advice in an overflow message.
+    pub(crate) fn discretise_at(&self, dt_s: f64, step: &str) -> Result<StateSpace, ModelError> {
         if let Some(dt) = self.dt_s {
             if ((dt - dt_s) / dt_s).abs() < 1e-12 {
                 return Ok(self.clone());
@@ -160,7 +167,7 @@ impl StateSpace {
         let largest =
             ad.iter().chain(bd.iter()).fold(0.0f64, |m, v| if v.abs() <= m { m } else { v.abs() });
         if !(largest <= MAX_ENTRY) {
-            return Err(ModelError::Invalid(self.discretisation_overflow(dt_s, largest)));
+            return Err(ModelError::Invalid(self.discretisation_overflow(dt_s, largest, step)));
         }
         Ok(StateSpace {
             a: ad,
@@ -173,7 +180,7 @@ impl StateSpace {
 
     /// Why the ZOH at `dt_s` left the range of finite, bounded entries: the fastest mode of A
     /// when it explains it, else the scale of A.
-    fn discretisation_overflow(&self, dt_s: f64, largest: f64) -> String {
+    fn discretisation_overflow(&self, dt_s: f64, largest: f64, step: &str) -> String {
         let what = if largest.is_finite() {
             format!("entries up to {largest:.1e}, beyond the bound {MAX_ENTRY:e}")
         } else {
@@ -186,7 +193,7 @@ impl StateSpace {
         match fastest {
             Some(mode) if mode.0 * dt_s >= MAX_ENTRY.ln() => format!(
                 "discretising at dt = {dt_s} s: the mode λ = {} 1/s grows by e^({:.0}) per step \
-                 ({what}); reduce dt_s or check the model",
+                 ({what}); reduce {step} or check the model",
                 linalg::fmt_eig(mode),
                 mode.0 * dt_s
             ),
