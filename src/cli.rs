@@ -258,10 +258,12 @@ fn cmd_run(study_path: &Path, args: RunArgs) -> anyhow::Result<u8> {
     }
     for c in &results.criteria {
         eprintln!(
-            "  criterion {}: {} (measured {})",
+            "  criterion {}: {} (measured {}, needs {} {})",
             if c.holds { "passes" } else { "FAILED" },
             c.check.text,
-            c.measured
+            squall::report::markdown::with_unit(c.measured, &c.check.unit),
+            c.check.op.symbol(),
+            squall::report::markdown::threshold(&c.check)
         );
     }
     eprintln!(

@@ -155,3 +155,54 @@ fn a_qp_law_riding_its_limit_is_at_the_limit_without_the_limiter_clipping() {
     assert!(at > 0.0 && at < 0.05, "at the limit {at}");
     assert!(clipped < at / 10.0, "the limiter clipped {clipped} of the steps");
 }
+
+#[test]
+fn a_study_may_choose_its_failure_set_and_the_report_says_so() {
+    // Count `converging` as a failure too (a strict reading: not settled in the window).
+    let mut study = common::shipped_study("citation_altitude.toml");
+    study.controllers.retain(|c| c.name == "mpc_fast");
+    study.claims.clear();
+    study.criteria.clear();
+    let default =
+        run::run(Arc::new(study.clone()), &RunOptions { samples: Some(64), seed: None }, &Quiet)
+            .expect("run");
+    let text = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/citation_altitude.toml"),
+    )
+    .expect("study");
+    let strict = format!("{text}\n[verdict]\nfailures = [\"limit_cycle\", \"converging\"]\n");
+    let mut custom =
+        squall::study::parse("strict.toml", &strict, &squall::study::no_files).expect("parse");
+    assert!(custom.failures_custom);
+    assert_eq!(custom.failures, vec![SampleStatus::LimitCycle, SampleStatus::Converging]);
+    custom.controllers.retain(|c| c.name == "mpc_fast");
+    custom.claims.clear();
+    custom.criteria.clear();
+    let r = run::run(Arc::new(custom), &RunOptions { samples: Some(64), seed: None }, &Quiet)
+        .expect("run");
+    // Same samples, same statuses; only the count changes: 20 limit cycles + 1 converging.
+    let statuses = |r: &Results| r.outcomes.runs[0].iter().map(|o| o.status).collect::<Vec<_>>();
+    assert_eq!(statuses(&default), statuses(&r));
+    assert_eq!(default.controllers[0].stability.failures, 20);
+    assert_eq!(r.controllers[0].stability.failures, 21);
+    let md = squall::report::markdown::report(&r);
+    assert!(md.contains("**limit_cycle, converging**"), "{md}");
+    assert!(md.contains("chosen by the study's `[verdict] failures`"), "{md}");
+    let bad = format!("{text}\n[verdict]\nfailures = [\"settled\"]\n");
+    let e = squall::study::parse("bad.toml", &bad, &squall::study::no_files).err().expect("err");
+    assert!(e.to_string().contains("verdict.failures[0]"), "{e}");
+}
+
+#[test]
+fn a_user_controller_may_not_take_the_name_of_the_added_open_loop() {
+    let text = std::fs::read_to_string(
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/minimal.toml"),
+    )
+    .expect("study")
+    .replace("name = \"lqr\"", "name = \"open_loop\"")
+    .replace("\"rms:h\"]", "\"rms:h\", \"reduction_peak:h\"]");
+    let e = squall::study::parse("m.toml", &text, &squall::study::no_files).err().expect("err");
+    let msg = e.to_string();
+    assert!(msg.contains("controller[0].name") && msg.contains("another name"), "{msg}");
+    assert!(msg.starts_with("m.toml:27:"), "names the line: {msg}");
+}

@@ -53,7 +53,10 @@ pub fn threshold(c: &crate::study::Check) -> String {
 
 /// "nominal (scenario) `metric` of controller" or "Monte Carlo p95 `metric` of controller".
 fn quantity_label(r: &Results, q: &crate::study::Quantity) -> String {
-    let metric = q.metric.map_or("p_fail".to_string(), |m| r.metrics[m].name.clone());
+    let Some(mi) = q.metric else {
+        return format!("Monte Carlo `p_fail` of {}", r.controllers[q.controller].name);
+    };
+    let metric = &r.metrics[mi].name;
     let stat = match q.statistic {
         crate::study::Statistic::Nominal(j) => format!("nominal ({})", r.study.scenarios[j].name),
         other => format!("Monte Carlo {}", other.label()),

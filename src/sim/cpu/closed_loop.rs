@@ -482,3 +482,59 @@ pub fn run(
         recorder.map(Recorder::finish),
     )
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The settling time by its definition, from the whole history.
+    fn settling_by_definition(s: &[f64], reference: f64, dt: f64) -> f64 {
+        let step = (reference - s[0]).abs();
+        let errors: Vec<f64> = s.iter().map(|v| (v - reference).abs()).collect();
+        let band = if step > 1e-12 * reference.abs().max(1.0) {
+            0.02 * step
+        } else {
+            0.02 * errors.iter().copied().fold(0.0, f64::max)
+        };
+        match errors.iter().rposition(|&e| e > band) {
+            None => 0.0,
+            Some(last) if last + 1 >= errors.len() => f64::NAN,
+            Some(last) => (last + 1) as f64 * dt,
+        }
+    }
+
+    #[test]
+    fn o1_settling_time_equals_the_definition_on_random_histories() {
+        // Random walks that decay, with and without a step, some ending outside the band;
+        // the zero-step band (2% of the final peak error) is the case that needs the argument.
+        let mut seed = 0x2545_f491_4f6c_dd1du64;
+        let mut rnd = || {
+            seed ^= seed << 13;
+            seed ^= seed >> 7;
+            seed ^= seed << 17;
+            (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        for case in 0..2000 {
+            let n = 1 + (case % 300);
+            let reference = if case % 3 == 0 { 0.0 } else { 10.0 * rnd() };
+            let mut v = 10.0 * rnd();
+            let decay = 0.9 + 0.1 * (rnd() + 0.5);
+            let hist: Vec<f64> = (0..n)
+                .map(|k| {
+                    v = reference + (v - reference) * decay + rnd() * 0.3f64.powi(k % 7);
+                    v
+                })
+                .collect();
+            let mut acc = Acc::new(reference);
+            for (k, &s) in hist.iter().enumerate() {
+                acc.push(s, k as f64 * 0.01);
+            }
+            let got = acc.settling_time(0.01);
+            let want = settling_by_definition(&hist, reference, 0.01);
+            assert!(
+                got.to_bits() == want.to_bits() || (got - want).abs() < 1e-12,
+                "case {case}: O(1) {got} vs definition {want}"
+            );
+        }
+    }
+}
