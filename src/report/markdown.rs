@@ -80,9 +80,9 @@ fn verdict_rule(r: &Results) -> String {
     format!(
         "Linear loops (affine law, no limiter ever active) are judged exactly by the spectral radius ρ of the loop over one controller period: *stable* iff ρ < 1, else *unstable*. \
          Every other loop (a limiter acted, or a QP law; ρ is then that of the unconstrained law, limiters ignored) is judged by simulation, on every state and every commanded actuator. \
-         *diverged*: a non-finite state, a state error beyond {} × its own scale once the excitation is over (scale: the largest of its initial offset, its reference and its error up to {}% of the window after the excitation){bound}; or, over the last two segments of {}% of the window each, a signal whose range grows by more than {}% or keeps moving without oscillating. \
+         *diverged*: a non-finite state, a state error beyond {} × the problem's scale once the excitation is over (the largest initial offset, reference or state error up to {}% of the window after the excitation){bound}; or, over the last two segments of {}% of the window each, a signal whose range grows by more than {}% (or that keeps moving at a steady rate without oscillating) while its error from its reference does not shrink. \
          *settled*: every signal's range over the last segment within {}% of its range over the run. \
-         *converging*: not settled, but every unsettled signal's range shrinks by more than {}% from the second-to-last segment to the last (converging but not settled: a performance finding). \
+         *converging*: not settled, but every unsettled signal's range shrinks by more than {}% from the second-to-last segment to the last, or its error from its reference does (converging but not settled: a performance finding). \
          *limit_cycle*: a signal with sustained amplitude (range within ±{}%) crossing the middle band of its range at least {} times in the last segment ({} full cycles). \
          *bounded*: turbulence never lets a loop settle; only the divergence tests apply. \
          *solver_failed*: a QP solve returned no solution (the previous command was held). \

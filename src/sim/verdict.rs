@@ -13,23 +13,26 @@
 //!    *tracked signals*: every plant state and every commanded actuator (the law's demand
 //!    before the limiter — a QP law that rides its limit is seen here).
 //!    - `diverged` (stopped early): a non-finite state, |x|∞ beyond the absolute backstop
-//!      `divergence_bound` (none by default), or a state whose error |x_j − r_j| exceeds
-//!      `divergence_factor` × its own scale σ_j once the excitation is over. σ_j is the
-//!      largest of |x0_j|, the largest reference |r_j| and the peak error |x_j − r_j| seen
-//!      up to one judged segment after the excitation ends (last reference step, gust
-//!      passed), floored at 1e-6 × the largest σ. The scale is the problem's own, whatever
-//!      the units.
+//!      `divergence_bound` (none by default), or a state error |x_j − r_j| beyond
+//!      `divergence_factor` × the problem's own scale σ once the excitation is over. σ is the
+//!      largest of the initial offsets |x0_j|, the references |r_j| and the errors
+//!      |x_j − r_j| seen up to one judged segment after the excitation ends (last reference
+//!      step, gust passed). This early stop catches runs that plainly explode; slower growth
+//!      of any one state, whatever its units, is judged by the segment tests below.
 //!    - The last two segments of the window, each `settle_window` of it long (S2 then S3),
 //!      decide the rest. A signal is *settled* when its range (max − min) over S3 is within
 //!      `settle_tolerance` of its range over the whole run. When every tracked signal is
 //!      settled the sample is `settled`. Otherwise, for each unsettled signal, with
-//!      q = range(S3) / range(S2):
-//!      - q < 1 − `decay_tolerance`: still decaying → `converging` (converging but not
-//!        settled: a performance finding, not a failure by default);
-//!      - q > 1 + `decay_tolerance`: growing → `diverged`;
-//!      - otherwise the amplitude is sustained: if the signal crosses the band
+//!      q = range(S3) / range(S2) and m = error(S3) / error(S2), where a segment's error is
+//!      the largest |s − ref| in it (ref: the state's reference; for a command, the trim):
+//!      - q < 1 − `decay_tolerance`: the motion is dying out → `converging` (converging but
+//!        not settled: a performance finding, not a failure by default);
+//!      - otherwise, if m < 1 − `decay_tolerance` the signal is still heading back towards
+//!        its reference (a recovery that speeds up, or a steady return) → `converging`;
+//!      - else, q > 1 + `decay_tolerance`: growing away → `diverged`;
+//!      - else the amplitude is sustained: if the signal crosses the band
 //!        mid(S2) ± range(S2)/4 at least 2 × `oscillation_cycles` times in S3 it is a
-//!        `limit_cycle` (sustained oscillation), else it is drifting at a steady rate →
+//!        `limit_cycle` (sustained oscillation), else it is drifting away at a steady rate →
 //!        `diverged`.
 //!
 //!      The sample takes the worst verdict over its signals (diverged > limit cycle >
@@ -106,8 +109,10 @@ pub enum Reason {
     SpectralRadius,
     /// Every tracked signal settled.
     Settled,
-    /// A signal still decaying at the end.
+    /// A signal whose motion is still dying out at the end.
     Decaying,
+    /// A signal still heading back towards its reference (its error shrinking).
+    Returning,
     /// A signal oscillating with sustained amplitude.
     Oscillating,
     /// A signal's range growing between the judged segments.
@@ -133,6 +138,7 @@ impl Reason {
             Reason::SpectralRadius => "spectral_radius",
             Reason::Settled => "settled",
             Reason::Decaying => "decaying",
+            Reason::Returning => "returning",
             Reason::Oscillating => "oscillating",
             Reason::Growing => "growing",
             Reason::Drifting => "drifting",
@@ -188,33 +194,39 @@ impl Segments {
 /// O(1) accumulator of one tracked signal.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Track {
+    reference: f64,
     lo: f64,
     hi: f64,
     lo2: f64,
     hi2: f64,
     lo3: f64,
     hi3: f64,
+    err2: f64,
+    err3: f64,
     /// -1 below the band, +1 above, 0 inside and never outside yet.
     side: i8,
     crossings: u32,
 }
 
-impl Default for Track {
-    fn default() -> Self {
+impl Track {
+    /// A track of a signal whose value at rest is `reference` (a state's final reference, a
+    /// command's trim).
+    pub fn new(reference: f64) -> Self {
         Track {
+            reference,
             lo: f64::INFINITY,
             hi: f64::NEG_INFINITY,
             lo2: f64::INFINITY,
             hi2: f64::NEG_INFINITY,
             lo3: f64::INFINITY,
             hi3: f64::NEG_INFINITY,
+            err2: 0.0,
+            err3: 0.0,
             side: 0,
             crossings: 0,
         }
     }
-}
 
-impl Track {
     /// Adds the value of step `k` in `phase`.
     #[inline]
     pub fn push(&mut self, v: f64, phase: Phase) {
@@ -225,10 +237,12 @@ impl Track {
             Phase::S2 => {
                 self.lo2 = self.lo2.min(v);
                 self.hi2 = self.hi2.max(v);
+                self.err2 = self.err2.max((v - self.reference).abs());
             }
             Phase::S3 => {
                 self.lo3 = self.lo3.min(v);
                 self.hi3 = self.hi3.max(v);
+                self.err3 = self.err3.max((v - self.reference).abs());
                 // Band mid(S2) ± range(S2)/4: a crossing is a move from one side to the other.
                 let mid = 0.5 * (self.lo2 + self.hi2);
                 let half = 0.25 * (self.hi2 - self.lo2);
@@ -265,8 +279,11 @@ impl Track {
         let r2 = Self::range(self.lo2, self.hi2);
         let ratio = r3 / r2;
         let cycles = self.crossings as f64 / 2.0;
+        let returning = self.err3 < (1.0 - s.decay_tolerance) * self.err2;
         let reason = if ratio < 1.0 - s.decay_tolerance {
             Reason::Decaying
+        } else if returning {
+            Reason::Returning
         } else if !(ratio <= 1.0 + s.decay_tolerance) {
             Reason::Growing
         } else if self.crossings >= 2 * s.oscillation_cycles {
@@ -280,7 +297,7 @@ impl Track {
 
 fn severity(r: Reason) -> u8 {
     match r {
-        Reason::Decaying => 1,
+        Reason::Decaying | Reason::Returning => 1,
         Reason::Oscillating => 2,
         Reason::Growing | Reason::Drifting => 3,
         _ => 0,
@@ -303,7 +320,7 @@ pub fn judge_tail(tracks: &[Track], s: &VerdictSettings) -> (SampleStatus, Evide
         None => (SampleStatus::Settled, Evidence::of(Reason::Settled)),
         Some((i, reason, ratio, cycles, _)) => {
             let status = match reason {
-                Reason::Decaying => SampleStatus::Converging,
+                Reason::Decaying | Reason::Returning => SampleStatus::Converging,
                 Reason::Oscillating => SampleStatus::LimitCycle,
                 _ => SampleStatus::Diverged,
             };
@@ -312,48 +329,53 @@ pub fn judge_tail(tracks: &[Track], s: &VerdictSettings) -> (SampleStatus, Evide
     }
 }
 
-/// The relative divergence test of the states: σ_j from the scale phase, then
-/// |x_j − r_j| > factor · σ_j.
+/// The relative divergence test of the states (the early stop): the problem's scale σ is
+/// the largest of |x0_j|, |r_j| and the errors |x_j − r_j| seen through the scale phase, over
+/// all states; afterwards a state error beyond `factor` · σ stops the run.
+///
+/// One scale for the whole state, not one per state: a state that barely moved while the
+/// excitation lasted (a rate the controller had not yet asked for) has no scale of its own,
+/// and judging it against its own near-zero transient would call ordinary motion divergence.
+/// Growth of any single state, whatever its units, is judged at the end of the window by the
+/// segment tests; this test stops runs that are plainly exploding, long before overflow.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ScaleWatch {
-    sigma: Vec<f64>,
+    sigma: f64,
     /// Last step of the scale phase (inclusive).
     scale_until: usize,
-    limit: Vec<f64>,
+    limit: f64,
     factor: f64,
 }
 
 impl ScaleWatch {
-    /// `base_j` = max(|x0_j|, max |r_j|); the scale phase lasts through step `scale_until`.
-    pub fn new(base: Vec<f64>, scale_until: usize, factor: f64) -> Self {
-        let n = base.len();
-        ScaleWatch { sigma: base, scale_until, limit: vec![f64::INFINITY; n], factor }
+    /// `base` = max over states of |x0_j| and |r_j|; the scale phase lasts through step
+    /// `scale_until`.
+    pub fn new(base: f64, scale_until: usize, factor: f64) -> Self {
+        ScaleWatch { sigma: base, scale_until, limit: f64::INFINITY, factor }
     }
 
-    /// Observes the state error e = x − r at step `k`; true when it is beyond the scale.
+    /// Observes the state error e = x − r at step `k`; the first state beyond the limit, if
+    /// any.
     #[inline]
-    pub fn beyond(&mut self, k: usize, err: impl Iterator<Item = f64>) -> bool {
+    pub fn beyond(&mut self, k: usize, err: impl Iterator<Item = f64>) -> Option<usize> {
         if k <= self.scale_until {
-            for (s, e) in self.sigma.iter_mut().zip(err) {
-                *s = s.max(e.abs());
+            for e in err {
+                self.sigma = self.sigma.max(e.abs());
             }
             if k == self.scale_until {
-                let top = self.sigma.iter().copied().fold(0.0, f64::max);
-                let floor = (1e-6 * top).max(f64::MIN_POSITIVE);
-                for (l, s) in self.limit.iter_mut().zip(&self.sigma) {
-                    *l = self.factor * s.max(floor);
-                }
+                self.limit = self.factor * self.sigma.max(f64::MIN_POSITIVE);
             }
-            false
+            None
         } else {
             // `!(a <= b)` so that NaN errors count as beyond.
-            err.zip(&self.limit).any(|(e, l)| !(e.abs() <= *l))
+            let limit = self.limit;
+            err.into_iter().position(|e| !(e.abs() <= limit))
         }
     }
 
-    /// The scale σ of each state (after the scale phase).
-    pub fn sigma(&self) -> &[f64] {
-        &self.sigma
+    /// The problem's scale σ (after the scale phase).
+    pub fn sigma(&self) -> f64 {
+        self.sigma
     }
 }
 
@@ -364,7 +386,7 @@ mod tests {
     fn run(signal: impl Fn(f64) -> f64, steps: usize) -> (SampleStatus, Evidence) {
         let s = VerdictSettings::default();
         let seg = Segments::new(steps, s.settle_window);
-        let mut t = Track::default();
+        let mut t = Track::new(0.0);
         for k in 0..steps {
             t.push(signal(k as f64 / steps as f64), seg.phase(k));
         }
@@ -413,10 +435,18 @@ mod tests {
     }
 
     #[test]
-    fn a_steady_ramp_is_drifting_divergence() {
+    fn a_steady_ramp_away_is_drifting_divergence_and_one_back_is_converging() {
         let (st, ev) = run(|t| 3.0 * t, 10_000);
         assert_eq!((st, ev.reason), (SampleStatus::Diverged, Reason::Drifting));
         assert!(ev.cycles < 1.0);
+        // Heading back to the reference 0, at a steady rate or speeding up (a recovery).
+        let (st, ev) = run(|t| 3.0 - 2.0 * t, 10_000);
+        assert_eq!((st, ev.reason), (SampleStatus::Converging, Reason::Returning));
+        let (st, ev) = run(|t| 3.0 - 2.5 * t * t, 10_000);
+        assert_eq!((st, ev.reason), (SampleStatus::Converging, Reason::Returning));
+        // Speeding up away from it is growth.
+        let (st, ev) = run(|t| 3.0 + 2.5 * t * t, 10_000);
+        assert_eq!((st, ev.reason), (SampleStatus::Diverged, Reason::Growing));
     }
 
     #[test]
@@ -425,7 +455,7 @@ mod tests {
         let steps = 10_000;
         let seg = Segments::new(steps, s.settle_window);
         let w = 2.0 * std::f64::consts::PI * 50.0;
-        let mut tracks = [Track::default(); 3];
+        let mut tracks = [Track::new(0.0); 3];
         for k in 0..steps {
             let t = k as f64 / steps as f64;
             tracks[0].push((-50.0 * t).exp(), seg.phase(k));
@@ -437,16 +467,16 @@ mod tests {
     }
 
     #[test]
-    fn the_scale_watch_flags_growth_relative_to_the_problem_scale_only() {
-        // Two states in very different units: 200 m and 0.01 rad. The rad state growing to
-        // 20 rad (2000× its scale) diverges although it stays far below the metres.
-        let mut w = ScaleWatch::new(vec![200.0, 0.0], 10, 1000.0);
+    fn the_scale_watch_stops_at_a_factor_of_the_problem_scale() {
+        // A 0.3 rad initial offset, then a transient error of 0.5: σ = 0.5, the limit 500.
+        // A state that never moved during the scale phase may move later (no false stop).
+        let mut w = ScaleWatch::new(0.3, 10, 1000.0);
         for k in 0..=10 {
-            assert!(!w.beyond(k, [200.0 * 0.9, 0.01].into_iter()));
+            assert_eq!(w.beyond(k, [0.5 * k as f64 / 10.0, 0.0].into_iter()), None);
         }
-        assert_eq!(w.sigma(), &[200.0, 0.01]);
-        assert!(!w.beyond(11, [150.0, 9.9].into_iter()));
-        assert!(w.beyond(12, [150.0, 10.1].into_iter()));
-        assert!(w.beyond(13, [f64::NAN, 0.0].into_iter()));
+        assert!((w.sigma() - 0.5).abs() < 1e-15);
+        assert_eq!(w.beyond(11, [0.1, 499.0].into_iter()), None);
+        assert_eq!(w.beyond(12, [0.1, 501.0].into_iter()), Some(1));
+        assert_eq!(w.beyond(13, [f64::NAN, 0.0].into_iter()), Some(0));
     }
 }

@@ -251,16 +251,16 @@ pub fn run(
 
     // Verdict: tracks on [x; a_cmd], the relative divergence watch on x − x_ref.
     let segments = Segments::new(set.steps, vs.settle_window);
-    let mut tracks = vec![Track::default(); nx + na];
-    let mut base: Vec<f64> = scenario.x0.iter().map(|v| v.abs()).collect();
-    for st in &scenario.reference {
-        base[st.state] = base[st.state].max(st.value.abs());
-    }
+    let tracks_ref = final_ref.iter().chain(ctrl.actuation.trim.iter());
+    let mut tracks: Vec<Track> = tracks_ref.map(|&r| Track::new(r)).collect();
+    let base = scenario.x0.iter().chain(scenario.reference.iter().map(|st| &st.value));
+    let base = base.fold(0.0f64, |m, v| m.max(v.abs()));
     let window_s = vs.settle_window * set.steps as f64 * dt;
     let scale_until = (((scenario.excitation_end_s() + window_s) / dt).ceil() as usize)
         .min(set.steps.saturating_sub(1));
     let mut watch = ScaleWatch::new(base, scale_until, vs.divergence_factor);
     let mut stopped: Option<(Reason, f64)> = None;
+    let mut stopped_signal: Option<usize> = None;
     let mut recorder = record.map(|n| Recorder::new(plan.signals.len(), n.min(set.steps)));
     let (io, co, ao) =
         (plan.signals.input_offset(), plan.signals.cmd_offset(), plan.signals.actuator_offset());
@@ -288,8 +288,9 @@ pub fn run(
             stopped = Some((Reason::BeyondBound, t));
             break;
         }
-        if watch.beyond(k, x.iter().zip(x_ref.iter()).map(|(a, b)| a - b)) {
+        if let Some(j) = watch.beyond(k, x.iter().zip(x_ref.iter()).map(|(a, b)| a - b)) {
             stopped = Some((Reason::BeyondScale, t));
+            stopped_signal = Some(j);
             break;
         }
         let tick = k % ctrl.period_steps == 0;
@@ -429,9 +430,10 @@ pub fn run(
             SampleStatus::Unstable,
             Evidence { stopped_s: stopped.map(|s| s.1), ..Evidence::of(Reason::SpectralRadius) },
         ),
-        Some((reason, at)) => {
-            (SampleStatus::Diverged, Evidence { stopped_s: Some(at), ..Evidence::of(reason) })
-        }
+        Some((reason, at)) => (
+            SampleStatus::Diverged,
+            Evidence { stopped_s: Some(at), signal: stopped_signal, ..Evidence::of(reason) },
+        ),
         None if linear => (SampleStatus::Stable, Evidence::of(Reason::SpectralRadius)),
         None if qp_counters.failures > 0 => {
             (SampleStatus::SolverFailed, Evidence::of(Reason::SolverFailure))
