@@ -15,16 +15,23 @@ fn metric(r: &Results, name: &str) -> usize {
     r.metrics.iter().position(|m| m.name == name).unwrap_or_else(|| panic!("no metric {name}"))
 }
 
-#[test]
-fn citation_mpc_fast_limit_cycles_exactly_where_its_unconstrained_law_is_unstable() {
-    let mut study = common::shipped_study("citation_altitude.toml");
+/// The shipped Citation study with only its `mpc_fast` controller.
+fn only_mpc_fast(mut study: squall::study::Study) -> squall::study::Study {
     study.controllers.retain(|c| c.name == "mpc_fast");
     study.claims.clear();
     study.criteria.clear();
-    let r = run::run(Arc::new(study), &RunOptions { samples: Some(64), seed: None }, &Quiet)
-        .expect("run");
+    study
+}
+
+fn run_samples(study: squall::study::Study, samples: usize) -> Results {
+    run::run(Arc::new(study), &RunOptions { samples: Some(samples), seed: None }, &Quiet)
+        .expect("run")
+}
+
+#[test]
+fn citation_mpc_fast_limit_cycles_exactly_where_its_unconstrained_law_is_unstable() {
+    let r = run_samples(only_mpc_fast(common::shipped_study("citation_altitude.toml")), 64);
     let runs = &r.outcomes.runs[0];
-    let cmd = r.plan.signals.index("cmd:de").expect("cmd:de");
     let limit = metric(&r, "limit_fraction:de");
     let sat = metric(&r, "saturation_fraction:de");
     let mut cycles = 0;
@@ -41,7 +48,7 @@ fn citation_mpc_fast_limit_cycles_exactly_where_its_unconstrained_law_is_unstabl
             // The elevator command itself decides: 5 Hz over the last 25 s.
             let ev = o.evidence;
             let nx = r.plan.variants[r.plan.samples[i].variant].plant.nx();
-            assert_eq!(ev.signal, Some(nx), "sample {i}: decided by cmd:de ({cmd}), {ev:?}");
+            assert_eq!(ev.signal, Some(nx), "sample {i}: decided by cmd:de, {ev:?}");
             assert!((ev.cycles - 125.0).abs() <= 1.0, "sample {i}: {} cycles", ev.cycles);
             assert!((ev.ratio - 1.0).abs() < 0.02, "sample {i}: ratio {}", ev.ratio);
             // It rides the ±0.5 rad limit (the QP, not the limiter, enforces it).
@@ -69,7 +76,6 @@ fn citation_mpc_fast_limit_cycles_exactly_where_its_unconstrained_law_is_unstabl
     let varying = c.metrics.iter().filter(|m| m.summary.max > m.summary.min).count();
     assert_eq!(c.worst.len(), 1 + varying);
     assert!(varying >= 5, "{varying}");
-    let _ = cmd;
 }
 
 /// A one-state unstable plant x' = a x + u, |u| ≤ 0.1, under an LQR that saturates from
@@ -142,12 +148,7 @@ fn a_fast_divergence_stops_when_the_state_leaves_its_own_scale() {
 fn a_qp_law_riding_its_limit_is_at_the_limit_without_the_limiter_clipping() {
     // The nominal Citation `mpc_fast` run: its first moves ride −0.5 rad (QP-enforced, up
     // to solver tolerance inside the limit), then it settles.
-    let mut study = common::shipped_study("citation_altitude.toml");
-    study.controllers.retain(|c| c.name == "mpc_fast");
-    study.claims.clear();
-    study.criteria.clear();
-    let r = run::run(Arc::new(study), &RunOptions { samples: Some(1), seed: None }, &Quiet)
-        .expect("run");
+    let r = run_samples(only_mpc_fast(common::shipped_study("citation_altitude.toml")), 1);
     let o = &r.controllers[0].nominal[0].outcome;
     assert_eq!(o.status, SampleStatus::Settled, "{:?}", o.evidence);
     let at = o.metrics[metric(&r, "limit_fraction:de")];
@@ -158,38 +159,30 @@ fn a_qp_law_riding_its_limit_is_at_the_limit_without_the_limiter_clipping() {
 
 #[test]
 fn a_study_may_choose_its_failure_set_and_the_report_says_so() {
-    // Count `converging` as a failure too (a strict reading: not settled in the window).
-    let mut study = common::shipped_study("citation_altitude.toml");
-    study.controllers.retain(|c| c.name == "mpc_fast");
-    study.claims.clear();
-    study.criteria.clear();
-    let default =
-        run::run(Arc::new(study.clone()), &RunOptions { samples: Some(64), seed: None }, &Quiet)
-            .expect("run");
+    // The minimal study's MPC (R = 1e4, a 60 s window) is still converging at the end on
+    // every sample: not a failure by default; a strict study counts it.
     let text = std::fs::read_to_string(
-        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/citation_altitude.toml"),
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/minimal.toml"),
     )
     .expect("study");
+    let parse = |t: &str| squall::study::parse("m.toml", t, &squall::study::no_files);
+    let default = run_samples(parse(&text).expect("parse"), 8);
     let strict = format!("{text}\n[verdict]\nfailures = [\"limit_cycle\", \"converging\"]\n");
-    let mut custom =
-        squall::study::parse("strict.toml", &strict, &squall::study::no_files).expect("parse");
+    let custom = parse(&strict).expect("parse");
     assert!(custom.failures_custom);
     assert_eq!(custom.failures, vec![SampleStatus::LimitCycle, SampleStatus::Converging]);
-    custom.controllers.retain(|c| c.name == "mpc_fast");
-    custom.claims.clear();
-    custom.criteria.clear();
-    let r = run::run(Arc::new(custom), &RunOptions { samples: Some(64), seed: None }, &Quiet)
-        .expect("run");
-    // Same samples, same statuses; only the count changes: 20 limit cycles + 1 converging.
-    let statuses = |r: &Results| r.outcomes.runs[0].iter().map(|o| o.status).collect::<Vec<_>>();
+    let r = run_samples(custom, 8);
+    // Same samples, same statuses; only what counts changes.
+    let statuses = |r: &Results| r.outcomes.runs[1].iter().map(|o| o.status).collect::<Vec<_>>();
     assert_eq!(statuses(&default), statuses(&r));
-    assert_eq!(default.controllers[0].stability.failures, 20);
-    assert_eq!(r.controllers[0].stability.failures, 21);
+    assert!(statuses(&r).iter().all(|s| *s == SampleStatus::Converging), "{:?}", statuses(&r));
+    assert_eq!(default.controllers[1].stability.failures, 0);
+    assert_eq!(r.controllers[1].stability.failures, 8);
     let md = squall::report::markdown::report(&r);
     assert!(md.contains("**limit_cycle, converging**"), "{md}");
     assert!(md.contains("chosen by the study's `[verdict] failures`"), "{md}");
     let bad = format!("{text}\n[verdict]\nfailures = [\"settled\"]\n");
-    let e = squall::study::parse("bad.toml", &bad, &squall::study::no_files).err().expect("err");
+    let e = parse(&bad).err().expect("a success is not a failure mode");
     assert!(e.to_string().contains("verdict.failures[0]"), "{e}");
 }
 
