@@ -56,15 +56,15 @@ fn reductions_pair_each_sample_with_its_own_open_loop() {
     assert!(r.metrics.iter().any(|m| m.name == "reduction_rms:q"));
     let (cl, ol) = (&r.outcomes.runs[0], &r.outcomes.runs[1]);
     let mut gradients = Vec::new();
-    for i in 0..r.plan.samples.len() {
+    for i in 0..r.plan.samples() {
         let open = ol[i].metrics[peak];
         assert!(open > 1e-4, "the gust must disturb the open loop (sample {i}: {open})");
         let want = 100.0 * (1.0 - cl[i].metrics[peak] / open);
         assert!((cl[i].metrics[red] - want).abs() < 1e-12, "sample {i}");
         assert!(ol[i].metrics[red].abs() < 1e-12, "the open loop reduces nothing");
         assert!(ol[i].metrics[rms_q] > 0.0);
-        let s = r.plan.samples[i];
-        let g = r.plan.scenarios[s.scenario].gust.as_ref().expect("gust");
+        let scenario = r.plan.source.scenario(i).expect("scenario");
+        let g = scenario.gust.as_ref().expect("gust");
         assert!((9.0..=107.0).contains(&g.gust.gradient_m));
         gradients.push(g.gust.gradient_m);
     }

@@ -18,8 +18,8 @@ use squall::control::{
 use squall::model::Plant;
 use squall::sim::cpu::CpuBackend;
 use squall::sim::{
-    Backend, ControllerSet, MetricKind, MetricSpec, NoProgress, Plan, Sample, Scenario, SignalSet,
-    SimSettings, Variant, stability,
+    Backend, ControllerSet, FixedSource, MetricKind, MetricSpec, NoProgress, Plan, Sample,
+    Scenario, SignalSet, SimSettings, Variant, stability,
 };
 
 fn citation() -> Plant {
@@ -32,39 +32,44 @@ fn citation() -> Plant {
 
 fn plan_for(
     plant: &Plant,
-    ctrl: control::Controller,
+    ctrls: Vec<control::Controller>,
     dt: f64,
     steps: usize,
     delay: usize,
     x0: DVector<f64>,
 ) -> Plan {
     let signals = SignalSet::of(plant);
-    Plan {
-        settings: SimSettings { dt_s: dt, steps, delay_steps: delay, ..SimSettings::default() },
+    let ctrls: Vec<Arc<control::Controller>> = ctrls.into_iter().map(Arc::new).collect();
+    let source = FixedSource {
         variants: vec![Variant {
             params: vec![],
             plant: plant.model.discretise(dt).expect("zoh"),
             actuation: plant.actuation.clone(),
             reference_inputs: vec![],
-            design: 0,
+            designs: ctrls.clone(),
         }],
-        scenarios: vec![Scenario {
+        scenarios: vec![Arc::new(Scenario {
             name: "ic".into(),
             x0,
             reference: vec![],
             gust: None,
             turbulence: None,
-        }],
+        })],
         samples: vec![Sample { variant: 0, scenario: 0 }],
-        controllers: vec![ControllerSet { name: ctrl.name.clone(), designs: vec![Arc::new(ctrl)] }],
-        metrics: vec![MetricSpec {
-            name: "peak:h".into(),
-            kind: MetricKind::Peak,
-            signal: signals.index("h").expect("h"),
-            limits: None,
-        }],
+    };
+    let metrics = vec![MetricSpec {
+        name: "peak:h".into(),
+        kind: MetricKind::Peak,
+        signal: signals.index("h").expect("h"),
+        limits: None,
+    }];
+    Plan::fixed(
+        SimSettings { dt_s: dt, steps, delay_steps: delay, ..SimSettings::default() },
+        source,
+        ctrls.iter().map(|c| ControllerSet { name: c.name.clone(), nominal: c.clone() }).collect(),
         signals,
-    }
+        metrics,
+    )
 }
 
 #[test]
@@ -89,8 +94,12 @@ fn simulated_states_follow_the_monodromy_matrix() {
     let ctrl = control::design(&spec, &plant, dt).expect("design");
     let x0 = DVector::from_vec(vec![1.0, -0.5, 0.01, 0.02, 10.0]);
     let periods = 40;
-    let plan = plan_for(&plant, ctrl, dt, periods * period + 1, delay, x0.clone());
-    let m = stability::monodromy(&plan.variants[0], &plan.controllers[0].designs[0], delay);
+    let plan = plan_for(&plant, vec![ctrl], dt, periods * period + 1, delay, x0.clone());
+    let m = stability::monodromy(
+        &plan.source.variant(0).expect("variant"),
+        &plan.controllers[0].nominal,
+        delay,
+    );
     let steps = plan.settings.steps;
     let (_, traj) = CpuBackend::default().trajectory(&plan, 0, 0, steps).expect("simulate");
     // Loop state z = [x; x̂; u_hold; delay line]; the estimator starts at x0, u and the line at 0.
@@ -136,8 +145,9 @@ fn multirate_monodromy_matches_the_lifted_closed_form() {
     let (ap, gp) = squall::linalg::zoh_sum(&d.a, &d.b, p);
     let lifted = &ap - &gp * &k;
     let want = squall::linalg::spectral_radius(&lifted);
-    let plan = plan_for(&plant, ctrl, dt, 10, 0, DVector::zeros(5));
-    let got = stability::spectral_radius(&plan.variants[0], &plan.controllers[0].designs[0], 0);
+    let plan = plan_for(&plant, vec![ctrl], dt, 10, 0, DVector::zeros(5));
+    let variant = plan.source.variant(0).expect("variant");
+    let got = stability::spectral_radius(&variant, &plan.controllers[0].nominal, 0);
     assert!((got - want).abs() < 1e-12, "{got} vs {want}");
 }
 
@@ -168,9 +178,8 @@ fn qp_law_with_inactive_constraints_reproduces_the_affine_law() {
     let aff = control::design(&mpc(false), &plant, dt).expect("affine");
     assert!(matches!(qp.law, Law::Qp(_)) && matches!(aff.law, Law::Affine(_)));
     let x0 = DVector::from_vec(vec![2.0, 1.0, 0.0, 0.01, -20.0]);
-    let mut plan = plan_for(&plant, qp, dt, 1200, 0, x0);
-    plan.controllers.push(ControllerSet { name: "affine".into(), designs: vec![Arc::new(aff)] });
-    let out = CpuBackend::default().simulate(&plan, &NoProgress).expect("simulate");
+    let plan = plan_for(&plant, vec![qp, aff], dt, 1200, 0, x0);
+    let out = CpuBackend::default().simulate(&plan, &[0, 1], &NoProgress).expect("simulate");
     let (a, b) = (out.runs[0][0].metrics[0], out.runs[1][0].metrics[0]);
     assert!((a - b).abs() < 1e-5 * b.abs(), "QP {a} vs affine {b}");
     assert_eq!(out.runs[0][0].qp.failures, 0);

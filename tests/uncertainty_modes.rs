@@ -19,13 +19,13 @@ fn acts_on_both_redesigns_the_controllers_per_sample() {
         .replace("samples = 32", "samples = 4");
     assert_ne!(text, MINIMAL);
     let r = run_text(&text);
-    let set = &r.plan.controllers[0];
-    assert_eq!(set.designs.len(), 1 + 4, "nominal design plus one per sample");
-    let k = |i: usize| set.designs[i].state_gain.clone().expect("gain");
+    let nominal = r.plan.controllers[0].nominal.clone();
+    // Each variant is built with its own design, on its own internal model.
+    let variants: Vec<_> = (0..4).map(|i| r.plan.source.variant(i).expect("variant")).collect();
+    let k = |i: usize| variants[i].designs[0].state_gain.clone().expect("gain");
     assert!((k(1) - k(2)).norm() > 1e-9, "different internal models give different gains");
-    // Each variant is closed with its own design.
-    for (i, v) in r.plan.variants.iter().enumerate() {
-        assert_eq!(v.design, i + 1);
+    for v in &variants {
+        assert!(!std::sync::Arc::ptr_eq(&v.designs[0], &nominal), "not the nominal design");
     }
 }
 
@@ -36,7 +36,7 @@ fn grid_parameters_form_a_full_factorial_crossed_with_samples() {
         "distribution = \"grid\"\nrelative = true\nlo = 0.8\nhi = 1.2\npoints = 3",
     ) + "\n[uncertainty.Mq]\ndistribution = \"uniform\"\nrelative = true\nlo = 0.9\nhi = 1.1\n";
     let r = run_text(&text);
-    assert_eq!(r.plan.samples.len(), 6);
+    assert_eq!(r.plan.samples(), 6);
     let mde = r.param_names.iter().position(|n| n == "Mde").expect("Mde");
     let mq = r.param_names.iter().position(|n| n == "Mq").expect("Mq");
     let nominal = -24.0336;

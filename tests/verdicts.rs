@@ -47,7 +47,7 @@ fn citation_mpc_fast_limit_cycles_exactly_where_its_unconstrained_law_is_unstabl
             );
             // The elevator command itself decides: 5 Hz over the last 25 s.
             let ev = o.evidence;
-            let nx = r.plan.variants[r.plan.samples[i].variant].plant.nx();
+            let nx = r.study.nominal_plant.model.nx();
             assert_eq!(ev.signal, Some(nx), "sample {i}: decided by cmd:de, {ev:?}");
             assert!((ev.cycles - 125.0).abs() <= 1.0, "sample {i}: {} cycles", ev.cycles);
             assert!((ev.ratio - 1.0).abs() < 0.02, "sample {i}: ratio {}", ev.ratio);

@@ -10,15 +10,6 @@ fn cell(v: f64) -> String {
     if v.is_nan() { "NaN".into() } else { format!("{v}") }
 }
 
-/// Name of verdict-tracked signal `i` of a variant: its states, then `cmd:<actuator>`.
-pub fn tracked_name(v: &crate::sim::Variant, i: usize) -> String {
-    let states = &v.plant.states;
-    match states.get(i) {
-        Some(n) => n.clone(),
-        None => format!("cmd:{}", v.actuation.names.get(i - states.len()).map_or("?", |s| s)),
-    }
-}
-
 /// Renders `samples.csv`.
 pub fn samples(r: &Results) -> String {
     let mut out = String::new();
@@ -38,22 +29,21 @@ pub fn samples(r: &Results) -> String {
     header.extend(r.metrics.iter().map(|m| m.name.clone()));
     out.push_str(&header.join(","));
     out.push('\n');
-    for (i, s) in r.plan.samples.iter().enumerate() {
+    for i in 0..r.plan.samples() {
         for (ci, c) in r.controllers.iter().enumerate() {
             let o = &r.outcomes.runs[ci][i];
-            let _ = write!(out, "{i},{}", r.plan.scenarios[s.scenario].name);
+            let _ = write!(out, "{i},{}", r.scenario_of(i));
             for v in &r.sample_params[i] {
                 let _ = write!(out, ",{}", cell(*v));
             }
             let ev = &o.evidence;
-            let variant = &r.plan.variants[s.variant];
             let _ = write!(
                 out,
                 ",{},{},{},{},{},{},{},{},{}",
                 c.name,
                 o.status.as_str(),
                 ev.reason.as_str(),
-                ev.signal.map_or(String::new(), |i| tracked_name(variant, i)),
+                ev.signal.map_or("", |i| r.tracked[i].as_str()),
                 cell(ev.ratio),
                 cell(ev.cycles),
                 ev.stopped_s.map_or(String::new(), cell),

@@ -117,7 +117,7 @@ pub fn figures(r: &Results) -> Vec<(String, String)> {
     }
     for (mi, m) in r.metrics.iter().enumerate() {
         let mut h = Histogram::new(
-            format!("{} over {} samples", m.name, r.plan.samples.len()),
+            format!("{} over {} samples", m.name, r.plan.samples()),
             unit::label(&m.name, &m.unit(&r.plan.signals)),
         );
         for (ci, c) in r.controllers.iter().enumerate() {

@@ -186,7 +186,7 @@ fn worst_section(o: &mut String, r: &Results) {
             let verdict = match ev.signal {
                 Some(i) => format!(
                     "{} {} (range ratio {}, {} cycles in the last segment)",
-                    super::csv::tracked_name(&r.plan.variants[r.plan.samples[w.sample].variant], i),
+                    r.tracked[i].clone(),
                     ev.reason.as_str(),
                     fmt(ev.ratio),
                     fmt(ev.cycles)
@@ -236,7 +236,7 @@ pub fn report(r: &Results) -> String {
         o,
         "Model `{}`; {} samples ({} design, seed {}), {} steps of {} s per run, backend `{}`.\n",
         s.model.name(),
-        r.plan.samples.len(),
+        r.plan.samples(),
         design_name(s.design),
         r.seed,
         s.sim.steps,
@@ -330,7 +330,7 @@ pub fn report(r: &Results) -> String {
         o.push('\n');
     }
 
-    let _ = writeln!(o, "## Monte Carlo ({} samples)\n", r.plan.samples.len());
+    let _ = writeln!(o, "## Monte Carlo ({} samples)\n", r.plan.samples());
     if !s.uncertain.is_empty() {
         let _ = writeln!(
             o,

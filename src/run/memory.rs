@@ -7,11 +7,12 @@ use std::sync::Arc;
 
 use nalgebra::{DMatrix, DVector};
 
-use super::{NOMINAL_STREAM, PlanSize, make_variant, scenario_instance, with_open_loop};
+use super::plan::{NOMINAL_STREAM, make_variant, scenario_instance};
+use super::{PlanSize, with_open_loop};
 use crate::control::{Controller, Estimator, Law};
 use crate::model::{Actuation, StateSpace};
 use crate::sim::trajectory::MAX_POINTS;
-use crate::sim::{SampleOutcome, Scenario, Variant};
+use crate::sim::{LoopData, SampleOutcome, Scenario, Variant};
 use crate::study::{ActsOn, Study, UncertainTarget};
 
 fn mat(m: &DMatrix<f64>) -> u64 {
@@ -101,14 +102,17 @@ pub fn estimate(
     designs: &[Arc<Controller>],
 ) -> Result<MemoryEstimate, crate::Error> {
     let (_, metrics) = with_open_loop(study);
-    let one = make_variant(study, study.nominal.clone(), 0)?;
+    let one = make_variant(study, study.nominal.clone(), designs.to_vec())?;
     let plant_varies =
         study.uncertain.iter().any(|u| matches!(u.target, UncertainTarget::Param(_)));
     let redesign = study.uncertain.iter().any(|u| u.acts_on == ActsOn::Both);
     let per_sample_scenarios =
         study.uncertain.iter().any(|u| u.target == UncertainTarget::GustGradient)
             || study.scenarios.iter().any(|s| s.turbulence.is_some());
-    let variants = if plant_varies { size.parameter_samples as u64 } else { 1 };
+    // Variants are built per block of samples as the backend streams them: at most one
+    // block per worker thread is alive at a time, with one compiled loop per controller.
+    let in_flight = (rayon::current_num_threads() * crate::sim::cpu::BLOCK_SAMPLES) as u64;
+    let variants = if plant_varies { (size.parameter_samples as u64).min(in_flight) } else { 1 };
     let sc =
         scenario(&scenario_instance(study, &study.scenarios[0], None, study.seed, NOMINAL_STREAM)?);
     let scenarios =
@@ -129,7 +133,18 @@ pub fn estimate(
     let figures = histories * 12 + metrics.len() as u64 * 64 * 1024;
     Ok(MemoryEstimate {
         items: vec![
-            ("plant variants".into(), variants * variant(&one)),
+            (
+                "plant variants and compiled loops in flight".into(),
+                variants
+                    * (variant(&one)
+                        + designs
+                            .iter()
+                            .map(|d| {
+                                LoopData::compile(&one, d, study.sim.delay_steps).heap_bytes()
+                                    as u64
+                            })
+                            .sum::<u64>()),
+            ),
             (
                 "controller designs".into(),
                 if redesign { (variants + 1) * design_bytes } else { design_bytes },

@@ -3,23 +3,21 @@
 //! No files and no printing here; progress goes through [`Progress`].
 
 pub mod memory;
+pub mod plan;
 
 use std::sync::Arc;
 use std::time::Instant;
 
-use nalgebra::DVector;
-
 use crate::control::{self, Controller, ControllerSpec, EstimatorSpec, LawSpec};
-use crate::model::gust::{GustDesign, OneMinusCosine};
 use crate::sampling::{self, Design};
 use crate::sim::cpu::CpuBackend;
 use crate::sim::{
-    Backend, ControllerSet, GustInput, MetricKind, MetricSpec, Outcomes, Plan, Progress,
-    ReferenceStep, Sample, SampleOutcome, SampleStatus, Scenario, Trajectory, TurbulenceInput,
-    Variant, stability,
+    Backend, MetricKind, MetricSpec, Outcomes, Plan, Progress, SampleOutcome, SampleStatus,
+    Trajectory, stability,
 };
 use crate::stats::{self, MetricSummary, Worst};
-use crate::study::{ActsOn, Check, Quantity, ScenarioSpec, Statistic, Study, UncertainTarget};
+use crate::study::{Check, Quantity, Statistic, Study, UncertainTarget};
+use plan::{design_all, make_variant};
 
 /// Options that override the study file (CLI flags).
 #[derive(Debug, Clone, Default)]
@@ -220,6 +218,10 @@ pub struct Results {
     pub param_names: Vec<String>,
     /// Uncertain parameter values per sample.
     pub sample_params: Vec<Vec<f64>>,
+    /// Names of the Monte Carlo scenarios (sample s runs scenario s mod their count).
+    pub mc_scenarios: Vec<String>,
+    /// Names of the verdict's tracked signals: the states, then `cmd:<actuator>`.
+    pub tracked: Vec<String>,
     /// Outcomes\[controller\]\[sample\].
     pub outcomes: Outcomes,
     /// Per controller.
@@ -233,6 +235,10 @@ pub struct Results {
 }
 
 impl Results {
+    /// The Monte Carlo scenario of sample `sample`.
+    pub fn scenario_of(&self, sample: usize) -> &str {
+        &self.mc_scenarios[sample % self.mc_scenarios.len()]
+    }
     /// Whether every criterion holds.
     pub fn criteria_met(&self) -> bool {
         self.criteria.iter().all(|c| c.holds)
@@ -379,83 +385,6 @@ fn draw_all(study: &Study, seed: u64, count: usize) -> Result<Vec<Vec<f64>>, cra
         .collect())
 }
 
-/// Stream of the nominal runs' turbulence realisation (Monte Carlo samples use their index).
-const NOMINAL_STREAM: u64 = u64::MAX;
-
-fn scenario_instance(
-    study: &Study,
-    spec: &ScenarioSpec,
-    gust_gradient: Option<f64>,
-    seed: u64,
-    stream: u64,
-) -> Result<Scenario, crate::Error> {
-    let nx = study.nominal_plant.model.nx();
-    let mut x0 = DVector::zeros(nx);
-    for &(i, v) in &spec.initial {
-        x0[i] = v;
-    }
-    let gust = match &spec.gust {
-        None => None,
-        Some(g) => {
-            let h = gust_gradient.unwrap_or(g.gradient_m);
-            let amplitude = match g.amplitude_m_s {
-                Some(a) => a,
-                None => GustDesign::new(g.altitude_m).design_amplitude_tas(h).map_err(|e| {
-                    crate::study::StudyError::Invalid {
-                        file: study.file.clone(),
-                        key: format!("scenario.{}.gust", spec.name),
-                        line: None,
-                        message: e,
-                    }
-                })?,
-            };
-            Some(GustInput {
-                channel: g.channel,
-                gust: OneMinusCosine { gradient_m: h, amplitude_m_s: amplitude },
-                airspeed_m_s: g.airspeed_m_s,
-                start_s: g.start_s,
-            })
-        }
-    };
-    Ok(Scenario {
-        name: spec.name.clone(),
-        x0,
-        reference: spec
-            .steps
-            .iter()
-            .map(|&(time_s, state, value)| ReferenceStep { time_s, state, value })
-            .collect(),
-        gust,
-        turbulence: spec.turbulence.map(|(filter, channel)| TurbulenceInput {
-            channel,
-            filter,
-            seed,
-            stream,
-        }),
-    })
-}
-
-fn design_all(
-    specs: &[ControllerSpec],
-    study: &Study,
-    internal: &[f64],
-) -> Result<Vec<Arc<Controller>>, crate::Error> {
-    let plant = study.plant(internal)?;
-    specs.iter().map(|s| Ok(Arc::new(control::design(s, &plant, study.sim.dt_s)?))).collect()
-}
-
-fn make_variant(study: &Study, params: Vec<f64>, design: usize) -> Result<Variant, crate::Error> {
-    let plant = study.plant(&params)?;
-    let discrete = plant.model.discretise(study.sim.dt_s)?;
-    Ok(Variant {
-        params,
-        plant: discrete,
-        actuation: plant.actuation,
-        reference_inputs: plant.reference_inputs,
-        design,
-    })
-}
-
 /// Runs the study on the CPU backend.
 pub fn run(
     study: Arc<Study>,
@@ -484,90 +413,26 @@ pub fn run(
     p.inc(specs.len() as u64);
     drop(p);
 
-    // Samples.
-    let count = size.parameter_samples;
-    let param_values = draw_all(&study, seed, count)?;
-    let plant_varies =
-        study.uncertain.iter().any(|u| matches!(u.target, UncertainTarget::Param(_)));
-    let redesign = study.uncertain.iter().any(|u| u.acts_on == ActsOn::Both);
-    let gust_idx = study.uncertain.iter().position(|u| u.target == UncertainTarget::GustGradient);
-    let mc_scen: Vec<&ScenarioSpec> = study.scenarios.iter().filter(|s| s.monte_carlo).collect();
-
-    let true_params = |vals: &[f64], internal: bool| {
-        let mut p = if internal { study.internal.clone() } else { study.nominal.clone() };
-        for (u, v) in study.uncertain.iter().zip(vals) {
-            if let UncertainTarget::Param(i) = u.target
-                && (!internal || u.acts_on == ActsOn::Both)
-            {
-                p[i] = *v;
-            }
-        }
-        p
-    };
-    let mut designs_per_variant: Vec<Vec<Arc<Controller>>> = vec![nominal_designs.clone()];
-    let mut variants = Vec::new();
-    if plant_varies {
-        for (i, vals) in param_values.iter().enumerate() {
-            let design = if redesign {
-                designs_per_variant.push(design_all(&specs, &study, &true_params(vals, true))?);
-                i + 1
-            } else {
-                0
-            };
-            variants.push(make_variant(&study, true_params(vals, false), design)?);
-        }
-    } else {
-        variants.push(make_variant(&study, study.nominal.clone(), 0)?);
-    }
+    // Samples: the plan builds variants and scenarios as the backend streams them.
+    let param_values = Arc::new(draw_all(&study, seed, size.parameter_samples)?);
+    let plan = plan::monte_carlo_plan(
+        &study,
+        &specs,
+        &nominal_designs,
+        &metrics,
+        param_values.clone(),
+        seed,
+    )?;
+    let per = study.scenarios.iter().filter(|s| s.monte_carlo).count();
+    let sample_params: Vec<Vec<f64>> =
+        (0..plan.samples()).map(|s| param_values[s / per].clone()).collect();
     timings.push(("design".into(), t0.elapsed().as_secs_f64()));
-
-    let mut scenarios = Vec::new();
-    let mut samples = Vec::new();
-    let mut sample_params = Vec::new();
-    // Scenario instances the samples share (built once), by Monte Carlo scenario.
-    let mut shared: Vec<Option<usize>> = vec![None; mc_scen.len()];
-    for (i, vals) in param_values.iter().enumerate() {
-        for (j, spec) in mc_scen.iter().enumerate() {
-            // A scenario instance per sample when the sample changes it (sampled gust
-            // gradient, or a turbulence realisation keyed by the sample index); else shared.
-            let per_sample = gust_idx.is_some() || spec.turbulence.is_some();
-            let scenario = match shared[j] {
-                Some(index) if !per_sample => index,
-                _ => {
-                    let gradient = gust_idx.map(|g| vals[g]);
-                    scenarios.push(scenario_instance(&study, spec, gradient, seed, i as u64)?);
-                    if !per_sample {
-                        shared[j] = Some(scenarios.len() - 1);
-                    }
-                    scenarios.len() - 1
-                }
-            };
-            samples.push(Sample { variant: if plant_varies { i } else { 0 }, scenario });
-            sample_params.push(vals.clone());
-        }
-    }
-    let controllers: Vec<ControllerSet> = specs
-        .iter()
-        .enumerate()
-        .map(|(ci, s)| ControllerSet {
-            name: s.name.clone(),
-            designs: designs_per_variant.iter().map(|d| d[ci].clone()).collect(),
-        })
-        .collect();
-    let plan = Plan {
-        settings: study.sim.clone(),
-        variants,
-        scenarios,
-        samples,
-        controllers,
-        signals: study.signals.clone(),
-        metrics: metrics.clone(),
-    };
 
     // Simulate.
     let t1 = Instant::now();
-    let p = progress.stage("simulate", plan.runs() as u64);
-    let mut outcomes = backend.simulate(&plan, p.as_ref())?;
+    let p = progress.stage("simulate", plan.samples() as u64);
+    let all: Vec<usize> = (0..plan.controllers.len()).collect();
+    let mut outcomes = backend.simulate(&plan, &all, p.as_ref())?;
     drop(p);
     timings.push(("simulate".into(), t1.elapsed().as_secs_f64()));
 
@@ -587,23 +452,7 @@ pub fn run(
     let t2 = Instant::now();
     let p = progress.stage("statistics", specs.len() as u64);
     let param_names: Vec<String> = study.uncertain.iter().map(|u| u.name.clone()).collect();
-    let nominal_plan = Plan {
-        variants: vec![make_variant(&study, study.nominal.clone(), 0)?],
-        scenarios: study
-            .scenarios
-            .iter()
-            .map(|s| scenario_instance(&study, s, None, seed, NOMINAL_STREAM))
-            .collect::<Result<_, _>>()?,
-        samples: (0..study.scenarios.len()).map(|j| Sample { variant: 0, scenario: j }).collect(),
-        controllers: plan
-            .controllers
-            .iter()
-            .map(|c| ControllerSet { name: c.name.clone(), designs: vec![c.designs[0].clone()] })
-            .collect(),
-        settings: plan.settings.clone(),
-        signals: plan.signals.clone(),
-        metrics: plan.metrics.clone(),
-    };
+    let nominal_plan = plan::nominal_plan(&study, &nominal_designs, &metrics, seed)?;
     let steps_until = |t: f64| ((t / study.sim.dt_s).round() as usize + 1).min(study.sim.steps);
     let plot_steps = steps_until(study.plot_until_s);
     let worst_steps = if study.worst_whole_window { study.sim.steps } else { plot_steps };
@@ -674,8 +523,9 @@ pub fn run(
             };
             worst.push(WorstCase { sample: w, by, trajectory });
         }
+        let nominal_variant = make_variant(&study, study.nominal.clone(), nominal_designs.clone())?;
         let eigenvalues = crate::linalg::eigenvalues(&stability::monodromy(
-            &nominal_plan.variants[0],
+            &nominal_variant,
             &design,
             study.sim.delay_steps,
         ));
@@ -740,12 +590,24 @@ pub fn run(
 
     Ok(Results {
         study: study.clone(),
-        backend: backend.name().into(),
+        backend: backend.name(),
         seed,
         plan,
         metrics,
         param_names,
         sample_params,
+        mc_scenarios: study
+            .scenarios
+            .iter()
+            .filter(|s| s.monte_carlo)
+            .map(|s| s.name.clone())
+            .collect(),
+        tracked: {
+            let p = &study.nominal_plant;
+            let mut t = p.model.states.clone();
+            t.extend(p.actuation.names.iter().map(|n| format!("cmd:{n}")));
+            t
+        },
         outcomes,
         controllers,
         claims,
@@ -805,26 +667,10 @@ pub fn design_nominal(study: &Study) -> Result<Vec<Arc<Controller>>, crate::Erro
 /// `designs` are the study's nominal designs ([`design_nominal`]), so `check` designs once.
 pub fn estimate_rate(study: &Study, designs: &[Arc<Controller>]) -> Result<f64, crate::Error> {
     let (_, metrics) = with_open_loop(study);
-    let plan = Plan {
-        settings: study.sim.clone(),
-        variants: vec![make_variant(study, study.nominal.clone(), 0)?],
-        scenarios: vec![scenario_instance(
-            study,
-            &study.scenarios[0],
-            None,
-            study.seed,
-            NOMINAL_STREAM,
-        )?],
-        samples: vec![Sample { variant: 0, scenario: 0 }],
-        controllers: designs
-            .iter()
-            .map(|d| ControllerSet { name: d.name.clone(), designs: vec![d.clone()] })
-            .collect(),
-        signals: study.signals.clone(),
-        metrics,
-    };
+    let plan = plan::nominal_plan(study, designs, &metrics, study.seed)?;
+    let all: Vec<usize> = (0..plan.controllers.len()).collect();
     let start = Instant::now();
-    crate::rayon_single(|| CpuBackend::default().simulate(&plan, &crate::sim::NoProgress))?;
+    crate::rayon_single(|| CpuBackend::default().simulate(&plan, &all, &crate::sim::NoProgress))?;
     Ok(plan.sample_steps() as f64 / start.elapsed().as_secs_f64().max(1e-9))
 }
 
@@ -849,7 +695,7 @@ pub fn bench_qp(study: Arc<Study>, samples: usize) -> Result<Vec<serde_json::Val
         lines.push(serde_json::json!({
             "bench": format!("qp/{}/{}", study.name, c.name),
             "threads": rayon::current_num_threads(),
-            "samples": r.plan.samples.len(),
+            "samples": r.plan.samples(),
             "variables": q.size.0, "constraints": q.size.1,
             "solves": q.solves, "failures": q.failures,
             "median_us": q.median_us, "p99_us": q.p99_us, "max_us": q.max_us,

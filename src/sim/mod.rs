@@ -3,6 +3,7 @@
 //! stability in [`stability`]).
 
 pub mod cpu;
+pub mod loop_data;
 pub mod plan;
 pub mod qp;
 pub mod signal;
@@ -10,9 +11,10 @@ pub mod stability;
 pub mod trajectory;
 pub mod verdict;
 
+pub use loop_data::LoopData;
 pub use plan::{
-    ControllerSet, GustInput, Plan, ReferenceStep, Sample, Scenario, SimSettings, TurbulenceInput,
-    Variant,
+    ControllerSet, FixedSource, GustInput, Plan, ReferenceStep, Sample, SampleSource, Scenario,
+    SimSettings, TurbulenceInput, Variant,
 };
 pub use signal::{MetricKind, MetricSpec, SignalSet};
 pub use trajectory::Trajectory;
@@ -168,7 +170,8 @@ impl Default for SolveTimes {
     }
 }
 
-/// What a backend returns: outcomes\[controller\]\[sample\], and QP timings per controller.
+/// What a backend returns: outcomes\[controller\]\[sample\] for the controllers it was
+/// asked to run (in that order), and QP timings per controller.
 #[derive(Debug, Clone)]
 pub struct Outcomes {
     /// Outcomes by controller, then sample.
@@ -186,28 +189,63 @@ pub enum Precision {
     F32,
 }
 
-/// Why a backend cannot run a plan.
+impl Precision {
+    /// Name used in files.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Precision::F64 => "f64",
+            Precision::F32 => "f32",
+        }
+    }
+}
+
+/// Why a backend cannot run a controller (the run sends it to the CPU reference instead).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
-#[error("{0}")]
-pub struct Unsupported(pub String);
+pub enum Unsupported {
+    /// A QP law is solved online by Clarabel, on the CPU.
+    #[error("a QP law is solved online by Clarabel on the CPU")]
+    QpLaw,
+    /// The loop is larger than the kernel supports.
+    #[error("{states} states exceed the kernel limit of {limit}")]
+    StateDimension {
+        /// States of the loop.
+        states: usize,
+        /// The kernel's limit.
+        limit: usize,
+    },
+    /// f64 was asked for and the adapter has no SHADER_F64.
+    #[error("adapter `{adapter}` has no f64 support")]
+    NoF64 {
+        /// Adapter name.
+        adapter: String,
+    },
+}
 
 /// Simulation errors (setup problems only; per-sample trouble is a `SampleStatus`).
 #[derive(Debug, thiserror::Error)]
 pub enum SimError {
-    /// The backend cannot run this plan.
-    #[error("backend `{backend}` cannot run this plan: {reason}")]
-    Unsupported {
-        /// Backend name.
-        backend: String,
-        /// Why.
-        reason: Unsupported,
-    },
     /// A QP could not be set up.
     #[error("controller `{controller}`: QP setup failed: {message}")]
     QpSetup {
         /// Controller name.
         controller: String,
         /// Solver message.
+        message: String,
+    },
+    /// A sample's plant variant or scenario could not be built.
+    #[error("sample {sample}: {message}")]
+    Sample {
+        /// Sample index.
+        sample: usize,
+        /// What went wrong.
+        message: String,
+    },
+    /// A backend failed (GPU device lost, out of memory, shader error).
+    #[error("backend `{backend}`: {message}")]
+    Backend {
+        /// Backend name.
+        backend: String,
+        /// What went wrong.
         message: String,
     },
 }
@@ -225,14 +263,29 @@ impl Progress for NoProgress {
     fn inc(&self, _n: u64) {}
 }
 
-/// A simulation backend.
-pub trait Backend {
-    /// Name ("cpu", "gpu").
-    fn name(&self) -> &str;
+/// A simulation backend. The run asks `supports` per controller and sends what a backend
+/// cannot run to the CPU reference; reports never simulate, they ask `trajectory`.
+pub trait Backend: Sync {
+    /// Name ("cpu", "cpu-batched", "gpu").
+    fn name(&self) -> String;
     /// Precision.
     fn precision(&self) -> Precision;
-    /// Whether this backend can run `plan`.
-    fn supports(&self, plan: &Plan) -> Result<(), Unsupported>;
-    /// Simulates every (sample, controller) of `plan`; progress counts runs.
-    fn simulate(&self, plan: &Plan, progress: &dyn Progress) -> Result<Outcomes, SimError>;
+    /// Whether this backend runs controller `controller` of `plan`.
+    fn supports(&self, plan: &Plan, controller: usize) -> Result<(), Unsupported>;
+    /// Simulates every sample of `plan` with each of `controllers`; progress counts samples.
+    fn simulate(
+        &self,
+        plan: &Plan,
+        controllers: &[usize],
+        progress: &dyn Progress,
+    ) -> Result<Outcomes, SimError>;
+    /// Re-runs one (sample, controller) with the first `record_steps` steps of its
+    /// trajectory recorded (nominal and worst-case figures; bounded memory).
+    fn trajectory(
+        &self,
+        plan: &Plan,
+        sample: usize,
+        controller: usize,
+        record_steps: usize,
+    ) -> Result<(SampleOutcome, Trajectory), SimError>;
 }

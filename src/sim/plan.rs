@@ -1,10 +1,16 @@
 //! The `Plan`: plant variants × scenarios × controllers, with the metrics to compute.
 //! Everything a backend needs, and nothing about files or studies.
+//!
+//! A plan does not hold its variants: a [`SampleSource`] builds each one when a backend asks
+//! for it (samples of one variant are contiguous), so a backend streams blocks of samples
+//! and memory stays O(samples × metrics), never O(samples × n²). [`FixedSource`] holds
+//! explicit lists (tests, nominal runs).
 
 use std::sync::Arc;
 
 use nalgebra::DVector;
 
+use super::SimError;
 use super::signal::{MetricSpec, SignalSet};
 use super::verdict::VerdictSettings;
 use crate::control::Controller;
@@ -12,7 +18,8 @@ use crate::model::gust::{DrydenVertical, OneMinusCosine};
 use crate::model::{Actuation, StateSpace};
 use crate::sampling::normal;
 
-/// One plant variant: the discrete plant at the simulation step for one parameter set.
+/// One plant variant: the discrete plant at the simulation step for one parameter set, and
+/// the controller designs it is closed with.
 #[derive(Debug, Clone)]
 pub struct Variant {
     /// The full parameter vector of the model family (true plant).
@@ -23,8 +30,9 @@ pub struct Variant {
     pub actuation: Actuation,
     /// Disturbance channels driven by state references: (state, disturbance).
     pub reference_inputs: Vec<(usize, usize)>,
-    /// Index of the controller design (internal model) this variant is closed with.
-    pub design: usize,
+    /// The design of each controller of the plan for this variant: the nominal ones, or
+    /// designs on this variant's own internal model (`acts_on = "both"`).
+    pub designs: Vec<Arc<Controller>>,
 }
 
 /// A step in a state reference at `time_s`.
@@ -147,13 +155,52 @@ pub struct Sample {
     pub scenario: usize,
 }
 
-/// A controller and its designs (one per internal model; usually one).
+/// A controller of the plan: its name and its nominal design (what reports describe;
+/// variants carry the design each is closed with).
 #[derive(Debug, Clone)]
 pub struct ControllerSet {
     /// Name.
     pub name: String,
-    /// One design per internal model, indexed by `Variant::design`.
-    pub designs: Vec<Arc<Controller>>,
+    /// The design on the nominal internal model.
+    pub nominal: Arc<Controller>,
+}
+
+/// Builds the samples of a plan on demand. Samples of one variant are contiguous.
+pub trait SampleSource: Send + Sync {
+    /// Number of samples.
+    fn samples(&self) -> usize;
+    /// The plant variant of sample `sample`.
+    fn variant_of(&self, sample: usize) -> usize;
+    /// Builds variant `index` (plant at the simulation step and its designs).
+    fn variant(&self, index: usize) -> Result<Variant, SimError>;
+    /// The scenario of sample `sample`.
+    fn scenario(&self, sample: usize) -> Result<Arc<Scenario>, SimError>;
+}
+
+/// A source from explicit lists.
+#[derive(Debug, Clone)]
+pub struct FixedSource {
+    /// Variants.
+    pub variants: Vec<Variant>,
+    /// Scenarios.
+    pub scenarios: Vec<Arc<Scenario>>,
+    /// (variant, scenario) per sample; samples of one variant contiguous.
+    pub samples: Vec<Sample>,
+}
+
+impl SampleSource for FixedSource {
+    fn samples(&self) -> usize {
+        self.samples.len()
+    }
+    fn variant_of(&self, sample: usize) -> usize {
+        self.samples[sample].variant
+    }
+    fn variant(&self, index: usize) -> Result<Variant, SimError> {
+        Ok(self.variants[index].clone())
+    }
+    fn scenario(&self, sample: usize) -> Result<Arc<Scenario>, SimError> {
+        Ok(self.scenarios[self.samples[sample].scenario].clone())
+    }
 }
 
 /// Simulation knobs.
@@ -185,17 +232,13 @@ impl Default for SimSettings {
 }
 
 /// Everything a backend simulates.
-#[derive(Debug, Clone)]
+#[derive(Clone)]
 pub struct Plan {
     /// Simulation settings.
     pub settings: SimSettings,
-    /// Plant variants.
-    pub variants: Vec<Variant>,
-    /// Scenarios.
-    pub scenarios: Vec<Scenario>,
-    /// Samples (each is run with every controller).
-    pub samples: Vec<Sample>,
-    /// Controllers.
+    /// Builds the samples.
+    pub source: Arc<dyn SampleSource>,
+    /// Controllers (each sample is run with every one).
     pub controllers: Vec<ControllerSet>,
     /// Signals of the plant.
     pub signals: SignalSet,
@@ -205,9 +248,23 @@ pub struct Plan {
 }
 
 impl Plan {
+    /// A plan over explicit lists of variants, scenarios and samples.
+    pub fn fixed(
+        settings: SimSettings,
+        source: FixedSource,
+        controllers: Vec<ControllerSet>,
+        signals: SignalSet,
+        metrics: Vec<MetricSpec>,
+    ) -> Self {
+        Plan { settings, source: Arc::new(source), controllers, signals, metrics }
+    }
+    /// Number of samples.
+    pub fn samples(&self) -> usize {
+        self.source.samples()
+    }
     /// Number of (sample, controller) runs.
     pub fn runs(&self) -> usize {
-        self.samples.len() * self.controllers.len()
+        self.samples() * self.controllers.len()
     }
     /// Total sample-steps.
     pub fn sample_steps(&self) -> u64 {

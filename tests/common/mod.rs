@@ -16,14 +16,15 @@ pub fn citation() -> Plant {
     m.build(&m.nominal()).expect("build")
 }
 
-/// `plant` discretised at `dt` as the single, design-0 variant of a plan.
+/// `plant` discretised at `dt` as a variant of a plan (with no designs: for stability
+/// analyses that take the controller separately).
 pub fn variant(plant: &Plant, dt: f64) -> Variant {
     Variant {
         params: vec![],
         plant: plant.model.discretise(dt).expect("zoh"),
         actuation: plant.actuation.clone(),
         reference_inputs: plant.reference_inputs.clone(),
-        design: 0,
+        designs: vec![],
     }
 }
 

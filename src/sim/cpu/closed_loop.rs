@@ -20,7 +20,8 @@
 
 use nalgebra::DVector;
 
-use super::super::plan::{Plan, Sample};
+use super::super::loop_data::{LoopData, LoopLaw};
+use super::super::plan::{Plan, Scenario};
 use super::super::qp::QpSolver;
 use super::super::signal::{LimiterChannel, MetricKind};
 use super::super::trajectory::{Recorder, Trajectory};
@@ -28,7 +29,6 @@ use super::super::verdict::{
     Evidence, Reason, ScaleWatch, Segments, Track, VerdictSettings, judge_tail,
 };
 use super::super::{QpCounters, SampleOutcome, SampleStatus, SolveTimes};
-use crate::control::{Controller, Estimator, Law};
 
 /// Per-metric accumulator, O(1): settling time is exact without a history (see
 /// [`Acc::push`]).
@@ -148,14 +148,6 @@ fn affine(m: &[f64], z: &[f64], c: &[f64], out: &mut [f64]) {
     }
 }
 
-/// Matrices with equal row counts side by side, [M1 | M2 | …], as row-major data.
-fn row_major(blocks: &[&nalgebra::DMatrix<f64>]) -> Vec<f64> {
-    let rows = blocks.first().map_or(0, |b| b.nrows());
-    (0..rows)
-        .flat_map(|i| blocks.iter().flat_map(move |b| (0..b.ncols()).map(move |j| b[(i, j)])))
-        .collect()
-}
-
 /// Tolerance of `limit_fraction` per actuator: `fraction` of its range, or of its largest
 /// finite limit (at least 1) when one side is open.
 fn limit_tolerances(lower: &[f64], upper: &[f64], fraction: f64) -> Vec<f64> {
@@ -174,42 +166,36 @@ fn limit_tolerances(lower: &[f64], upper: &[f64], fraction: f64) -> Vec<f64> {
         .collect()
 }
 
-/// Runs sample `sample` of `plan` with controller `ci`; `qp` must be a solver for that
-/// controller's design when its law is `Qp`. `rho` is the precomputed linear spectral radius.
-/// With `record = Some(n)` the first n steps of every signal are recorded (bounded).
-#[allow(clippy::too_many_arguments, reason = "one run's inputs; grouped by the caller")]
+/// Runs the compiled loop `ld` under `scenario` with the settings, signals and metrics of
+/// `plan`; `qp` must be a solver for the loop's law when it is a QP. With
+/// `record = Some(n)` the first n steps of every signal are recorded (bounded).
 pub fn run(
     plan: &Plan,
-    sample: Sample,
-    ci: usize,
-    rho: f64,
+    ld: &LoopData,
+    scenario: &Scenario,
     mut qp: Option<&mut QpSolver>,
     solve_times: &mut SolveTimes,
     record: Option<usize>,
 ) -> (SampleOutcome, Option<Trajectory>) {
     let set = &plan.settings;
     let vs: &VerdictSettings = &set.verdict;
-    let variant = &plan.variants[sample.variant];
-    let scenario = &plan.scenarios[sample.scenario];
-    let ctrl: &Controller = &plan.controllers[ci].designs[variant.design];
-    let p = &variant.plant;
-    let act = &variant.actuation;
-    let (nx, nu, nw, ny) = (p.nx(), p.nu(), p.nw(), p.ny());
-    let na = act.len();
-    let lay = ctrl.layout;
+    let (nx, nu, nw, ny, na) = (ld.nx, ld.nu, ld.nw, ld.ny, ld.na);
     let dt = set.dt_s;
+    let rho = ld.rho;
+    let nz = nx + nu + nw;
 
     let mut x = scenario.x0.clone();
-    let mut xe = match &ctrl.estimator {
-        Estimator::Kalman(_) => scenario.x0.clone(),
-        Estimator::FullState => DVector::zeros(0),
+    let mut xe = match &ld.kalman {
+        Some(_) => scenario.x0.clone(),
+        None => DVector::zeros(0),
     };
     let mut x_ref = DVector::zeros(nx);
     let mut w = DVector::zeros(nw);
-    let mut theta = DVector::zeros(lay.len());
+    // θ = [x̂; x_ref; w; u_prev].
+    let mut theta = vec![0.0; 2 * nx + nw + nu];
     let mut u_hold = DVector::zeros(nu);
     let mut a_cmd = DVector::zeros(na);
-    let mut a = act.trim.clone();
+    let mut a = DVector::from_column_slice(&ld.trim);
     let mut a_dev = DVector::zeros(na);
     let mut u_app = DVector::zeros(nu);
     let mut fifo: Vec<DVector<f64>> = vec![DVector::zeros(nu); set.delay_steps];
@@ -217,31 +203,24 @@ pub fn run(
     let mut u_plant = DVector::zeros(nu);
     let mut y = DVector::zeros(ny);
     let mut x_next = DVector::zeros(nx);
-    // [A | B | Bw] and [C | D | Dw] row-major, applied to z = [x; u_plant; w]: two short dot
-    // products per row instead of six small gemv calls per step (their call overhead dominated
-    // at these sizes).
-    let nz = nx + nu + nw;
-    let m_x = row_major(&[&p.a, &p.b, &p.bw]);
-    let m_y = row_major(&[&p.c, &p.d, &p.dw]);
-    let k_law = match &ctrl.law {
-        Law::Affine(l) => row_major(&[&l.k]),
-        _ => Vec::new(),
-    };
-    let m_alloc = row_major(&[&ctrl.actuation.to_actuator]);
-    let m_back = row_major(&[&act.to_input]);
     let zero_u = vec![0.0; nu];
     let mut z = vec![0.0; nz];
+    // The Kalman predictor's input [x̂; u_app; w] and its innovation.
+    let mut ze = vec![0.0; nz];
+    let mut innov = vec![0.0; ld.kalman.as_ref().map_or(0, |k| k.measured.len())];
     let mut sig = vec![0.0; plan.signals.len()];
     let mut sat_counts = vec![0u64; na];
     let mut any_sat_steps = 0u64;
     let mut at_limit_counts = vec![0u64; na];
     let mut any_at_limit_steps = 0u64;
-    let limit_tol = limit_tolerances(&act.lower, &act.upper, set.limit_tolerance);
+    let limit_tol = limit_tolerances(&ld.lower, &ld.upper, set.limit_tolerance);
     let mut limited = false;
     let mut qp_counters = QpCounters::default();
 
     let final_ref = scenario.final_reference(nx);
-    let y_ref = &p.c * &final_ref;
+    // Output references C x_ref (the D and Dw columns see no reference).
+    let y_ref: Vec<f64> =
+        (0..ny).map(|i| (0..nx).map(|j| ld.m_y[i * nz + j] * final_ref[j]).sum()).collect();
     let mut accs: Vec<Acc> = plan
         .metrics
         .iter()
@@ -251,7 +230,7 @@ pub fn run(
 
     // Verdict: tracks on [x; a_cmd], the relative divergence watch on x − x_ref.
     let segments = Segments::new(set.steps, vs.settle_window);
-    let tracks_ref = final_ref.iter().chain(ctrl.actuation.trim.iter());
+    let tracks_ref = final_ref.iter().chain(ld.alloc_trim.iter());
     let mut tracks: Vec<Track> = tracks_ref.map(|&r| Track::new(r)).collect();
     let base = scenario.x0.iter().chain(scenario.reference.iter().map(|st| &st.value));
     let base = base.fold(0.0f64, |m, v| m.max(v.abs()));
@@ -273,7 +252,7 @@ pub fn run(
     for k in 0..set.steps {
         let t = k as f64 * dt;
         scenario.x_ref_into(t, &mut x_ref);
-        scenario.w_into(t, &x_ref, &variant.reference_inputs, &mut w);
+        scenario.w_into(t, &x_ref, &ld.reference_inputs, &mut w);
         if let (Some(tb), Some(st)) = (&scenario.turbulence, turb_state.as_mut()) {
             w[tb.channel] += tb.filter.c[0] * st[0] + tb.filter.c[1] * st[1];
             tb.filter.step(st, tb.eta(k + 1));
@@ -293,21 +272,19 @@ pub fn run(
             stopped_signal = Some(j);
             break;
         }
-        let tick = k % ctrl.period_steps == 0;
+        let tick = k % ld.period_steps == 0;
         if tick {
-            let est = if matches!(ctrl.estimator, Estimator::Kalman(_)) { &xe } else { &x };
-            theta.rows_mut(lay.x(), nx).copy_from(est);
-            theta.rows_mut(lay.x_ref(), nx).copy_from(&x_ref);
-            theta.rows_mut(lay.w(), nw).copy_from(&w);
-            theta.rows_mut(lay.u_prev(), nu).copy_from(&u_hold);
-            match &ctrl.law {
-                Law::Zero => u_hold.fill(0.0),
-                Law::Affine(l) => {
-                    affine(&k_law, theta.as_slice(), l.k0.as_slice(), u_hold.as_mut_slice());
-                }
-                Law::Qp(_) => {
+            let est = if ld.kalman.is_some() { &xe } else { &x };
+            theta[..nx].copy_from_slice(est.as_slice());
+            theta[nx..2 * nx].copy_from_slice(x_ref.as_slice());
+            theta[2 * nx..2 * nx + nw].copy_from_slice(w.as_slice());
+            theta[2 * nx + nw..].copy_from_slice(u_hold.as_slice());
+            match &ld.law {
+                LoopLaw::Zero => u_hold.fill(0.0),
+                LoopLaw::Affine { k, k0 } => affine(k, &theta, k0, u_hold.as_mut_slice()),
+                LoopLaw::Qp(_) => {
                     if let Some(solver) = qp.as_deref_mut() {
-                        let r = solver.solve(&theta, &mut u_hold);
+                        let r = solver.solve(&DVector::from_column_slice(&theta), &mut u_hold);
                         qp_counters.solves += 1;
                         qp_counters.iterations += u64::from(r.iterations);
                         if !r.solved {
@@ -320,16 +297,16 @@ pub fn run(
         }
         // Actuators: rate limit, then position limit, in actuator space.
         // The controller's allocation (nominal trim) demands; the true actuators respond.
-        affine(&m_alloc, u_hold.as_slice(), ctrl.actuation.trim.as_slice(), a_cmd.as_mut_slice());
+        affine(&ld.alloc, u_hold.as_slice(), &ld.alloc_trim, a_cmd.as_mut_slice());
         let mut any = false;
         let mut any_at = false;
         for j in 0..na {
-            let step = act.rate_limit_per_s[j] * dt;
+            let step = ld.rate_per_s[j] * dt;
             let mut v = a_cmd[j];
             if step.is_finite() {
                 v = v.clamp(a[j] - step, a[j] + step);
             }
-            v = v.clamp(act.lower[j], act.upper[j]);
+            v = v.clamp(ld.lower[j], ld.upper[j]);
             // Exact comparison on purpose: any change by the limiter counts as clipping.
             #[allow(clippy::float_cmp, reason = "detects whether the limiter changed the value")]
             let c = v != a_cmd[j];
@@ -337,7 +314,7 @@ pub fn run(
                 sat_counts[j] += 1;
                 any = true;
             }
-            if v >= act.upper[j] - limit_tol[j] || v <= act.lower[j] + limit_tol[j] {
+            if v >= ld.upper[j] - limit_tol[j] || v <= ld.lower[j] + limit_tol[j] {
                 at_limit_counts[j] += 1;
                 any_at = true;
             }
@@ -350,11 +327,11 @@ pub fn run(
         if any_at {
             any_at_limit_steps += 1;
         }
-        if act.mixer {
+        if ld.mixer {
             for j in 0..na {
-                a_dev[j] = a[j] - act.trim[j];
+                a_dev[j] = a[j] - ld.trim[j];
             }
-            affine(&m_back, a_dev.as_slice(), &zero_u, u_app.as_mut_slice());
+            affine(&ld.back, a_dev.as_slice(), &zero_u, u_app.as_mut_slice());
         } else {
             u_app.copy_from(&a);
         }
@@ -368,19 +345,27 @@ pub fn run(
         z[..nx].copy_from_slice(x.as_slice());
         z[nx..nx + nu].copy_from_slice(u_plant.as_slice());
         z[nx + nu..].copy_from_slice(w.as_slice());
-        matvec(&m_y, &z, y.as_mut_slice());
-        if tick && let Estimator::Kalman(kf) = &ctrl.estimator {
-            let im = &kf.model;
-            let mut innov = DVector::zeros(kf.measured.len());
+        matvec(&ld.m_y, &z, y.as_mut_slice());
+        if tick && let Some(kf) = &ld.kalman {
+            // x̂ ← [Ai | Bi | Bwi] [x̂; u_app; w] + L (y_m − [Ci | Di | Dwi]_m [x̂; u_app; w]),
+            // fed the input it applied (after saturation).
+            ze[..nx].copy_from_slice(xe.as_slice());
+            ze[nx..nx + nu].copy_from_slice(u_app.as_slice());
+            ze[nx + nu..].copy_from_slice(w.as_slice());
             for (r, &oi) in kf.measured.iter().enumerate() {
-                let pred = im.c.row(oi).transpose().dot(&xe)
-                    + im.d.row(oi).transpose().dot(&u_app)
-                    + im.dw.row(oi).transpose().dot(&w);
+                let pred: f64 =
+                    kf.m_y[r * nz..(r + 1) * nz].iter().zip(&ze).map(|(a, b)| a * b).sum();
                 innov[r] = y[oi] - pred;
             }
-            let mut xn = &im.a * &xe + &im.b * &u_app + &im.bw * &w;
-            xn.gemv(1.0, &kf.l, &innov, 1.0);
-            xe = xn;
+            let nm = innov.len();
+            for i in 0..nx {
+                let row = &kf.m_x[i * nz..(i + 1) * nz];
+                let v = row.iter().zip(&ze).map(|(a, b)| a * b).sum::<f64>();
+                xe[i] = kf.l[i * nm..(i + 1) * nm]
+                    .iter()
+                    .zip(&innov)
+                    .fold(v, |acc, (l, e)| acc + l * e);
+            }
         }
         // Signal vector.
         sig[..ny].copy_from_slice(y.as_slice());
@@ -399,7 +384,7 @@ pub fn run(
         // the true limits of the variant act through the limiter above.
         let mut excess = 0.0f64;
         for j in 0..na {
-            let (lo, hi) = (ctrl.actuation.lower[j], ctrl.actuation.upper[j]);
+            let (lo, hi) = (ld.design_lower[j], ld.design_upper[j]);
             excess = excess.max(lo - a_cmd[j]).max(a_cmd[j] - hi);
         }
         sig[plan.signals.excess_index()] = excess;
@@ -420,11 +405,11 @@ pub fn run(
             r.push(k, t, &sig);
         }
         // Plant update.
-        matvec(&m_x, &z, x_next.as_mut_slice());
+        matvec(&ld.m_x, &z, x_next.as_mut_slice());
         std::mem::swap(&mut x, &mut x_next);
     }
 
-    let linear = !limited && !matches!(ctrl.law, Law::Qp(_)) && rho.is_finite();
+    let linear = !limited && !ld.is_qp() && rho.is_finite();
     let (status, evidence) = match stopped {
         _ if linear && rho >= 1.0 => (
             SampleStatus::Unstable,
@@ -456,7 +441,7 @@ pub fn run(
             let fraction = |counts: &[u64], any: u64| match plan.signals.limiter_channel(m.signal) {
                 Some(LimiterChannel::Actuator(j)) => counts[j] as f64 / n,
                 Some(LimiterChannel::Input(j)) => {
-                    if act.mixer {
+                    if ld.mixer {
                         any as f64 / n
                     } else {
                         counts[j] as f64 / n

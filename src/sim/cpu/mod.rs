@@ -1,168 +1,255 @@
-//! The CPU backend (the reference): rayon over samples, f64 step function in
-//! [`closed_loop`], Clarabel for `Qp` laws with one solver per worker and controller, and the
-//! batched open-loop LTI kernel in [`lti`] (benchmarks, wide plants).
+//! The CPU backend (the reference): rayon over blocks of samples, the f64 step function in
+//! [`closed_loop`], Clarabel for `Qp` laws with one reused solver per worker and controller,
+//! and the batched open-loop LTI kernel in [`lti`] (benchmarks, wide plants).
 //!
-//! Determinism: every run depends only on its (sample, controller); results are collected by
-//! sample index, so the output is identical for any thread count or work split.
+//! Streaming: a block of consecutive samples builds its plant variants (once per variant)
+//! and compiles their [`LoopData`], simulates, keeps only the outcomes and drops the rest,
+//! so memory is O(samples × metrics) whatever the number of samples.
+//!
+//! Determinism: every run depends only on its (sample, controller); blocks are fixed by the
+//! sample count, results are collected by sample index, so the output is identical for any
+//! thread count or work split.
 
 pub mod closed_loop;
 pub mod lti;
 
-use std::collections::HashMap;
+use std::sync::Arc;
 
 use rayon::prelude::*;
 
+use super::loop_data::LoopData;
 use super::qp::{QpSettings, QpSolver};
-use super::stability;
 use super::{
-    Backend, Outcomes, Plan, Precision, Progress, SampleOutcome, SimError, SolveTimes, Trajectory,
-    Unsupported,
+    Backend, Outcomes, Plan, Precision, Progress, SampleOutcome, Scenario, SimError, SolveTimes,
+    Trajectory, Unsupported, Variant,
 };
-use crate::control::Law;
+use crate::control::{Controller, Law};
 
-/// The rayon CPU backend.
+/// Samples per block of the streaming loop: large enough to amortise variant builds shared
+/// by neighbouring samples, small enough to keep every thread busy and memory flat.
+pub const BLOCK_SAMPLES: usize = 64;
+
+/// The samples of one block, built: per sample its scenario and per controller its loop.
+pub struct Block {
+    /// First sample index.
+    pub start: usize,
+    /// Per sample: the scenario.
+    pub scenarios: Vec<Arc<Scenario>>,
+    /// Per sample and asked controller: the compiled loop (shared by the samples of a
+    /// variant).
+    pub loops: Vec<Vec<Arc<LoopData>>>,
+    /// Per sample and asked controller: the design (QP laws need it).
+    pub designs: Vec<Vec<Arc<Controller>>>,
+}
+
+/// Builds samples `range` of `plan` for `controllers`: each variant once, its loops compiled
+/// once per controller.
+pub fn build_block(
+    plan: &Plan,
+    controllers: &[usize],
+    range: std::ops::Range<usize>,
+) -> Result<Block, SimError> {
+    type Built = (usize, Vec<Arc<LoopData>>, Vec<Arc<Controller>>);
+    let mut cached: Option<Built> = None;
+    let mut block = Block {
+        start: range.start,
+        scenarios: Vec::with_capacity(range.len()),
+        loops: Vec::with_capacity(range.len()),
+        designs: Vec::with_capacity(range.len()),
+    };
+    for s in range {
+        let v = plan.source.variant_of(s);
+        if cached.as_ref().is_none_or(|c| c.0 != v) {
+            let variant: Variant = plan.source.variant(v)?;
+            let designs: Vec<Arc<Controller>> =
+                controllers.iter().map(|&c| variant.designs[c].clone()).collect();
+            let loops = designs
+                .iter()
+                .map(|d| Arc::new(LoopData::compile(&variant, d, plan.settings.delay_steps)))
+                .collect();
+            cached = Some((v, loops, designs));
+        }
+        let (_, loops, designs) = cached.as_ref().expect("cached above");
+        block.scenarios.push(plan.source.scenario(s)?);
+        block.loops.push(loops.clone());
+        block.designs.push(designs.clone());
+    }
+    Ok(block)
+}
+
+/// The rayon CPU reference backend (f64 scalar step function; Clarabel for QP laws).
 #[derive(Debug, Clone, Default)]
 pub struct CpuBackend {
     /// QP solver settings for `Qp` laws.
     pub qp: QpSettings,
 }
 
-struct Worker {
-    solvers: HashMap<(usize, usize), QpSolver>,
-    results: Vec<(usize, Vec<SampleOutcome>)>,
-    times: Vec<SolveTimes>,
+/// A worker's reusable solvers: per asked controller, the last design it solved for.
+struct Solvers(Vec<Option<(usize, QpSolver)>>);
+
+impl Solvers {
+    fn for_design(
+        &mut self,
+        slot: usize,
+        design: &Arc<Controller>,
+        settings: &QpSettings,
+    ) -> Result<Option<&mut QpSolver>, SimError> {
+        let Law::Qp(q) = &design.law else { return Ok(None) };
+        let key = Arc::as_ptr(design) as usize;
+        if self.0[slot].as_ref().is_none_or(|(k, _)| *k != key) {
+            let solver = QpSolver::new(q, settings).map_err(|message| SimError::QpSetup {
+                controller: design.name.clone(),
+                message,
+            })?;
+            self.0[slot] = Some((key, solver));
+        }
+        Ok(self.0[slot].as_mut().map(|(_, s)| s))
+    }
 }
 
 impl CpuBackend {
-    /// Spectral radius per (variant, controller), computed in parallel over variants.
-    fn spectral_radii(plan: &Plan) -> Vec<Vec<f64>> {
-        plan.variants
-            .par_iter()
-            .map(|v| {
-                plan.controllers
-                    .iter()
-                    .map(|c| {
-                        stability::spectral_radius(
-                            v,
-                            &c.designs[v.design],
-                            plan.settings.delay_steps,
-                        )
-                    })
-                    .collect()
-            })
-            .collect()
-    }
-
-    /// Re-runs one (sample, controller) with the first `record_steps` steps of its trajectory
-    /// recorded (nominal and worst-case figures; bounded memory).
-    pub fn trajectory(
+    /// Runs one built block: outcomes per asked controller (in block order).
+    fn run_block(
         &self,
         plan: &Plan,
-        sample: usize,
-        controller: usize,
-        record_steps: usize,
-    ) -> Result<(SampleOutcome, Trajectory), SimError> {
-        let s = plan.samples[sample];
-        let v = &plan.variants[s.variant];
-        let design = &plan.controllers[controller].designs[v.design];
-        let rho = stability::spectral_radius(v, design, plan.settings.delay_steps);
-        let mut solver = match &design.law {
-            Law::Qp(q) => Some(QpSolver::new(q, &self.qp).map_err(|message| {
-                SimError::QpSetup { controller: design.name.clone(), message }
-            })?),
-            _ => None,
-        };
-        let mut times = SolveTimes::new();
-        let (o, t) = closed_loop::run(
-            plan,
-            s,
-            controller,
-            rho,
-            solver.as_mut(),
-            &mut times,
-            Some(record_steps),
-        );
-        Ok((o, t.expect("recording was asked")))
+        block: &Block,
+        solvers: &mut Solvers,
+        times: &mut [SolveTimes],
+    ) -> Result<Vec<Vec<SampleOutcome>>, SimError> {
+        let nc = times.len();
+        let mut out: Vec<Vec<SampleOutcome>> = vec![Vec::with_capacity(block.loops.len()); nc];
+        for (i, scenario) in block.scenarios.iter().enumerate() {
+            for slot in 0..nc {
+                let solver = solvers.for_design(slot, &block.designs[i][slot], &self.qp)?;
+                let (o, _) = closed_loop::run(
+                    plan,
+                    &block.loops[i][slot],
+                    scenario,
+                    solver,
+                    &mut times[slot],
+                    None,
+                );
+                out[slot].push(o);
+            }
+        }
+        Ok(out)
     }
 }
 
+/// Runs `f` over the blocks of `plan` in parallel and assembles the outcomes by sample index
+/// (identical for any thread count). `f` gets a worker state made by `init`.
+pub fn simulate_blocks<W: Send>(
+    plan: &Plan,
+    controllers: &[usize],
+    progress: &dyn Progress,
+    init: impl Fn() -> W + Sync + Send,
+    f: impl Fn(&mut W, &Block, &mut [SolveTimes]) -> Result<Vec<Vec<SampleOutcome>>, SimError>
+    + Sync
+    + Send,
+) -> Result<Outcomes, SimError> {
+    let n = plan.samples();
+    let nc = controllers.len();
+    let blocks = n.div_ceil(BLOCK_SAMPLES);
+    type Done = Vec<(usize, Vec<Vec<SampleOutcome>>)>;
+    type Acc<W> = (W, Done, Vec<SolveTimes>);
+    let parts: Vec<(Done, Vec<SolveTimes>)> = (0..blocks)
+        .into_par_iter()
+        .try_fold(
+            || -> Acc<W> { (init(), Vec::new(), vec![SolveTimes::new(); nc]) },
+            |(mut w, mut done, mut times), b| {
+                let range = b * BLOCK_SAMPLES..((b + 1) * BLOCK_SAMPLES).min(n);
+                let len = range.len();
+                let block = build_block(plan, controllers, range)?;
+                done.push((b, f(&mut w, &block, &mut times)?));
+                progress.inc(len as u64);
+                Ok::<_, SimError>((w, done, times))
+            },
+        )
+        .map(|r| r.map(|(_, done, times)| (done, times)))
+        .collect::<Result<_, _>>()?;
+    let mut times = vec![SolveTimes::new(); nc];
+    let mut done: Vec<(usize, Vec<Vec<SampleOutcome>>)> = Vec::with_capacity(blocks);
+    for (d, t) in parts {
+        done.extend(d);
+        for (a, b) in times.iter_mut().zip(&t) {
+            a.merge(b);
+        }
+    }
+    done.sort_by_key(|(b, _)| *b);
+    let mut runs: Vec<Vec<SampleOutcome>> = (0..nc).map(|_| Vec::with_capacity(n)).collect();
+    for (_, per_controller) in done {
+        for (slot, outcomes) in per_controller.into_iter().enumerate() {
+            runs[slot].extend(outcomes);
+        }
+    }
+    Ok(Outcomes { runs, solve_times: times })
+}
+
+/// Sets up every nominal QP once, so setup errors surface before the parallel loop.
+pub fn check_qp_setup(
+    plan: &Plan,
+    controllers: &[usize],
+    settings: &QpSettings,
+) -> Result<(), SimError> {
+    for &c in controllers {
+        let d = &plan.controllers[c].nominal;
+        if let Law::Qp(q) = &d.law {
+            QpSolver::new(q, settings)
+                .map_err(|message| SimError::QpSetup { controller: d.name.clone(), message })?;
+        }
+    }
+    Ok(())
+}
+
 impl Backend for CpuBackend {
-    fn name(&self) -> &str {
-        "cpu"
+    fn name(&self) -> String {
+        "cpu".into()
     }
 
     fn precision(&self) -> Precision {
         Precision::F64
     }
 
-    fn supports(&self, _plan: &Plan) -> Result<(), Unsupported> {
+    fn supports(&self, _plan: &Plan, _controller: usize) -> Result<(), Unsupported> {
         Ok(())
     }
 
-    fn simulate(&self, plan: &Plan, progress: &dyn Progress) -> Result<Outcomes, SimError> {
-        let nc = plan.controllers.len();
-        // Set every QP up once here so setup errors surface before the parallel loop.
-        for set in &plan.controllers {
-            for d in &set.designs {
-                if let Law::Qp(q) = &d.law {
-                    QpSolver::new(q, &self.qp).map_err(|message| SimError::QpSetup {
-                        controller: d.name.clone(),
-                        message,
-                    })?;
-                }
-            }
-        }
-        let rho = Self::spectral_radii(plan);
-        let new_worker = || Worker {
-            solvers: HashMap::new(),
-            results: Vec::new(),
-            times: vec![SolveTimes::new(); nc],
-        };
-        let merged = plan
-            .samples
-            .par_iter()
-            .enumerate()
-            .with_min_len(4)
-            .fold(new_worker, |mut w, (i, s)| {
-                let mut row = Vec::with_capacity(nc);
-                for (ci, &rho_ci) in rho[s.variant].iter().enumerate() {
-                    let design = &plan.controllers[ci].designs[plan.variants[s.variant].design];
-                    let solver = match &design.law {
-                        Law::Qp(q) => Some(
-                            w.solvers.entry((ci, plan.variants[s.variant].design)).or_insert_with(
-                                || QpSolver::new(q, &self.qp).expect("QP setup was checked above"),
-                            ),
-                        ),
-                        _ => None,
-                    };
-                    let (o, _) =
-                        closed_loop::run(plan, *s, ci, rho_ci, solver, &mut w.times[ci], None);
-                    row.push(o);
-                }
-                progress.inc(1);
-                w.results.push((i, row));
-                w
-            })
-            .map(|w| (w.results, w.times))
-            .reduce(
-                || (Vec::new(), vec![SolveTimes::new(); nc]),
-                |(mut ra, mut ta), (rb, tb)| {
-                    ra.extend(rb);
-                    for (a, b) in ta.iter_mut().zip(&tb) {
-                        a.merge(b);
-                    }
-                    (ra, ta)
-                },
-            );
-        let (mut results, solve_times) = merged;
-        results.sort_by_key(|(i, _)| *i);
-        let mut runs: Vec<Vec<SampleOutcome>> =
-            (0..nc).map(|_| Vec::with_capacity(results.len())).collect();
-        for (_, row) in results {
-            for (ci, o) in row.into_iter().enumerate() {
-                runs[ci].push(o);
-            }
-        }
-        Ok(Outcomes { runs, solve_times })
+    fn simulate(
+        &self,
+        plan: &Plan,
+        controllers: &[usize],
+        progress: &dyn Progress,
+    ) -> Result<Outcomes, SimError> {
+        check_qp_setup(plan, controllers, &self.qp)?;
+        let nc = controllers.len();
+        simulate_blocks(
+            plan,
+            controllers,
+            progress,
+            || Solvers((0..nc).map(|_| None).collect()),
+            |solvers, block, times| self.run_block(plan, block, solvers, times),
+        )
+    }
+
+    fn trajectory(
+        &self,
+        plan: &Plan,
+        sample: usize,
+        controller: usize,
+        record_steps: usize,
+    ) -> Result<(SampleOutcome, Trajectory), SimError> {
+        let block = build_block(plan, &[controller], sample..sample + 1)?;
+        let mut solvers = Solvers(vec![None]);
+        let solver = solvers.for_design(0, &block.designs[0][0], &self.qp)?;
+        let mut times = SolveTimes::new();
+        let (o, t) = closed_loop::run(
+            plan,
+            &block.loops[0][0],
+            &block.scenarios[0],
+            solver,
+            &mut times,
+            Some(record_steps),
+        );
+        Ok((o, t.expect("recording was asked")))
     }
 }

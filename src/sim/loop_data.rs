@@ -1,0 +1,174 @@
+//! `LoopData`: one closed loop — a plant variant closed by one controller design — compiled
+//! once into flat row-major `f64` arrays that every backend reads: the scalar reference
+//! ([`crate::sim::cpu::closed_loop`]), the batched CPU kernels (which interleave lanes from
+//! it) and the GPU uploader. Nothing here simulates.
+//!
+//! The step function these arrays serve is documented in `cpu::closed_loop`. Matrices are
+//! row-major with the blocks that multiply one vector side by side, so one dot product per
+//! row does the work of several small products: the plant `[A | B | Bw]` and outputs
+//! `[C | D | Dw]` act on z = [x; u_plant; w]; the law's gain acts on
+//! θ = [x̂; x_ref; w; u_prev]; the Kalman predictor's `[Ai | Bi | Bwi]` on [x̂; u_app; w] and
+//! its measured rows of `[Ci | Di | Dwi]` on the same.
+
+use super::plan::Variant;
+use super::stability;
+use crate::control::{Controller, Estimator, Law, QpLaw};
+
+/// Matrices with equal row counts side by side, [M1 | M2 | …], as row-major data.
+pub fn row_major(blocks: &[&nalgebra::DMatrix<f64>]) -> Vec<f64> {
+    let rows = blocks.first().map_or(0, |b| b.nrows());
+    (0..rows)
+        .flat_map(|i| blocks.iter().flat_map(move |b| (0..b.ncols()).map(move |j| b[(i, j)])))
+        .collect()
+}
+
+/// The law of a compiled loop.
+#[derive(Debug, Clone, PartialEq)]
+pub enum LoopLaw {
+    /// u = 0.
+    Zero,
+    /// u = K θ + k0, K row-major (nu × nθ).
+    Affine {
+        /// Gain, row-major.
+        k: Vec<f64>,
+        /// Constant term.
+        k0: Vec<f64>,
+    },
+    /// A QP solved online (CPU Clarabel runner only).
+    Qp(Box<QpLaw>),
+}
+
+/// The Kalman predictor of a compiled loop (internal model, measured rows, gain).
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoopKalman {
+    /// Indices of the measured outputs.
+    pub measured: Vec<usize>,
+    /// `[Ai | Bi | Bwi]` row-major (nx × (nx + nu + nw)).
+    pub m_x: Vec<f64>,
+    /// Measured rows of `[Ci | Di | Dwi]` row-major (nm × (nx + nu + nw)).
+    pub m_y: Vec<f64>,
+    /// Gain L row-major (nx × nm).
+    pub l: Vec<f64>,
+}
+
+/// One compiled closed loop.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LoopData {
+    /// States.
+    pub nx: usize,
+    /// Control inputs.
+    pub nu: usize,
+    /// Disturbance channels.
+    pub nw: usize,
+    /// Outputs.
+    pub ny: usize,
+    /// Actuators.
+    pub na: usize,
+    /// Controller period in simulation steps.
+    pub period_steps: usize,
+    /// Plant `[A | B | Bw]`, row-major (nx × (nx + nu + nw)).
+    pub m_x: Vec<f64>,
+    /// Outputs `[C | D | Dw]`, row-major (ny × (nx + nu + nw)).
+    pub m_y: Vec<f64>,
+    /// The law.
+    pub law: LoopLaw,
+    /// The estimator (None: full state).
+    pub kalman: Option<LoopKalman>,
+    /// The controller's allocation: actuator demand per command (na × nu, row-major) …
+    pub alloc: Vec<f64>,
+    /// … plus its (nominal) trim (na).
+    pub alloc_trim: Vec<f64>,
+    /// The position limits the controller was designed with (`cmd:limit_excess`).
+    pub design_lower: Vec<f64>,
+    /// Upper design limits.
+    pub design_upper: Vec<f64>,
+    /// The variant's position limits (absolute, ±∞ for none).
+    pub lower: Vec<f64>,
+    /// Upper limits.
+    pub upper: Vec<f64>,
+    /// The variant's rate limits (units per second, +∞ for none).
+    pub rate_per_s: Vec<f64>,
+    /// Whether the variant has a mixer (applied inputs are mapped back from the actuators).
+    pub mixer: bool,
+    /// The variant's input per actuator deviation (nu × na, row-major).
+    pub back: Vec<f64>,
+    /// The variant's actuator trim (na).
+    pub trim: Vec<f64>,
+    /// Disturbance channels driven by a state reference: (state, channel).
+    pub reference_inputs: Vec<(usize, usize)>,
+    /// Spectral radius of the linear(ised) loop over one controller period (monodromy; the
+    /// unconstrained law for QP laws, limiters ignored).
+    pub rho: f64,
+}
+
+impl LoopData {
+    /// Compiles `variant` closed by `controller` with `delay_steps` of transport delay.
+    pub fn compile(variant: &Variant, controller: &Controller, delay_steps: usize) -> Self {
+        let p = &variant.plant;
+        let act = &variant.actuation;
+        let law = match &controller.law {
+            Law::Zero => LoopLaw::Zero,
+            Law::Affine(l) => {
+                LoopLaw::Affine { k: row_major(&[&l.k]), k0: l.k0.iter().copied().collect() }
+            }
+            Law::Qp(q) => LoopLaw::Qp(Box::new(q.clone())),
+        };
+        let kalman = match &controller.estimator {
+            Estimator::FullState => None,
+            Estimator::Kalman(kf) => {
+                let im = &kf.model;
+                let rows = row_major(&[&im.c, &im.d, &im.dw]);
+                let nz = im.nx() + im.nu() + im.nw();
+                let m_y =
+                    kf.measured.iter().flat_map(|&i| rows[i * nz..(i + 1) * nz].to_vec()).collect();
+                Some(LoopKalman {
+                    measured: kf.measured.clone(),
+                    m_x: row_major(&[&im.a, &im.b, &im.bw]),
+                    m_y,
+                    l: row_major(&[&kf.l]),
+                })
+            }
+        };
+        LoopData {
+            nx: p.nx(),
+            nu: p.nu(),
+            nw: p.nw(),
+            ny: p.ny(),
+            na: act.len(),
+            period_steps: controller.period_steps,
+            m_x: row_major(&[&p.a, &p.b, &p.bw]),
+            m_y: row_major(&[&p.c, &p.d, &p.dw]),
+            law,
+            kalman,
+            alloc: row_major(&[&controller.actuation.to_actuator]),
+            alloc_trim: controller.actuation.trim.iter().copied().collect(),
+            design_lower: controller.actuation.lower.clone(),
+            design_upper: controller.actuation.upper.clone(),
+            lower: act.lower.clone(),
+            upper: act.upper.clone(),
+            rate_per_s: act.rate_limit_per_s.clone(),
+            mixer: act.mixer,
+            back: row_major(&[&act.to_input]),
+            trim: act.trim.iter().copied().collect(),
+            reference_inputs: variant.reference_inputs.clone(),
+            rho: stability::spectral_radius(variant, controller, delay_steps),
+        }
+    }
+
+    /// Whether the law is a QP (CPU Clarabel runner only).
+    pub fn is_qp(&self) -> bool {
+        matches!(self.law, LoopLaw::Qp(_))
+    }
+
+    /// Heap bytes held (memory estimates).
+    pub fn heap_bytes(&self) -> usize {
+        let v = |x: &Vec<f64>| 8 * x.capacity();
+        let law = match &self.law {
+            LoopLaw::Zero => 0,
+            LoopLaw::Affine { k, k0 } => v(k) + v(k0),
+            LoopLaw::Qp(q) => 8 * (q.h.len() + q.f.len() + q.g.len() + q.w.len() + q.s.len()),
+        };
+        let kal = self.kalman.as_ref().map_or(0, |k| v(&k.m_x) + v(&k.m_y) + v(&k.l));
+        v(&self.m_x) + v(&self.m_y) + law + kal + v(&self.alloc) + v(&self.back) + 8 * 8 * self.na
+    }
+}
