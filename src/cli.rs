@@ -26,16 +26,41 @@ struct Cli {
 
 #[derive(Clone, Copy, ValueEnum)]
 enum BackendChoice {
-    /// GPU when a hardware adapter is present, else CPU (this build: CPU).
+    /// A hardware GPU adapter when there is one, else the batched CPU kernels.
     Auto,
-    /// The rayon CPU backend (f64 reference).
+    /// The batched CPU kernels (QP laws on the scalar reference).
     Cpu,
+    /// The scalar f64 reference for every controller.
+    CpuScalar,
+    /// A wgpu adapter, software adapters included; exit 2 when there is none.
+    Gpu,
+}
+
+impl BackendChoice {
+    fn lib(self) -> squall::sim::BackendChoice {
+        use squall::sim::BackendChoice as B;
+        match self {
+            Self::Auto => B::Auto,
+            Self::Cpu => B::Cpu,
+            Self::CpuScalar => B::CpuScalar,
+            Self::Gpu => B::Gpu,
+        }
+    }
 }
 
 #[derive(Clone, Copy, ValueEnum)]
 enum PrecisionChoice {
     F32,
     F64,
+}
+
+impl PrecisionChoice {
+    fn lib(self) -> squall::sim::Precision {
+        match self {
+            Self::F32 => squall::sim::Precision::F32,
+            Self::F64 => squall::sim::Precision::F64,
+        }
+    }
 }
 
 #[derive(Subcommand)]
@@ -47,6 +72,9 @@ enum Command {
         /// Backend.
         #[arg(long, value_enum, default_value = "auto")]
         backend: BackendChoice,
+        /// Precision of the batched kernels (default f64 on the CPU).
+        #[arg(long, value_enum)]
+        precision: Option<PrecisionChoice>,
         /// Override the number of samples.
         #[arg(long)]
         samples: Option<usize>,
@@ -100,6 +128,27 @@ enum BenchCommand {
         /// Seed of the random systems.
         #[arg(long, default_value_t = 1)]
         seed: u64,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
+    /// Closed-loop throughput of a study's Affine controllers on a backend, the scalar
+    /// reference beside it (prints JSON lines).
+    Loop {
+        /// Study file (TOML).
+        study: PathBuf,
+        /// Backend measured.
+        #[arg(long, value_enum, default_value = "auto")]
+        backend: BackendChoice,
+        /// Precision (default: f64 and f32).
+        #[arg(long, value_enum)]
+        precision: Option<PrecisionChoice>,
+        /// Samples (default: the study's).
+        #[arg(long)]
+        samples: Option<usize>,
+        /// Timed repetitions (the fastest is reported).
+        #[arg(long, default_value_t = 3)]
+        repeats: usize,
         /// Worker threads (default: all cores).
         #[arg(long)]
         threads: Option<usize>,
@@ -198,7 +247,6 @@ fn mib(b: u64) -> String {
 }
 
 struct RunArgs {
-    backend: BackendChoice,
     opts: RunOptions,
     out: Option<PathBuf>,
     force: bool,
@@ -216,12 +264,14 @@ fn cmd_run(study_path: &Path, args: RunArgs) -> anyhow::Result<u8> {
     let dir = args.out.unwrap_or_else(|| PathBuf::from("out").join(&study.name));
     let cwd = std::env::current_dir().context("current folder")?;
     let staging = squall::report::write::prepare(&dir, &cwd, args.force)?;
-    match args.backend {
-        BackendChoice::Auto => eprintln!("backend: cpu (this build has no GPU backend yet)"),
-        BackendChoice::Cpu => eprintln!("backend: cpu"),
-    }
     eprintln!("study `{}`: {} threads", study.name, threads);
     let results = run::run(study.clone(), &args.opts, &Bars)?;
+    eprintln!("backend: {} ({})", results.backend, results.backend_why);
+    for (c, route) in results.controllers.iter().zip(&results.routes) {
+        if let Some(why) = &route.unsupported {
+            eprintln!("  {} runs on {}: {}", c.name, route.backend, why);
+        }
+    }
     let mut files = squall::report::render_all(&results);
     let provenance = Provenance {
         git_revision: option_env!("SQUALL_GIT_REVISION").map(String::from),
@@ -281,7 +331,7 @@ fn cmd_check(path: &Path, samples: Option<usize>) -> anyhow::Result<u8> {
     if samples == Some(0) {
         anyhow::bail!("--samples must be at least 1");
     }
-    let size = run::plan_size(&study, &RunOptions { samples, seed: None });
+    let size = run::plan_size(&study, &RunOptions { samples, ..RunOptions::default() });
     let designs = run::design_nominal(&study)?;
     let rate = run::estimate_rate(&study, &designs)?;
     let sample_steps = (size.samples * size.controllers * size.steps) as f64;
@@ -355,9 +405,22 @@ fn cmd_bench(which: BenchCommand) -> anyhow::Result<u8> {
             };
             println!("{}", squall::bench::run_lti_bench(&cfg));
         }
+        BenchCommand::Loop { study, backend, precision, samples, repeats, threads } => {
+            threads_pool(threads)?;
+            let study = Arc::new(load(&study)?);
+            let cfg = run::bench::LoopBench {
+                samples,
+                backend: backend.lib(),
+                precisions: precision.map(PrecisionChoice::lib).into_iter().collect(),
+                repeats,
+            };
+            for line in run::bench::bench_loop(study, &cfg)? {
+                println!("{line}");
+            }
+        }
         BenchCommand::Qp { study, samples } => {
             let study = Arc::new(load(&study)?);
-            for line in run::bench_qp(study, samples)? {
+            for line in run::bench::bench_qp(study, samples)? {
                 println!("{line}");
             }
         }
@@ -369,10 +432,15 @@ fn cmd_bench(which: BenchCommand) -> anyhow::Result<u8> {
 pub fn main() -> u8 {
     let cli = Cli::parse();
     let result = match cli.command {
-        Command::Run { study, backend, samples, seed, out, force, threads } => cmd_run(
-            &study,
-            RunArgs { backend, opts: RunOptions { samples, seed }, out, force, threads },
-        ),
+        Command::Run { study, backend, precision, samples, seed, out, force, threads } => {
+            let opts = RunOptions {
+                samples,
+                seed,
+                backend: backend.lib(),
+                precision: precision.map(PrecisionChoice::lib),
+            };
+            cmd_run(&study, RunArgs { opts, out, force, threads })
+        }
         Command::Check { study, samples } => cmd_check(&study, samples),
         Command::Backends => {
             println!("cpu\tavailable\trayon, f64 reference; Clarabel for QP laws");

@@ -187,7 +187,7 @@ fn citation_nominal_mpc_run_matches_an_independent_simulation() {
     study.sim.steps = 30_000; // 60 s: the transient
     let res = squall::run::run(
         std::sync::Arc::new(study),
-        &squall::run::RunOptions { samples: Some(1), seed: None },
+        &squall::run::RunOptions { samples: Some(1), ..Default::default() },
         &squall::run::Quiet,
     )
     .expect("run");

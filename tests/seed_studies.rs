@@ -10,7 +10,8 @@ use squall::run::{self, Quiet, Results, RunOptions};
 
 fn run_study(file: &str, samples: usize) -> Results {
     let study = Arc::new(common::shipped_study(file));
-    run::run(study, &RunOptions { samples: Some(samples), seed: None }, &Quiet).expect("run")
+    run::run(study, &RunOptions { samples: Some(samples), ..RunOptions::default() }, &Quiet)
+        .expect("run")
 }
 
 fn metric(r: &Results, name: &str) -> usize {

@@ -9,7 +9,7 @@ const MINIMAL: &str = include_str!("../studies/minimal.toml");
 
 fn run_text(text: &str) -> run::Results {
     let s = squall::study::parse("t.toml", text, &squall::study::no_files).expect("study");
-    run::run(Arc::new(s), &RunOptions { samples: None, seed: None }, &Quiet).expect("run")
+    run::run(Arc::new(s), &RunOptions::default(), &Quiet).expect("run")
 }
 
 #[test]

@@ -24,8 +24,12 @@ fn only_mpc_fast(mut study: squall::study::Study) -> squall::study::Study {
 }
 
 fn run_samples(study: squall::study::Study, samples: usize) -> Results {
-    run::run(Arc::new(study), &RunOptions { samples: Some(samples), seed: None }, &Quiet)
-        .expect("run")
+    run::run(
+        Arc::new(study),
+        &RunOptions { samples: Some(samples), ..RunOptions::default() },
+        &Quiet,
+    )
+    .expect("run")
 }
 
 #[test]

@@ -244,12 +244,21 @@ pub struct Provenance {
 /// `run.json`.
 pub fn run_info(r: &Results, p: &Provenance, files: &[String]) -> Value {
     let stages: Map<String, Value> = r.timings.iter().map(|(n, t)| (n.clone(), num(*t))).collect();
+    let routes: Vec<Value> = r
+        .controllers
+        .iter()
+        .zip(&r.routes)
+        .map(|(c, route)| {
+            json!({"controller": c.name, "backend": route.backend, "unsupported": route.unsupported})
+        })
+        .collect();
     json!({
         "schema": SCHEMA,
         "squall_version": env!("CARGO_PKG_VERSION"),
         "git_revision": p.git_revision,
         "study": r.study.name, "study_path": p.study_path, "study_hash_fnv1a64": p.study_hash,
-        "seed": r.seed, "backend": r.backend, "adapter": Value::Null, "precision": "f64",
+        "seed": r.seed, "backend": r.backend, "backend_why": r.backend_why, "adapter": r.adapter,
+        "precision": r.precision.as_str(), "routes": routes,
         "threads": p.threads, "wall_s": num(p.wall_s), "stages_s": stages,
         "samples": r.plan.samples(), "controllers": r.controllers.len(),
         "steps": r.study.sim.steps, "dt_s": r.study.sim.dt_s,

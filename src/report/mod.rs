@@ -79,7 +79,7 @@ mod tests {
         );
         let study =
             crate::study::parse("minimal.toml", &text, &crate::study::no_files).expect("study");
-        run::run(Arc::new(study), &RunOptions { samples: Some(4), seed: None }, &Quiet)
+        run::run(Arc::new(study), &RunOptions { samples: Some(4), ..RunOptions::default() }, &Quiet)
             .expect("run")
     }
 

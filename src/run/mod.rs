@@ -2,6 +2,7 @@
 //! backend → reductions, statistics, checks → [`Results`] (what the report writers render).
 //! No files and no printing here; progress goes through [`Progress`].
 
+pub mod bench;
 pub mod memory;
 pub mod plan;
 
@@ -12,8 +13,8 @@ use crate::control::{self, Controller, ControllerSpec, EstimatorSpec, LawSpec};
 use crate::sampling::{self, Design};
 use crate::sim::cpu::CpuBackend;
 use crate::sim::{
-    Backend, MetricKind, MetricSpec, Outcomes, Plan, Progress, SampleOutcome, SampleStatus,
-    Trajectory, stability,
+    Backend, BackendChoice, MetricKind, MetricSpec, Outcomes, Plan, Precision, Progress,
+    SampleOutcome, SampleStatus, Trajectory, stability,
 };
 use crate::stats::{self, MetricSummary, Worst};
 use crate::study::{Check, Quantity, Statistic, Study, UncertainTarget};
@@ -26,6 +27,10 @@ pub struct RunOptions {
     pub samples: Option<usize>,
     /// Override `[study] seed`.
     pub seed: Option<u64>,
+    /// The backend asked for.
+    pub backend: BackendChoice,
+    /// Its precision (default f64 on the CPU).
+    pub precision: Option<Precision>,
 }
 
 /// Stage progress: the CLI draws one bar per stage.
@@ -41,6 +46,15 @@ impl StageProgress for Quiet {
     fn stage(&self, _name: &str, _total: u64) -> Box<dyn Progress + '_> {
         Box::new(crate::sim::NoProgress)
     }
+}
+
+/// Which backend ran a controller.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Route {
+    /// Backend name.
+    pub backend: String,
+    /// Why the chosen backend could not run it (None: it did).
+    pub unsupported: Option<String>,
 }
 
 /// Summary of one metric for one controller.
@@ -206,8 +220,16 @@ pub struct CheckResult {
 pub struct Results {
     /// The study.
     pub study: Arc<Study>,
-    /// Backend name.
+    /// The chosen backend's name.
     pub backend: String,
+    /// Why it was chosen (one line).
+    pub backend_why: String,
+    /// Its precision.
+    pub precision: Precision,
+    /// Its device (GPU adapter and driver), if any.
+    pub adapter: Option<String>,
+    /// Per controller: which backend ran it, and why not the chosen one.
+    pub routes: Vec<Route>,
     /// Seed used.
     pub seed: u64,
     /// The Monte Carlo plan (variants, scenarios, samples).
@@ -260,7 +282,7 @@ pub struct PlanSize {
     pub steps: usize,
 }
 
-fn with_open_loop(study: &Study) -> (Vec<ControllerSpec>, Vec<MetricSpec>) {
+pub(crate) fn with_open_loop(study: &Study) -> (Vec<ControllerSpec>, Vec<MetricSpec>) {
     let mut specs = study.controllers.clone();
     let mut metrics = study.metrics.clone();
     let needs = metrics
@@ -339,7 +361,11 @@ pub fn plan_size(study: &Study, opts: &RunOptions) -> PlanSize {
 /// nominal for relative ones). Grid parameters form a full factorial (last axis fastest);
 /// the others come from the study's design over all `count` samples, so sample i depends
 /// only on (seed, design, count, i).
-fn draw_all(study: &Study, seed: u64, count: usize) -> Result<Vec<Vec<f64>>, crate::Error> {
+pub(crate) fn draw_all(
+    study: &Study,
+    seed: u64,
+    count: usize,
+) -> Result<Vec<Vec<f64>>, crate::Error> {
     let grids: Vec<&Vec<f64>> = study.uncertain.iter().filter_map(|u| u.grid.as_ref()).collect();
     let cells: usize = grids.iter().map(|g| g.len()).product();
     let per_cell = (count / cells.max(1)).max(1);
@@ -400,7 +426,9 @@ pub fn run(
         }
         .into());
     }
-    let backend = CpuBackend::default();
+    let opened = crate::sim::open_backend(opts.backend, opts.precision)?;
+    let main: &dyn Backend = opened.backend.as_ref();
+    let reference = CpuBackend::default();
     let mut timings = Vec::new();
     let seed = opts.seed.unwrap_or(study.seed);
     let size = plan_size(&study, opts);
@@ -430,10 +458,36 @@ pub fn run(
 
     // Simulate.
     let t1 = Instant::now();
-    let p = progress.stage("simulate", plan.samples() as u64);
-    let all: Vec<usize> = (0..plan.controllers.len()).collect();
-    let mut outcomes = backend.simulate(&plan, &all, p.as_ref())?;
+    // Each controller to the chosen backend when it can run it, else to the CPU reference.
+    let routes: Vec<Route> = (0..plan.controllers.len())
+        .map(|c| match main.supports(&plan, c) {
+            Ok(()) => Route { backend: main.name(), unsupported: None },
+            Err(u) => Route { backend: reference.name(), unsupported: Some(u.to_string()) },
+        })
+        .collect();
+    let on_main: Vec<usize> =
+        (0..routes.len()).filter(|&c| routes[c].unsupported.is_none()).collect();
+    let on_ref: Vec<usize> =
+        (0..routes.len()).filter(|&c| routes[c].unsupported.is_some()).collect();
+    let groups = usize::from(!on_main.is_empty()) + usize::from(!on_ref.is_empty());
+    let p = progress.stage("simulate", (plan.samples() * groups) as u64);
+    let mut runs: Vec<Vec<SampleOutcome>> = vec![Vec::new(); routes.len()];
+    let mut solve_times = vec![crate::sim::SolveTimes::new(); routes.len()];
+    for (backend, which) in [(main, &on_main), (&reference as &dyn Backend, &on_ref)] {
+        if which.is_empty() {
+            continue;
+        }
+        let out = backend.simulate(&plan, which, p.as_ref())?;
+        for ((&c, r), t) in which.iter().zip(out.runs).zip(out.solve_times) {
+            runs[c] = r;
+            solve_times[c] = t;
+        }
+    }
+    let mut outcomes = Outcomes { runs, solve_times };
     drop(p);
+    let backend_of = |c: usize| -> &dyn Backend {
+        if routes[c].unsupported.is_none() { main } else { &reference }
+    };
     timings.push(("simulate".into(), t1.elapsed().as_secs_f64()));
 
     // Reductions versus the same sample's open loop.
@@ -500,7 +554,8 @@ pub fn run(
         });
         let mut nominal = Vec::new();
         for (j, s) in study.scenarios.iter().enumerate() {
-            let (outcome, trajectory) = backend.trajectory(&nominal_plan, j, ci, plot_steps)?;
+            let (outcome, trajectory) =
+                backend_of(ci).trajectory(&nominal_plan, j, ci, plot_steps)?;
             nominal.push(NominalRun { scenario: s.name.clone(), outcome, trajectory });
         }
         let mut worst: Vec<WorstCase> = Vec::new();
@@ -519,7 +574,7 @@ pub fn run(
         for (w, by) in picks {
             let trajectory = match worst.iter().find(|c| c.sample == w) {
                 Some(c) => c.trajectory.clone(),
-                None => Arc::new(backend.trajectory(&plan, w, ci, worst_steps)?.1),
+                None => Arc::new(backend_of(ci).trajectory(&plan, w, ci, worst_steps)?.1),
             };
             worst.push(WorstCase { sample: w, by, trajectory });
         }
@@ -590,7 +645,11 @@ pub fn run(
 
     Ok(Results {
         study: study.clone(),
-        backend: backend.name(),
+        backend: main.name(),
+        backend_why: opened.why.clone(),
+        precision: main.precision(),
+        adapter: main.adapter(),
+        routes,
         seed,
         plan,
         metrics,
@@ -672,37 +731,4 @@ pub fn estimate_rate(study: &Study, designs: &[Arc<Controller>]) -> Result<f64, 
     let start = Instant::now();
     crate::rayon_single(|| CpuBackend::default().simulate(&plan, &all, &crate::sim::NoProgress))?;
     Ok(plan.sample_steps() as f64 / start.elapsed().as_secs_f64().max(1e-9))
-}
-
-/// QP-in-the-loop benchmark: each constrained MPC of the study alone on `samples` Monte
-/// Carlo samples; one JSON line per controller with per-solve times and loop throughput.
-pub fn bench_qp(study: Arc<Study>, samples: usize) -> Result<Vec<serde_json::Value>, crate::Error> {
-    let mut lines = Vec::new();
-    for spec in study.controllers.iter().filter(|c| matches!(c.law, LawSpec::Mpc(_))) {
-        let mut one = (*study).clone();
-        one.controllers = vec![spec.clone()];
-        one.claims.clear();
-        one.criteria.clear();
-        one.metrics
-            .retain(|m| !matches!(m.kind, MetricKind::ReductionPeak | MetricKind::ReductionRms));
-        if one.metrics.is_empty() {
-            continue;
-        }
-        let r = run(Arc::new(one), &RunOptions { samples: Some(samples), seed: None }, &Quiet)?;
-        let sim_s = r.timings.iter().find(|(n, _)| n == "simulate").map_or(f64::NAN, |t| t.1);
-        let c = &r.controllers[0];
-        let Some(q) = &c.qp else { continue };
-        lines.push(serde_json::json!({
-            "bench": format!("qp/{}/{}", study.name, c.name),
-            "threads": rayon::current_num_threads(),
-            "samples": r.plan.samples(),
-            "variables": q.size.0, "constraints": q.size.1,
-            "solves": q.solves, "failures": q.failures,
-            "median_us": q.median_us, "p99_us": q.p99_us, "max_us": q.max_us,
-            "mean_iterations": q.mean_iterations,
-            "qp_steps_per_s": q.solves as f64 / sim_s,
-            "sample_steps_per_s": r.plan.sample_steps() as f64 / sim_s,
-        }));
-    }
-    Ok(lines)
 }

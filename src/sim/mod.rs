@@ -2,6 +2,7 @@
 //! (the CPU reference in [`cpu`]; the Clarabel runner for QP laws in [`qp`]; exact linear
 //! stability in [`stability`]).
 
+pub mod backend;
 pub mod cpu;
 pub mod loop_data;
 pub mod plan;
@@ -11,6 +12,7 @@ pub mod stability;
 pub mod trajectory;
 pub mod verdict;
 
+pub use backend::{BackendChoice, Opened, open_backend};
 pub use loop_data::LoopData;
 pub use plan::{
     ControllerSet, FixedSource, GustInput, Plan, ReferenceStep, Sample, SampleSource, Scenario,
@@ -270,6 +272,10 @@ pub trait Backend: Sync {
     fn name(&self) -> String;
     /// Precision.
     fn precision(&self) -> Precision;
+    /// The device it runs on, for `run.json` (GPU adapter and driver; None on the CPU).
+    fn adapter(&self) -> Option<String> {
+        None
+    }
     /// Whether this backend runs controller `controller` of `plan`.
     fn supports(&self, plan: &Plan, controller: usize) -> Result<(), Unsupported>;
     /// Simulates every sample of `plan` with each of `controllers`; progress counts samples.

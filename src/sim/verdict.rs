@@ -194,18 +194,18 @@ impl Segments {
 /// O(1) accumulator of one tracked signal.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Track {
-    reference: f64,
-    lo: f64,
-    hi: f64,
-    lo2: f64,
-    hi2: f64,
-    lo3: f64,
-    hi3: f64,
-    err2: f64,
-    err3: f64,
+    pub(crate) reference: f64,
+    pub(crate) lo: f64,
+    pub(crate) hi: f64,
+    pub(crate) lo2: f64,
+    pub(crate) hi2: f64,
+    pub(crate) lo3: f64,
+    pub(crate) hi3: f64,
+    pub(crate) err2: f64,
+    pub(crate) err3: f64,
     /// -1 below the band, +1 above, 0 inside and never outside yet.
-    side: i8,
-    crossings: u32,
+    pub(crate) side: i8,
+    pub(crate) crossings: u32,
 }
 
 impl Track {
@@ -230,19 +230,24 @@ impl Track {
     /// Adds the value of step `k` in `phase`.
     #[inline]
     pub fn push(&mut self, v: f64, phase: Phase) {
-        self.lo = self.lo.min(v);
-        self.hi = self.hi.max(v);
+        // Compare-and-select (b only when strictly beyond), as the batched kernels do.
+        let (lo, hi) = (
+            |a: f64, b: f64| if b < a { b } else { a },
+            |a: f64, b: f64| if b > a { b } else { a },
+        );
+        self.lo = lo(self.lo, v);
+        self.hi = hi(self.hi, v);
         match phase {
             Phase::Early => {}
             Phase::S2 => {
-                self.lo2 = self.lo2.min(v);
-                self.hi2 = self.hi2.max(v);
-                self.err2 = self.err2.max((v - self.reference).abs());
+                self.lo2 = lo(self.lo2, v);
+                self.hi2 = hi(self.hi2, v);
+                self.err2 = hi(self.err2, (v - self.reference).abs());
             }
             Phase::S3 => {
-                self.lo3 = self.lo3.min(v);
-                self.hi3 = self.hi3.max(v);
-                self.err3 = self.err3.max((v - self.reference).abs());
+                self.lo3 = lo(self.lo3, v);
+                self.hi3 = hi(self.hi3, v);
+                self.err3 = hi(self.err3, (v - self.reference).abs());
                 // Band mid(S2) ± range(S2)/4: a crossing is a move from one side to the other.
                 let mid = 0.5 * (self.lo2 + self.hi2);
                 let half = 0.25 * (self.hi2 - self.lo2);
@@ -360,10 +365,14 @@ impl ScaleWatch {
     pub fn beyond(&mut self, k: usize, err: impl Iterator<Item = f64>) -> Option<usize> {
         if k <= self.scale_until {
             for e in err {
-                self.sigma = self.sigma.max(e.abs());
+                let e = e.abs();
+                if e > self.sigma {
+                    self.sigma = e;
+                }
             }
             if k == self.scale_until {
-                self.limit = self.factor * self.sigma.max(f64::MIN_POSITIVE);
+                let s = if f64::MIN_POSITIVE > self.sigma { f64::MIN_POSITIVE } else { self.sigma };
+                self.limit = self.factor * s;
             }
             None
         } else {

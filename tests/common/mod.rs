@@ -48,6 +48,9 @@ pub fn parse_with_files(
 pub fn shipped_study(file: &str) -> squall::study::Study {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("studies").join(file);
     let text = std::fs::read_to_string(&path).expect("study file");
-    squall::study::parse(&path.display().to_string(), &text, &squall::study::no_files)
-        .expect("study loads")
+    let dir = path.parent().expect("studies/").to_path_buf();
+    squall::study::parse(&path.display().to_string(), &text, &|rel: &str| {
+        std::fs::read(dir.join(rel)).map_err(|e| e.to_string())
+    })
+    .expect("study loads")
 }

@@ -84,7 +84,7 @@ impl Acc {
         if k == 0 {
             self.first = s;
             let step = (self.reference - s).abs();
-            self.stepped = step > 1e-12 * self.reference.abs().max(1.0);
+            self.stepped = step > 1e-12 * max_sel(self.reference.abs(), 1.0);
         }
         let mag = s.abs();
         if mag > self.peak {
@@ -92,12 +92,12 @@ impl Acc {
             self.peak_t = t;
         }
         self.sum_sq += s * s;
-        self.max = self.max.max(s);
-        self.min = self.min.min(s);
+        self.max = max_sel(self.max, s);
+        self.min = min_sel(self.min, s);
         self.count += 1;
         let e = s - self.reference;
-        self.err_max = self.err_max.max(e);
-        self.err_min = self.err_min.min(e);
+        self.err_max = max_sel(self.err_max, e);
+        self.err_min = min_sel(self.err_min, e);
         let ae = e.abs();
         if ae > self.err_peak {
             self.err_peak = ae;
@@ -115,12 +115,12 @@ impl Acc {
     fn overshoot(&self) -> f64 {
         if self.stepped {
             if self.reference > self.first {
-                self.err_max.max(0.0)
+                max_sel(self.err_max, 0.0)
             } else {
-                (-self.err_min).max(0.0)
+                max_sel(-self.err_min, 0.0)
             }
         } else {
-            self.err_max.abs().max(self.err_min.abs())
+            max_sel(self.err_max.abs(), self.err_min.abs())
         }
     }
 
@@ -133,24 +133,46 @@ impl Acc {
     }
 }
 
+// The reference arithmetic. The batched kernels (`super::batched`) apply exactly these
+// operations, in this order, lane by lane, so that their f64 lanes equal this loop bit for
+// bit: dot products are folds from 0 (or from a constant) in column order with separate
+// multiply and add (never fused), and running extremes are compare-and-select.
+
+/// c + row · z, folded from c in column order.
+#[inline]
+pub(crate) fn dot_from(c: f64, row: &[f64], z: &[f64]) -> f64 {
+    row.iter().zip(z).fold(c, |acc, (a, b)| acc + a * b)
+}
+
+/// The larger of a and b by compare-and-select (b only when b > a).
+#[inline]
+pub(crate) fn max_sel(a: f64, b: f64) -> f64 {
+    if b > a { b } else { a }
+}
+
+/// The smaller of a and b by compare-and-select (b only when b < a).
+#[inline]
+pub(crate) fn min_sel(a: f64, b: f64) -> f64 {
+    if b < a { b } else { a }
+}
+
 /// out = M z for a row-major M with `z.len()` columns.
 fn matvec(m: &[f64], z: &[f64], out: &mut [f64]) {
     for (o, row) in out.iter_mut().zip(m.chunks_exact(z.len().max(1))) {
-        *o = row.iter().zip(z).map(|(a, b)| a * b).sum();
+        *o = dot_from(0.0, row, z);
     }
 }
 
-/// out = c + M z, summed from c in column order (the order nalgebra's gemv uses, so results
-/// match it bit for bit).
+/// out = c + M z, summed from c in column order.
 fn affine(m: &[f64], z: &[f64], c: &[f64], out: &mut [f64]) {
     for ((o, row), c) in out.iter_mut().zip(m.chunks_exact(z.len().max(1))).zip(c) {
-        *o = row.iter().zip(z).fold(*c, |acc, (a, b)| acc + a * b);
+        *o = dot_from(*c, row, z);
     }
 }
 
 /// Tolerance of `limit_fraction` per actuator: `fraction` of its range, or of its largest
 /// finite limit (at least 1) when one side is open.
-fn limit_tolerances(lower: &[f64], upper: &[f64], fraction: f64) -> Vec<f64> {
+pub(crate) fn limit_tolerances(lower: &[f64], upper: &[f64], fraction: f64) -> Vec<f64> {
     lower
         .iter()
         .zip(upper)
@@ -219,8 +241,9 @@ pub fn run(
 
     let final_ref = scenario.final_reference(nx);
     // Output references C x_ref (the D and Dw columns see no reference).
-    let y_ref: Vec<f64> =
-        (0..ny).map(|i| (0..nx).map(|j| ld.m_y[i * nz + j] * final_ref[j]).sum()).collect();
+    let y_ref: Vec<f64> = (0..ny)
+        .map(|i| dot_from(0.0, &ld.m_y[i * nz..i * nz + nx], final_ref.as_slice()))
+        .collect();
     let mut accs: Vec<Acc> = plan
         .metrics
         .iter()
@@ -353,18 +376,13 @@ pub fn run(
             ze[nx..nx + nu].copy_from_slice(u_app.as_slice());
             ze[nx + nu..].copy_from_slice(w.as_slice());
             for (r, &oi) in kf.measured.iter().enumerate() {
-                let pred: f64 =
-                    kf.m_y[r * nz..(r + 1) * nz].iter().zip(&ze).map(|(a, b)| a * b).sum();
+                let pred: f64 = dot_from(0.0, &kf.m_y[r * nz..(r + 1) * nz], &ze);
                 innov[r] = y[oi] - pred;
             }
             let nm = innov.len();
             for i in 0..nx {
-                let row = &kf.m_x[i * nz..(i + 1) * nz];
-                let v = row.iter().zip(&ze).map(|(a, b)| a * b).sum::<f64>();
-                xe[i] = kf.l[i * nm..(i + 1) * nm]
-                    .iter()
-                    .zip(&innov)
-                    .fold(v, |acc, (l, e)| acc + l * e);
+                let v = dot_from(0.0, &kf.m_x[i * nz..(i + 1) * nz], &ze);
+                xe[i] = dot_from(v, &kf.l[i * nm..(i + 1) * nm], &innov);
             }
         }
         // Signal vector.
@@ -375,17 +393,18 @@ pub fn run(
             sig[ao..ao + na].copy_from_slice(a.as_slice());
             sig[ao + na..ao + 2 * na].copy_from_slice(a_cmd.as_slice());
             let eo = plan.signals.extremes_offset();
-            sig[eo] = a.max();
-            sig[eo + 1] = a.min();
-            sig[eo + 2] = a_cmd.max();
-            sig[eo + 3] = a_cmd.min();
+            let ext = |v: &DVector<f64>, f: fn(f64, f64) -> f64| v.iter().copied().fold(v[0], f);
+            sig[eo] = ext(&a, max_sel);
+            sig[eo + 1] = ext(&a, min_sel);
+            sig[eo + 2] = ext(&a_cmd, max_sel);
+            sig[eo + 3] = ext(&a_cmd, min_sel);
         }
         // Against the limits the controller was designed with (its "by construction" promise);
         // the true limits of the variant act through the limiter above.
         let mut excess = 0.0f64;
         for j in 0..na {
             let (lo, hi) = (ld.design_lower[j], ld.design_upper[j]);
-            excess = excess.max(lo - a_cmd[j]).max(a_cmd[j] - hi);
+            excess = max_sel(max_sel(excess, lo - a_cmd[j]), a_cmd[j] - hi);
         }
         sig[plan.signals.excess_index()] = excess;
         for (mi, m) in plan.metrics.iter().enumerate() {

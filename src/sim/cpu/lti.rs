@@ -197,68 +197,7 @@ type PortableMadd = Fused;
 #[cfg(not(any(target_arch = "aarch64", target_feature = "fma")))]
 type PortableMadd = Unfused;
 
-/// Instruction-set choice, kept in its own module so that an AVX value can only come from a
-/// successful run-time feature check (the safety argument of [`run_isa`] rests on this).
-mod isa {
-    /// Which compiled flavour of the kernels to run.
-    #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-    #[cfg_attr(
-        not(target_arch = "x86_64"),
-        allow(dead_code, reason = "only x86-64 detects the AVX flavours")
-    )]
-    pub(super) enum IsaKind {
-        /// 512-bit vectors, `avx512f` + `fma`.
-        Avx512,
-        /// 256-bit vectors, `avx2` + `fma`.
-        Avx2,
-        /// Whatever the compilation target guarantees.
-        Portable,
-    }
-
-    /// A kernel flavour verified to be supported by the running CPU.
-    #[derive(Clone, Copy, Debug, PartialEq, Eq)]
-    pub struct Isa(IsaKind);
-
-    impl Isa {
-        /// The flavour this `Isa` selects.
-        pub(super) fn kind(self) -> IsaKind {
-            self.0
-        }
-
-        /// Short name for reports.
-        pub(super) fn name(self) -> &'static str {
-            match self.0 {
-                IsaKind::Avx512 => "avx512",
-                IsaKind::Avx2 => "avx2",
-                IsaKind::Portable => "portable",
-            }
-        }
-
-        /// All flavours the running CPU supports, fastest first (portable always last).
-        pub(super) fn available() -> Vec<Isa> {
-            let mut v = Vec::new();
-            #[cfg(target_arch = "x86_64")]
-            {
-                if std::is_x86_feature_detected!("avx512f") && std::is_x86_feature_detected!("fma")
-                {
-                    v.push(Isa(IsaKind::Avx512));
-                }
-                if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-                    v.push(Isa(IsaKind::Avx2));
-                }
-            }
-            v.push(Isa(IsaKind::Portable));
-            v
-        }
-
-        /// The fastest flavour the running CPU supports.
-        pub(super) fn best() -> Isa {
-            Self::available().first().copied().unwrap_or(Isa(IsaKind::Portable))
-        }
-    }
-}
-
-use isa::{Isa, IsaKind};
+use super::simd::{Isa, IsaKernels, run_isa};
 use private::{GroupJob, Lanes};
 
 /// `S` dense systems with `n` states, one disturbance input and `p` outputs, stored in the
@@ -672,39 +611,6 @@ fn propagate_with<T: LtiFloat>(
     peak.truncate(s * p);
     rms.truncate(s * p);
     LtiMetrics { peak_abs: peak, rms }
-}
-
-/// The kernel flavours of one element type, as function pointers.
-struct IsaKernels<J> {
-    /// Compiled with `avx512f,fma` enabled.
-    #[cfg(target_arch = "x86_64")]
-    avx512: unsafe fn(&mut J),
-    /// Compiled with `avx2,fma` enabled.
-    #[cfg(target_arch = "x86_64")]
-    avx2: unsafe fn(&mut J),
-    /// Compiled for the base target.
-    portable: fn(&mut J),
-}
-
-/// Runs `job` with the flavour `isa` selects. The one place where `unsafe` is needed: calling a
-/// `#[target_feature]` function is only sound on a CPU that has those features.
-#[allow(unsafe_code, reason = "calls #[target_feature] kernels after run-time feature detection")]
-fn run_isa<J>(isa: Isa, kernels: &IsaKernels<J>, job: &mut J) {
-    match isa.kind() {
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: an `Isa` of kind `Avx512` is only created by `Isa::available` after
-        // `is_x86_feature_detected!` confirmed `avx512f` and `fma`, and `kernels.avx512` is
-        // always a function compiled with exactly `#[target_feature(enable = "avx512f,fma")]`
-        // (the only constructors are in `impl_lti_float!` and `matmul`, which take it from a
-        // module's `avx512` function). It takes only safe references.
-        IsaKind::Avx512 => unsafe { (kernels.avx512)(job) },
-        #[cfg(target_arch = "x86_64")]
-        // SAFETY: as above, for `avx2` + `fma` and `kernels.avx2`.
-        IsaKind::Avx2 => unsafe { (kernels.avx2)(job) },
-        #[cfg(not(target_arch = "x86_64"))]
-        IsaKind::Avx512 | IsaKind::Avx2 => (kernels.portable)(job),
-        IsaKind::Portable => (kernels.portable)(job),
-    }
 }
 
 /// Output bookkeeping shared by both kernels: `f64` sums of squares per output lane and the

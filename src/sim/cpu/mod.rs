@@ -10,8 +10,10 @@
 //! sample count, results are collected by sample index, so the output is identical for any
 //! thread count or work split.
 
+pub mod batched;
 pub mod closed_loop;
 pub mod lti;
+pub mod simd;
 
 use std::sync::Arc;
 
@@ -199,6 +201,91 @@ pub fn check_qp_setup(
         }
     }
     Ok(())
+}
+
+/// The batched CPU backend: `Affine` laws in SIMD lanes ([`batched`]), f64 (equal to the
+/// reference bit for bit) or f32. QP laws are not its business: the run sends them to the
+/// reference [`CpuBackend`].
+#[derive(Debug, Clone, Copy)]
+pub struct BatchedBackend {
+    /// Precision of the lanes.
+    pub precision: Precision,
+}
+
+impl BatchedBackend {
+    fn lanes(&self) -> usize {
+        match self.precision {
+            Precision::F64 => batched::LANES_F64,
+            Precision::F32 => batched::LANES_F32,
+        }
+    }
+
+    fn run_block(&self, plan: &Plan, block: &Block) -> Vec<Vec<SampleOutcome>> {
+        let nc = block.loops.first().map_or(0, Vec::len);
+        let f32 = self.precision == Precision::F32;
+        (0..nc)
+            .map(|slot| {
+                let loops: Vec<&LoopData> = block.loops.iter().map(|l| l[slot].as_ref()).collect();
+                let scenarios: Vec<&Scenario> =
+                    block.scenarios.iter().map(|s| s.as_ref()).collect();
+                loops
+                    .chunks(self.lanes())
+                    .zip(scenarios.chunks(self.lanes()))
+                    .flat_map(|(l, s)| batched::run_samples(f32, plan, l, s, None).0)
+                    .collect()
+            })
+            .collect()
+    }
+}
+
+impl Backend for BatchedBackend {
+    fn name(&self) -> String {
+        format!("cpu-batched-{}", self.precision.as_str())
+    }
+
+    fn precision(&self) -> Precision {
+        self.precision
+    }
+
+    fn supports(&self, plan: &Plan, controller: usize) -> Result<(), Unsupported> {
+        match plan.controllers[controller].nominal.law {
+            Law::Qp(_) => Err(Unsupported::QpLaw),
+            _ => Ok(()),
+        }
+    }
+
+    fn simulate(
+        &self,
+        plan: &Plan,
+        controllers: &[usize],
+        progress: &dyn Progress,
+    ) -> Result<Outcomes, SimError> {
+        simulate_blocks(
+            plan,
+            controllers,
+            progress,
+            || (),
+            |_, block, _| Ok(self.run_block(plan, block)),
+        )
+    }
+
+    fn trajectory(
+        &self,
+        plan: &Plan,
+        sample: usize,
+        controller: usize,
+        record_steps: usize,
+    ) -> Result<(SampleOutcome, Trajectory), SimError> {
+        let block = build_block(plan, &[controller], sample..sample + 1)?;
+        let (mut out, t) = batched::run_samples(
+            self.precision == Precision::F32,
+            plan,
+            &[block.loops[0][0].as_ref()],
+            &[block.scenarios[0].as_ref()],
+            Some(record_steps),
+        );
+        Ok((out.remove(0), t.expect("recording was asked")))
+    }
 }
 
 impl Backend for CpuBackend {

@@ -1,0 +1,59 @@
+//! Choosing a backend: [`open_backend`] turns the user's choice into a backend and one line
+//! saying which and why. The run then asks it, per controller, whether it supports that
+//! controller and sends the rest to the CPU reference.
+
+use super::cpu::{BatchedBackend, CpuBackend};
+use super::{Backend, Precision, SimError};
+
+/// What the user asked for (`--backend`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum BackendChoice {
+    /// A hardware GPU adapter when there is one, else the batched CPU kernels.
+    #[default]
+    Auto,
+    /// The batched CPU kernels (`Affine` laws; QP laws on the CPU reference).
+    Cpu,
+    /// The scalar f64 CPU reference for every controller.
+    CpuScalar,
+    /// A wgpu adapter (software adapters accepted); an error when there is none.
+    Gpu,
+}
+
+/// An opened backend and why it was chosen.
+pub struct Opened {
+    /// The backend.
+    pub backend: Box<dyn Backend>,
+    /// One line: which backend, and why.
+    pub why: String,
+}
+
+/// Opens the backend for `choice` at `precision` (default f64 on the CPU).
+pub fn open_backend(
+    choice: BackendChoice,
+    precision: Option<Precision>,
+) -> Result<Opened, SimError> {
+    let cpu = |why: String| {
+        let precision = precision.unwrap_or(Precision::F64);
+        Opened { backend: Box::new(BatchedBackend { precision }), why }
+    };
+    match choice {
+        BackendChoice::Cpu => Ok(cpu("batched CPU kernels, as asked".into())),
+        BackendChoice::CpuScalar => {
+            if precision == Some(Precision::F32) {
+                return Err(SimError::Backend {
+                    backend: "cpu-scalar".into(),
+                    message: "the scalar reference runs in f64 only".into(),
+                });
+            }
+            Ok(Opened {
+                backend: Box::new(CpuBackend::default()),
+                why: "the scalar f64 reference, as asked".into(),
+            })
+        }
+        BackendChoice::Auto => Ok(cpu("batched CPU kernels: this build has no GPU backend".into())),
+        BackendChoice::Gpu => Err(SimError::Backend {
+            backend: "gpu".into(),
+            message: "this build has no GPU backend yet".into(),
+        }),
+    }
+}

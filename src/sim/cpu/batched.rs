@@ -1,0 +1,871 @@
+//! The batched closed loop: `L` samples of one controller advance together, one per SIMD
+//! lane, in `f64` or `f32`. It is the step function of [`super::closed_loop`] — the same
+//! operations in the same order (see the reference arithmetic there) — applied lane by lane
+//! to interleaved per-lane data (`[T; L]` per matrix entry and state), so the compiler turns
+//! every lane loop into vector instructions; [`super::simd`] picks the widest flavour the CPU
+//! has at run time. In `f64` a lane equals the scalar reference bit for bit; `f32` lanes are
+//! the same loop in single precision.
+//!
+//! What is per lane: the plant variant (matrices, limits, trim), the law's gains, the Kalman
+//! predictor, the scenario (initial state, reference steps, gust, turbulence), every state,
+//! every metric accumulator and the verdict tracks. What is shared by the lanes of a block:
+//! dimensions, the controller period, the delay, the estimator's measured outputs and the
+//! metric list (one controller, one model family). Limiter clipping, divergence stops and
+//! settling are lane masks; a lane that stops is frozen at zero and its verdict kept.
+//! Gusts and turbulence are evaluated per lane in `f64` (as the reference does) and rounded
+//! to `T`.
+
+#![allow(
+    clippy::needless_range_loop,
+    reason = "a lane index addresses several per-lane arrays at once; that is the kernel's shape"
+)]
+
+use std::ops::{Add, Mul, Sub};
+
+use super::closed_loop::limit_tolerances;
+use super::simd::{Isa, IsaKernels, run_isa};
+use crate::sim::loop_data::{LoopData, LoopLaw};
+use crate::sim::plan::{Plan, Scenario, TurbulenceInput};
+use crate::sim::signal::{LimiterChannel, MetricKind};
+use crate::sim::trajectory::{Recorder, Trajectory};
+use crate::sim::verdict::{Evidence, Reason, Segments, Track, judge_tail};
+use crate::sim::{QpCounters, SampleOutcome, SampleStatus};
+
+/// The element type of the batched kernels.
+pub trait Real:
+    Copy
+    + Default
+    + PartialOrd
+    + Add<Output = Self>
+    + Sub<Output = Self>
+    + Mul<Output = Self>
+    + Send
+    + Sync
+    + 'static
+{
+    /// 0.
+    const ZERO: Self;
+    /// From f64 (rounded).
+    fn of(v: f64) -> Self;
+    /// To f64.
+    fn f64(self) -> f64;
+    /// |x|.
+    fn abs(self) -> Self;
+    /// Whether finite.
+    fn is_finite(self) -> bool;
+    /// −x.
+    fn neg(self) -> Self;
+}
+
+impl Real for f64 {
+    const ZERO: Self = 0.0;
+    #[inline(always)]
+    fn of(v: f64) -> Self {
+        v
+    }
+    #[inline(always)]
+    fn f64(self) -> f64 {
+        self
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        f64::abs(self)
+    }
+    #[inline(always)]
+    fn is_finite(self) -> bool {
+        f64::is_finite(self)
+    }
+    #[inline(always)]
+    fn neg(self) -> Self {
+        -self
+    }
+}
+
+impl Real for f32 {
+    const ZERO: Self = 0.0;
+    #[inline(always)]
+    fn of(v: f64) -> Self {
+        v as f32
+    }
+    #[inline(always)]
+    fn f64(self) -> f64 {
+        f64::from(self)
+    }
+    #[inline(always)]
+    fn abs(self) -> Self {
+        f32::abs(self)
+    }
+    #[inline(always)]
+    fn is_finite(self) -> bool {
+        f32::is_finite(self)
+    }
+    #[inline(always)]
+    fn neg(self) -> Self {
+        -self
+    }
+}
+
+/// One value per lane.
+type V<T, const L: usize> = [T; L];
+
+/// Per-lane copies of a matrix or vector of the lanes' `LoopData`, entry-major.
+fn interleave<T: Real, const L: usize>(
+    loops: &[&LoopData; L],
+    get: impl Fn(&LoopData) -> &[f64],
+) -> Vec<V<T, L>> {
+    let n = get(loops[0]).len();
+    (0..n).map(|i| std::array::from_fn(|l| T::of(get(loops[l])[i]))).collect()
+}
+
+/// The per-lane reference schedule: (time, state, value) in time order.
+struct Steps {
+    list: Vec<(f64, usize, f64)>,
+    next: usize,
+}
+
+/// Inputs of one block of `L` lanes (the lanes' loops and scenarios; a short block repeats
+/// its last sample).
+pub struct LaneJob<'a, const L: usize> {
+    /// The plan (settings, signals, metrics).
+    pub plan: &'a Plan,
+    /// Per lane: the compiled loop.
+    pub loops: [&'a LoopData; L],
+    /// Per lane: the scenario.
+    pub scenarios: [&'a Scenario; L],
+    /// Record lane 0's first n steps.
+    pub record: Option<usize>,
+    /// Results per lane (filled by the kernel).
+    pub out: Vec<SampleOutcome>,
+    /// Lane 0's histories, when recorded.
+    pub trajectory: Option<Trajectory>,
+}
+
+/// Metric accumulators of one metric, per lane (the reference's `Acc`, interleaved).
+struct Accs<T: Real, const L: usize> {
+    peak: V<T, L>,
+    peak_t: V<f64, L>,
+    sum_sq: V<T, L>,
+    max: V<T, L>,
+    min: V<T, L>,
+    first: V<T, L>,
+    reference: V<T, L>,
+    err_max: V<T, L>,
+    err_min: V<T, L>,
+    err_peak: V<T, L>,
+    stepped: V<bool, L>,
+    band_step: V<T, L>,
+    last_out: V<i64, L>,
+    exceed: V<u64, L>,
+}
+
+/// Verdict tracks of one signal, per lane (the reference's `Track`, interleaved).
+struct Tracks<T: Real, const L: usize> {
+    reference: V<T, L>,
+    lo: V<T, L>,
+    hi: V<T, L>,
+    lo2: V<T, L>,
+    hi2: V<T, L>,
+    lo3: V<T, L>,
+    hi3: V<T, L>,
+    err2: V<T, L>,
+    err3: V<T, L>,
+    side: V<i8, L>,
+    crossings: V<u32, L>,
+}
+
+#[inline(always)]
+fn sel_max<T: Real>(a: T, b: T) -> T {
+    if b > a { b } else { a }
+}
+
+#[inline(always)]
+fn sel_min<T: Real>(a: T, b: T) -> T {
+    if b < a { b } else { a }
+}
+
+/// out\[i\] = c\[i\] + Σ_j m\[i·n + j\] z\[j\], folded in column order, per lane.
+#[inline(always)]
+fn affine_lanes<T: Real, const L: usize>(
+    m: &[V<T, L>],
+    z: &[V<T, L>],
+    c: Option<&[V<T, L>]>,
+    out: &mut [V<T, L>],
+) {
+    let n = z.len();
+    for (i, o) in out.iter_mut().enumerate() {
+        let mut acc = c.map_or([T::ZERO; L], |c| c[i]);
+        for j in 0..n {
+            let (mij, zj) = (&m[i * n + j], &z[j]);
+            for l in 0..L {
+                acc[l] = acc[l] + mij[l] * zj[l];
+            }
+        }
+        *o = acc;
+    }
+}
+
+/// The kernel: runs the job's lanes for the whole window.
+#[inline(always)]
+fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
+    let plan = job.plan;
+    let set = &plan.settings;
+    let vs = &set.verdict;
+    let ld0 = job.loops[0];
+    let (nx, nu, nw, ny, na) = (ld0.nx, ld0.nu, ld0.nw, ld0.ny, ld0.na);
+    let nz = nx + nu + nw;
+    let nth = 2 * nx + nw + nu;
+    let dt = set.dt_s;
+    let steps = set.steps;
+    let delay = set.delay_steps;
+    let period = ld0.period_steps;
+    let mixer = ld0.mixer;
+    let zero_law = matches!(ld0.law, LoopLaw::Zero);
+    let kalman = ld0.kalman.as_ref();
+    let measured: Vec<usize> = kalman.map_or(Vec::new(), |k| k.measured.clone());
+    let nm = measured.len();
+    let reference_inputs = ld0.reference_inputs.clone();
+
+    // Per-lane data.
+    let m_x: Vec<V<T, L>> = interleave(&job.loops, |d| &d.m_x);
+    let m_y: Vec<V<T, L>> = interleave(&job.loops, |d| &d.m_y);
+    const EMPTY: &[f64] = &[];
+    let k_law: Vec<V<T, L>> = interleave(&job.loops, |d| match &d.law {
+        LoopLaw::Affine { k, .. } => &k[..],
+        _ => EMPTY,
+    });
+    let k0: Vec<V<T, L>> = interleave(&job.loops, |d| match &d.law {
+        LoopLaw::Affine { k0, .. } => &k0[..],
+        _ => EMPTY,
+    });
+    let ke_x: Vec<V<T, L>> =
+        interleave(&job.loops, |d| d.kalman.as_ref().map_or(EMPTY, |k| &k.m_x[..]));
+    let ke_y: Vec<V<T, L>> =
+        interleave(&job.loops, |d| d.kalman.as_ref().map_or(EMPTY, |k| &k.m_y[..]));
+    let ke_l: Vec<V<T, L>> =
+        interleave(&job.loops, |d| d.kalman.as_ref().map_or(EMPTY, |k| &k.l[..]));
+    let alloc: Vec<V<T, L>> = interleave(&job.loops, |d| &d.alloc);
+    let alloc_trim: Vec<V<T, L>> = interleave(&job.loops, |d| &d.alloc_trim);
+    let design_lower: Vec<V<T, L>> = interleave(&job.loops, |d| &d.design_lower);
+    let design_upper: Vec<V<T, L>> = interleave(&job.loops, |d| &d.design_upper);
+    let lower: Vec<V<T, L>> = interleave(&job.loops, |d| &d.lower);
+    let upper: Vec<V<T, L>> = interleave(&job.loops, |d| &d.upper);
+    let back: Vec<V<T, L>> = interleave(&job.loops, |d| &d.back);
+    let trim: Vec<V<T, L>> = interleave(&job.loops, |d| &d.trim);
+    // Rate step and limit tolerance in f64 as the reference forms them, then rounded.
+    let rate_step: Vec<V<T, L>> =
+        (0..na).map(|j| std::array::from_fn(|l| T::of(job.loops[l].rate_per_s[j] * dt))).collect();
+    let rate_finite: Vec<V<bool, L>> = (0..na)
+        .map(|j| std::array::from_fn(|l| (job.loops[l].rate_per_s[j] * dt).is_finite()))
+        .collect();
+    let tols: Vec<Vec<f64>> = job
+        .loops
+        .iter()
+        .map(|d| limit_tolerances(&d.lower, &d.upper, set.limit_tolerance))
+        .collect();
+    let limit_tol: Vec<V<T, L>> =
+        (0..na).map(|j| std::array::from_fn(|l| T::of(tols[l][j]))).collect();
+    let rho: V<f64, L> = std::array::from_fn(|l| job.loops[l].rho);
+
+    // Per-lane scenario.
+    let mut x: Vec<V<T, L>> =
+        (0..nx).map(|i| std::array::from_fn(|l| T::of(job.scenarios[l].x0[i]))).collect();
+    let mut xe: Vec<V<T, L>> = if kalman.is_some() { x.clone() } else { Vec::new() };
+    let mut x_ref: Vec<V<T, L>> = vec![[T::ZERO; L]; nx];
+    let mut w: Vec<V<T, L>> = vec![[T::ZERO; L]; nw];
+    let mut steps_of: Vec<Steps> = job
+        .scenarios
+        .iter()
+        .map(|s| Steps {
+            list: s.reference.iter().map(|r| (r.time_s, r.state, r.value)).collect(),
+            next: 0,
+        })
+        .collect();
+    let turb: Vec<Option<&TurbulenceInput>> =
+        job.scenarios.iter().map(|s| s.turbulence.as_ref()).collect();
+    let mut turb_state: Vec<Option<[f64; 2]>> =
+        turb.iter().map(|t| t.map(|tb| tb.filter.stationary_state(tb.eta(0)))).collect();
+    let final_ref: Vec<Vec<f64>> =
+        job.scenarios.iter().map(|s| s.final_reference(nx).iter().copied().collect()).collect();
+
+    // Loop state.
+    let mut theta: Vec<V<T, L>> = vec![[T::ZERO; L]; nth];
+    let mut u_hold: Vec<V<T, L>> = vec![[T::ZERO; L]; nu];
+    let mut a_cmd: Vec<V<T, L>> = vec![[T::ZERO; L]; na];
+    let mut a: Vec<V<T, L>> = trim.clone();
+    let mut a_dev: Vec<V<T, L>> = vec![[T::ZERO; L]; na];
+    let mut u_app: Vec<V<T, L>> = vec![[T::ZERO; L]; nu];
+    let mut fifo: Vec<Vec<V<T, L>>> = vec![vec![[T::ZERO; L]; nu]; delay];
+    let mut fifo_pos = 0usize;
+    let mut u_plant: Vec<V<T, L>> = vec![[T::ZERO; L]; nu];
+    let mut y: Vec<V<T, L>> = vec![[T::ZERO; L]; ny];
+    let mut x_next: Vec<V<T, L>> = vec![[T::ZERO; L]; nx];
+    let mut z: Vec<V<T, L>> = vec![[T::ZERO; L]; nz];
+    let mut ze: Vec<V<T, L>> = vec![[T::ZERO; L]; if kalman.is_some() { nz } else { 0 }];
+    let mut innov: Vec<V<T, L>> = vec![[T::ZERO; L]; nm];
+    let nsig = plan.signals.len();
+    let mut sig: Vec<V<T, L>> = vec![[T::ZERO; L]; nsig];
+    let mut sat: Vec<V<u64, L>> = vec![[0; L]; na];
+    let mut any_sat: V<u64, L> = [0; L];
+    let mut at_lim: Vec<V<u64, L>> = vec![[0; L]; na];
+    let mut any_at: V<u64, L> = [0; L];
+    let mut limited: V<bool, L> = [false; L];
+    let (io, co, ao) =
+        (plan.signals.input_offset(), plan.signals.cmd_offset(), plan.signals.actuator_offset());
+    let n_act_sig = plan.signals.actuators;
+
+    // Metrics.
+    let y_ref: Vec<V<T, L>> = (0..ny)
+        .map(|i| {
+            std::array::from_fn(|l| {
+                let row = &job.loops[l].m_y[i * nz..i * nz + nx];
+                T::of(super::closed_loop::dot_from(0.0, row, &final_ref[l]))
+            })
+        })
+        .collect();
+    let mut accs: Vec<Accs<T, L>> = plan
+        .metrics
+        .iter()
+        .map(|m| {
+            let reference =
+                if plan.signals.is_output(m.signal) { y_ref[m.signal] } else { [T::ZERO; L] };
+            Accs {
+                peak: [T::ZERO; L],
+                peak_t: [0.0; L],
+                sum_sq: [T::ZERO; L],
+                max: [T::of(f64::NEG_INFINITY); L],
+                min: [T::of(f64::INFINITY); L],
+                first: [T::ZERO; L],
+                reference,
+                err_max: [T::of(f64::NEG_INFINITY); L],
+                err_min: [T::of(f64::INFINITY); L],
+                err_peak: [T::ZERO; L],
+                stepped: [false; L],
+                band_step: [T::ZERO; L],
+                last_out: [-1; L],
+                exceed: [0; L],
+            }
+        })
+        .collect();
+    let limits: Vec<Option<(T, T)>> =
+        plan.metrics.iter().map(|m| m.limits.map(|(lo, hi)| (T::of(lo), T::of(hi)))).collect();
+
+    // Verdict.
+    let segments = Segments::new(steps, vs.settle_window);
+    let mut tracks: Vec<Tracks<T, L>> = (0..nx + na)
+        .map(|i| Tracks {
+            reference: std::array::from_fn(|l| {
+                T::of(if i < nx { final_ref[l][i] } else { job.loops[l].alloc_trim[i - nx] })
+            }),
+            lo: [T::of(f64::INFINITY); L],
+            hi: [T::of(f64::NEG_INFINITY); L],
+            lo2: [T::of(f64::INFINITY); L],
+            hi2: [T::of(f64::NEG_INFINITY); L],
+            lo3: [T::of(f64::INFINITY); L],
+            hi3: [T::of(f64::NEG_INFINITY); L],
+            err2: [T::ZERO; L],
+            err3: [T::ZERO; L],
+            side: [0; L],
+            crossings: [0; L],
+        })
+        .collect();
+    let window_s = vs.settle_window * steps as f64 * dt;
+    let scale_until: V<usize, L> = std::array::from_fn(|l| {
+        (((job.scenarios[l].excitation_end_s() + window_s) / dt).ceil() as usize)
+            .min(steps.saturating_sub(1))
+    });
+    let mut sigma: V<T, L> = std::array::from_fn(|l| {
+        let s = job.scenarios[l];
+        T::of(
+            s.x0.iter()
+                .chain(s.reference.iter().map(|st| &st.value))
+                .fold(0.0f64, |m, v| m.max(v.abs())),
+        )
+    });
+    let mut scale_limit: V<T, L> = [T::of(f64::INFINITY); L];
+    let factor = T::of(vs.divergence_factor);
+    let bound = T::of(vs.divergence_bound);
+    let mut stopped: Vec<Option<(Reason, f64, Option<usize>)>> = vec![None; L];
+    let mut alive: V<bool, L> = [true; L];
+    let mut recorder = job.record.map(|n| Recorder::new(nsig, n.min(steps)));
+    let mut row0 = vec![0.0f64; nsig];
+    let mut count = 0u64;
+
+    for k in 0..steps {
+        let t = k as f64 * dt;
+        // References: each lane applies its steps due by t, in time order.
+        for (l, st) in steps_of.iter_mut().enumerate() {
+            while st.next < st.list.len() && t + 1e-12 >= st.list[st.next].0 {
+                let (_, i, v) = st.list[st.next];
+                x_ref[i][l] = T::of(v);
+                st.next += 1;
+            }
+        }
+        // Disturbances: the gust, the reference channels, then turbulence (f64 per lane).
+        for wc in w.iter_mut() {
+            *wc = [T::ZERO; L];
+        }
+        for (l, s) in job.scenarios.iter().enumerate() {
+            if let Some(g) = &s.gust {
+                let v = g.gust.at_time(t, g.airspeed_m_s, g.start_s);
+                w[g.channel][l] = T::of(0.0 + v);
+            }
+        }
+        for &(state, ch) in &reference_inputs {
+            for l in 0..L {
+                w[ch][l] = w[ch][l] + x_ref[state][l];
+            }
+        }
+        for l in 0..L {
+            if let (Some(tb), Some(st)) = (turb[l], turb_state[l].as_mut()) {
+                let out = tb.filter.c[0] * st[0] + tb.filter.c[1] * st[1];
+                w[tb.channel][l] = T::of(w[tb.channel][l].f64() + out);
+                tb.filter.step(st, tb.eta(k + 1));
+            }
+        }
+        // Divergence of the state the step starts from.
+        for l in 0..L {
+            if !alive[l] {
+                continue;
+            }
+            let mut norm = T::ZERO;
+            let mut finite = true;
+            for xi in &x {
+                let v = xi[l];
+                finite &= v.is_finite();
+                norm = sel_max(norm, v.abs());
+            }
+            let reason = if !finite {
+                Some((Reason::NonFinite, None))
+            } else if norm > bound {
+                Some((Reason::BeyondBound, None))
+            } else if k <= scale_until[l] {
+                for i in 0..nx {
+                    sigma[l] = sel_max(sigma[l], (x[i][l] - x_ref[i][l]).abs());
+                }
+                if k == scale_until[l] {
+                    scale_limit[l] = factor * sel_max(sigma[l], T::of(f64::MIN_POSITIVE));
+                }
+                None
+            } else {
+                (0..nx)
+                    .position(|i| !((x[i][l] - x_ref[i][l]).abs() <= scale_limit[l]))
+                    .map(|i| (Reason::BeyondScale, Some(i)))
+            };
+            if let Some((r, sig_i)) = reason {
+                stopped[l] = Some((r, t, sig_i));
+                alive[l] = false;
+            }
+        }
+        if !alive.iter().any(|&a| a) {
+            break;
+        }
+        // A stopped lane is frozen at zero so it cannot poison its neighbours' speed.
+        for l in 0..L {
+            if !alive[l] {
+                for v in x.iter_mut().chain(xe.iter_mut()).chain(u_hold.iter_mut()) {
+                    v[l] = T::ZERO;
+                }
+            }
+        }
+        let tick = k % period == 0;
+        if tick {
+            let est = if kalman.is_some() { &xe } else { &x };
+            theta[..nx].copy_from_slice(est);
+            theta[nx..2 * nx].copy_from_slice(&x_ref);
+            theta[2 * nx..2 * nx + nw].copy_from_slice(&w);
+            theta[2 * nx + nw..].copy_from_slice(&u_hold);
+            if zero_law {
+                for u in u_hold.iter_mut() {
+                    *u = [T::ZERO; L];
+                }
+            } else {
+                affine_lanes(&k_law, &theta, Some(&k0), &mut u_hold);
+            }
+        }
+        affine_lanes(&alloc, &u_hold, Some(&alloc_trim), &mut a_cmd);
+        let mut any: V<bool, L> = [false; L];
+        let mut any_at_now: V<bool, L> = [false; L];
+        for j in 0..na {
+            for l in 0..L {
+                let mut v = a_cmd[j][l];
+                if rate_finite[j][l] {
+                    let (lo, hi) = (a[j][l] - rate_step[j][l], a[j][l] + rate_step[j][l]);
+                    v = if v < lo { lo } else { v };
+                    v = if v > hi { hi } else { v };
+                }
+                v = if v < lower[j][l] { lower[j][l] } else { v };
+                v = if v > upper[j][l] { upper[j][l] } else { v };
+                #[allow(
+                    clippy::float_cmp,
+                    reason = "detects whether the limiter changed the value"
+                )]
+                let c = v != a_cmd[j][l];
+                sat[j][l] += u64::from(c);
+                any[l] |= c;
+                let at = v >= upper[j][l] - limit_tol[j][l] || v <= lower[j][l] + limit_tol[j][l];
+                at_lim[j][l] += u64::from(at);
+                any_at_now[l] |= at;
+                a[j][l] = v;
+            }
+        }
+        for l in 0..L {
+            any_sat[l] += u64::from(any[l]);
+            limited[l] |= any[l] && alive[l];
+            any_at[l] += u64::from(any_at_now[l]);
+        }
+        if mixer {
+            for j in 0..na {
+                for l in 0..L {
+                    a_dev[j][l] = a[j][l] - trim[j][l];
+                }
+            }
+            affine_lanes(&back, &a_dev, None, &mut u_app);
+        } else {
+            u_app.copy_from_slice(&a);
+        }
+        if delay == 0 {
+            u_plant.copy_from_slice(&u_app);
+        } else {
+            u_plant.copy_from_slice(&fifo[fifo_pos]);
+            fifo[fifo_pos].copy_from_slice(&u_app);
+            fifo_pos = (fifo_pos + 1) % delay;
+        }
+        z[..nx].copy_from_slice(&x);
+        z[nx..nx + nu].copy_from_slice(&u_plant);
+        z[nx + nu..].copy_from_slice(&w);
+        affine_lanes(&m_y, &z, None, &mut y);
+        if tick && kalman.is_some() {
+            ze[..nx].copy_from_slice(&xe);
+            ze[nx..nx + nu].copy_from_slice(&u_app);
+            ze[nx + nu..].copy_from_slice(&w);
+            let mut pred = vec![[T::ZERO; L]; nm];
+            affine_lanes(&ke_y, &ze, None, &mut pred);
+            for (r, &oi) in measured.iter().enumerate() {
+                for l in 0..L {
+                    innov[r][l] = y[oi][l] - pred[r][l];
+                }
+            }
+            let mut v = vec![[T::ZERO; L]; nx];
+            affine_lanes(&ke_x, &ze, None, &mut v);
+            affine_lanes(&ke_l, &innov, Some(&v), &mut xe);
+        }
+        // Signal vector.
+        sig[..ny].copy_from_slice(&y);
+        sig[io..io + nu].copy_from_slice(&u_plant);
+        sig[co..co + nu].copy_from_slice(&u_hold);
+        if n_act_sig > 0 {
+            sig[ao..ao + na].copy_from_slice(&a);
+            sig[ao + na..ao + 2 * na].copy_from_slice(&a_cmd);
+            let eo = plan.signals.extremes_offset();
+            for l in 0..L {
+                let (mut amax, mut amin, mut cmax, mut cmin) =
+                    (a[0][l], a[0][l], a_cmd[0][l], a_cmd[0][l]);
+                for j in 0..na {
+                    amax = sel_max(amax, a[j][l]);
+                    amin = sel_min(amin, a[j][l]);
+                    cmax = sel_max(cmax, a_cmd[j][l]);
+                    cmin = sel_min(cmin, a_cmd[j][l]);
+                }
+                sig[eo][l] = amax;
+                sig[eo + 1][l] = amin;
+                sig[eo + 2][l] = cmax;
+                sig[eo + 3][l] = cmin;
+            }
+        }
+        let ex = plan.signals.excess_index();
+        for l in 0..L {
+            let mut excess = T::ZERO;
+            for j in 0..na {
+                excess = sel_max(excess, design_lower[j][l] - a_cmd[j][l]);
+                excess = sel_max(excess, a_cmd[j][l] - design_upper[j][l]);
+            }
+            sig[ex][l] = excess;
+        }
+        // Metrics (the reference's `Acc::push`, per lane).
+        let two = T::of(0.02);
+        let rel = T::of(1e-12);
+        let one = T::of(1.0);
+        for (mi, m) in plan.metrics.iter().enumerate() {
+            let s = &sig[m.signal];
+            let acc = &mut accs[mi];
+            if k == 0 {
+                for l in 0..L {
+                    acc.first[l] = s[l];
+                    let step = (acc.reference[l] - s[l]).abs();
+                    acc.stepped[l] = step > rel * sel_max(acc.reference[l].abs(), one);
+                    acc.band_step[l] = two * (acc.reference[l] - acc.first[l]).abs();
+                }
+            }
+            for l in 0..L {
+                let v = s[l];
+                let mag = v.abs();
+                if mag > acc.peak[l] {
+                    acc.peak[l] = mag;
+                    acc.peak_t[l] = t;
+                }
+                acc.sum_sq[l] = acc.sum_sq[l] + v * v;
+                acc.max[l] = sel_max(acc.max[l], v);
+                acc.min[l] = sel_min(acc.min[l], v);
+                let e = v - acc.reference[l];
+                acc.err_max[l] = sel_max(acc.err_max[l], e);
+                acc.err_min[l] = sel_min(acc.err_min[l], e);
+                let ae = e.abs();
+                if ae > acc.err_peak[l] {
+                    acc.err_peak[l] = ae;
+                }
+                let band = if acc.stepped[l] { acc.band_step[l] } else { two * acc.err_peak[l] };
+                if ae > band {
+                    acc.last_out[l] = k as i64;
+                }
+            }
+            if let Some((lo, hi)) = limits[mi] {
+                for l in 0..L {
+                    acc.exceed[l] += u64::from(s[l] < lo || s[l] > hi);
+                }
+            }
+        }
+        count += 1;
+        // Verdict tracks on [x; a_cmd] (the reference's `Track::push`, per lane).
+        let phase = segments.phase(k);
+        for (i, tr) in tracks.iter_mut().enumerate() {
+            let v = if i < nx { &x[i] } else { &a_cmd[i - nx] };
+            for l in 0..L {
+                tr.lo[l] = sel_min(tr.lo[l], v[l]);
+                tr.hi[l] = sel_max(tr.hi[l], v[l]);
+            }
+            match phase {
+                crate::sim::verdict::Phase::Early => {}
+                crate::sim::verdict::Phase::S2 => {
+                    for l in 0..L {
+                        tr.lo2[l] = sel_min(tr.lo2[l], v[l]);
+                        tr.hi2[l] = sel_max(tr.hi2[l], v[l]);
+                        tr.err2[l] = sel_max(tr.err2[l], (v[l] - tr.reference[l]).abs());
+                    }
+                }
+                crate::sim::verdict::Phase::S3 => {
+                    let (half, quarter) = (T::of(0.5), T::of(0.25));
+                    for l in 0..L {
+                        tr.lo3[l] = sel_min(tr.lo3[l], v[l]);
+                        tr.hi3[l] = sel_max(tr.hi3[l], v[l]);
+                        tr.err3[l] = sel_max(tr.err3[l], (v[l] - tr.reference[l]).abs());
+                        let mid = half * (tr.lo2[l] + tr.hi2[l]);
+                        let width = quarter * (tr.hi2[l] - tr.lo2[l]);
+                        let side = if v[l] > mid + width {
+                            1
+                        } else if v[l] < mid - width {
+                            -1
+                        } else {
+                            0
+                        };
+                        if side != 0 {
+                            if tr.side[l] != 0 && side != tr.side[l] {
+                                tr.crossings[l] += 1;
+                            }
+                            tr.side[l] = side;
+                        }
+                    }
+                }
+            }
+        }
+        if let Some(r) = recorder.as_mut() {
+            for (o, s) in row0.iter_mut().zip(&sig) {
+                *o = s[0].f64();
+            }
+            r.push(k, t, &row0);
+        }
+        affine_lanes(&m_x, &z, None, &mut x_next);
+        std::mem::swap(&mut x, &mut x_next);
+    }
+
+    // Per lane: status and metrics, as the reference.
+    let is_qp = false;
+    job.out = (0..L)
+        .map(|l| {
+            let linear = !limited[l] && !is_qp && rho[l].is_finite();
+            let stop = stopped[l];
+            let (status, evidence) = match stop {
+                _ if linear && rho[l] >= 1.0 => (
+                    SampleStatus::Unstable,
+                    Evidence {
+                        stopped_s: stop.map(|s| s.1),
+                        ..Evidence::of(Reason::SpectralRadius)
+                    },
+                ),
+                Some((reason, at, signal)) => (
+                    SampleStatus::Diverged,
+                    Evidence { stopped_s: Some(at), signal, ..Evidence::of(reason) },
+                ),
+                None if linear => (SampleStatus::Stable, Evidence::of(Reason::SpectralRadius)),
+                None if job.scenarios[l].persistent() => {
+                    (SampleStatus::Bounded, Evidence::of(Reason::Bounded))
+                }
+                None => {
+                    let tr: Vec<Track> = tracks
+                        .iter()
+                        .map(|t| Track {
+                            reference: t.reference[l].f64(),
+                            lo: t.lo[l].f64(),
+                            hi: t.hi[l].f64(),
+                            lo2: t.lo2[l].f64(),
+                            hi2: t.hi2[l].f64(),
+                            lo3: t.lo3[l].f64(),
+                            hi3: t.hi3[l].f64(),
+                            err2: t.err2[l].f64(),
+                            err3: t.err3[l].f64(),
+                            side: t.side[l],
+                            crossings: t.crossings[l],
+                        })
+                        .collect();
+                    judge_tail(&tr, vs)
+                }
+            };
+            let complete = stop.is_none();
+            let n = count as f64;
+            let metrics = plan
+                .metrics
+                .iter()
+                .zip(&accs)
+                .map(|(m, acc)| {
+                    if !complete || count == 0 {
+                        return f64::NAN;
+                    }
+                    let fraction = |counts: &[V<u64, L>], any: &V<u64, L>| match plan
+                        .signals
+                        .limiter_channel(m.signal)
+                    {
+                        Some(LimiterChannel::Actuator(j)) => counts[j][l] as f64 / n,
+                        Some(LimiterChannel::Input(j)) => {
+                            if mixer {
+                                any[l] as f64 / n
+                            } else {
+                                counts[j][l] as f64 / n
+                            }
+                        }
+                        None => f64::NAN,
+                    };
+                    match m.kind {
+                        MetricKind::Peak => acc.peak[l].f64(),
+                        MetricKind::Rms => (acc.sum_sq[l].f64() / n).sqrt(),
+                        MetricKind::Max => acc.max[l].f64(),
+                        MetricKind::Min => acc.min[l].f64(),
+                        MetricKind::PeakTime => acc.peak_t[l],
+                        MetricKind::Overshoot => {
+                            let (r, f) = (acc.reference[l], acc.first[l]);
+                            if acc.stepped[l] {
+                                if r > f {
+                                    sel_max(acc.err_max[l], T::ZERO).f64()
+                                } else {
+                                    sel_max(acc.err_min[l].neg(), T::ZERO).f64()
+                                }
+                            } else {
+                                sel_max(acc.err_max[l].abs(), acc.err_min[l].abs()).f64()
+                            }
+                        }
+                        MetricKind::SettlingTime => match acc.last_out[l] {
+                            -1 => 0.0,
+                            last if last as u64 + 1 >= count => f64::NAN,
+                            last => (last + 1) as f64 * dt,
+                        },
+                        MetricKind::SaturationFraction => fraction(&sat, &any_sat),
+                        MetricKind::LimitFraction => fraction(&at_lim, &any_at),
+                        MetricKind::Exceedance => acc.exceed[l] as f64 / n,
+                        MetricKind::ReductionPeak | MetricKind::ReductionRms => f64::NAN,
+                    }
+                })
+                .collect();
+            SampleOutcome {
+                status,
+                evidence,
+                spectral_radius: rho[l],
+                limited: limited[l],
+                metrics,
+                qp: QpCounters::default(),
+            }
+        })
+        .collect();
+    job.trajectory = recorder.map(Recorder::finish);
+}
+
+/// Flavours of [`run_lanes`] for one (T, L).
+macro_rules! lane_kernels {
+    ($name:ident, $t:ty, $l:literal) => {
+        mod $name {
+            use super::*;
+
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx512f,fma")]
+            pub(super) fn avx512(job: &mut LaneJob<'_, $l>) {
+                run_lanes::<$t, $l>(job)
+            }
+
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx2,fma")]
+            pub(super) fn avx2(job: &mut LaneJob<'_, $l>) {
+                run_lanes::<$t, $l>(job)
+            }
+
+            pub(super) fn portable(job: &mut LaneJob<'_, $l>) {
+                run_lanes::<$t, $l>(job)
+            }
+
+            pub(super) fn kernels<'a>() -> IsaKernels<LaneJob<'a, $l>> {
+                IsaKernels {
+                    #[cfg(target_arch = "x86_64")]
+                    avx512,
+                    #[cfg(target_arch = "x86_64")]
+                    avx2,
+                    portable,
+                }
+            }
+        }
+    };
+}
+
+lane_kernels!(f64x8, f64, 8);
+lane_kernels!(f32x16, f32, 16);
+
+/// Lanes per vector group: 8 in f64, 16 in f32 (one 512-bit register per lane vector).
+pub const LANES_F64: usize = 8;
+/// See [`LANES_F64`].
+pub const LANES_F32: usize = 16;
+
+/// Runs up to `L` samples (loops and scenarios; fewer are padded by repeating the last) with
+/// the flavour `isa`; returns one outcome per given sample and lane 0's trajectory.
+fn run_group<'a, const L: usize>(
+    isa: Isa,
+    kernels: &IsaKernels<LaneJob<'a, L>>,
+    plan: &'a Plan,
+    loops: &[&'a LoopData],
+    scenarios: &[&'a Scenario],
+    record: Option<usize>,
+) -> (Vec<SampleOutcome>, Option<Trajectory>) {
+    let n = loops.len();
+    let pick = |i: usize| i.min(n - 1);
+    let mut job = LaneJob::<L> {
+        plan,
+        loops: std::array::from_fn(|l| loops[pick(l)]),
+        scenarios: std::array::from_fn(|l| scenarios[pick(l)]),
+        record,
+        out: Vec::new(),
+        trajectory: None,
+    };
+    run_isa(isa, kernels, &mut job);
+    job.out.truncate(n);
+    (job.out, job.trajectory)
+}
+
+/// Runs a group of at most 8 (f64) or 16 (f32) samples in the batched kernel.
+pub fn run_samples<'a>(
+    f32_lanes: bool,
+    plan: &'a Plan,
+    loops: &[&'a LoopData],
+    scenarios: &[&'a Scenario],
+    record: Option<usize>,
+) -> (Vec<SampleOutcome>, Option<Trajectory>) {
+    let isa = Isa::best();
+    if f32_lanes {
+        run_group::<16>(isa, &f32x16::kernels(), plan, loops, scenarios, record)
+    } else {
+        run_group::<8>(isa, &f64x8::kernels(), plan, loops, scenarios, record)
+    }
+}

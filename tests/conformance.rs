@@ -1,0 +1,286 @@
+//! The backend conformance suite: one function, [`conformance`], takes a backend choice and
+//! precision and runs every shipped study it supports (constrained MPC removed: QP laws stay
+//! on the CPU reference) and randomised small loops against the scalar f64 reference, sample
+//! by sample, with the tolerances of [`Tolerance`]. Each backend calls it once.
+//!
+//! The randomised loops are user model files (2–6 states, 1–2 inputs, a disturbance channel)
+//! closed by LQR or LQG (Kalman predictor on two measured outputs) at a random controller
+//! period, with position and rate limits, a transport delay and a reference step, a 1-cos gust
+//! or Dryden turbulence: everything an `Affine` law uses.
+
+mod common;
+
+use std::fmt::Write as _;
+use std::sync::Arc;
+
+use squall::control::LawSpec;
+use squall::run::{self, Quiet, Results, RunOptions};
+use squall::sim::{BackendChoice, MetricKind, Precision, SampleStatus};
+use squall::study::Study;
+
+/// How close a backend must be to the scalar reference.
+struct Tolerance {
+    /// Per metric kind, the tolerance as a fraction of the metric's scale: for amplitudes
+    /// (peak, rms, max, min, overshoot, exceedance, reductions) max(|reference|, the largest
+    /// |value| of that metric over the study's samples, so a metric nearly zero on one sample
+    /// is compared at the size it has elsewhere); for times (settling, peak time) the run's
+    /// duration; for fractions of the run (saturation, limit) 1.
+    rel: fn(MetricKind) -> f64,
+    /// Statuses must be identical for samples with |ρ − 1| above this band; inside it, a
+    /// loop at the edge of stability may legitimately land either side in another precision.
+    rho_band: f64,
+}
+
+const F64_EXACT: Tolerance = Tolerance { rel: |_| 0.0, rho_band: 0.0 };
+
+/// f32 lanes. Amplitude metrics accumulate rounding of ~6e-8 per step through thousands of
+/// steps of a slow loop (the Citation's altitude mode has ρ = 0.99994 per 2 ms step, so an
+/// error decays over ~10⁴ steps): 3e-3 of the metric's scale (measured: 1.2e-3, overshoot on
+/// the Citation). Times and fractions move by whole steps when a rounding difference moves a
+/// signal across a threshold (the 2% settling band, a limit): 1% of the run (measured: 0.5%, a
+/// saturation fraction). Statuses: identical on every loop (measured).
+fn f32_rel(kind: MetricKind) -> f64 {
+    match kind {
+        MetricKind::SettlingTime
+        | MetricKind::PeakTime
+        | MetricKind::SaturationFraction
+        | MetricKind::LimitFraction => 1e-2,
+        _ => 3e-3,
+    }
+}
+
+/// Statuses of samples this close to ρ = 1 may differ in f32 (a loop at the edge of
+/// stability): none of the shipped or random loops is this close.
+const F32: Tolerance = Tolerance { rel: f32_rel, rho_band: 1e-6 };
+
+/// Runs `study` on the scalar reference and on `choice`/`precision`; returns the mismatches.
+fn compare(
+    study: &Study,
+    choice: BackendChoice,
+    precision: Precision,
+    tol: &Tolerance,
+) -> (usize, Vec<String>) {
+    let study = Arc::new(study.clone());
+    let run_on = |backend, precision| -> Results {
+        let opts = RunOptions { backend, precision, ..RunOptions::default() };
+        run::run(study.clone(), &opts, &Quiet).expect("run")
+    };
+    let reference = run_on(BackendChoice::CpuScalar, None);
+    let other = run_on(choice, Some(precision));
+    let mut bad = Vec::new();
+    let mut compared = 0;
+    let duration = study.sim.steps as f64 * study.sim.dt_s;
+    for (c, (ra, rb)) in reference.outcomes.runs.iter().zip(&other.outcomes.runs).enumerate() {
+        let name = &reference.controllers[c].name;
+        assert!(
+            other.routes[c].unsupported.is_some() || other.routes[c].backend == other.backend,
+            "{name}: routed to {} without a reason",
+            other.routes[c].backend
+        );
+        for (m, spec) in reference.metrics.iter().enumerate() {
+            let largest =
+                ra.iter().map(|o| o.metrics[m].abs()).filter(|v| v.is_finite()).fold(0.0, f64::max);
+            let scale = |x: f64| match spec.kind {
+                MetricKind::SettlingTime | MetricKind::PeakTime => duration,
+                MetricKind::SaturationFraction | MetricKind::LimitFraction => 1.0,
+                _ => x.abs().max(largest),
+            };
+            for (s, (a, b)) in ra.iter().zip(rb).enumerate() {
+                let (x, y) = (a.metrics[m], b.metrics[m]);
+                let ok = if x.is_nan() || y.is_nan() {
+                    x.is_nan() && y.is_nan()
+                } else {
+                    let rel = (tol.rel)(spec.kind);
+                    x.to_bits() == y.to_bits() || (x - y).abs() <= rel * scale(x)
+                };
+                if !ok && (a.spectral_radius - 1.0).abs() > tol.rho_band {
+                    bad.push(format!(
+                        "{}/{name}/{}: sample {s}: {x:e} vs {y:e}",
+                        study.name, spec.name
+                    ));
+                }
+            }
+        }
+        for (s, (a, b)) in ra.iter().zip(rb).enumerate() {
+            compared += 1;
+            if a.status != b.status && (a.spectral_radius - 1.0).abs() > tol.rho_band {
+                bad.push(format!(
+                    "{}/{name}: sample {s} (rho {}): status {} vs {}",
+                    study.name,
+                    a.spectral_radius,
+                    a.status.as_str(),
+                    b.status.as_str()
+                ));
+            }
+        }
+    }
+    (compared, bad)
+}
+
+/// The shipped studies with QP laws removed and samples capped.
+fn shipped() -> Vec<Study> {
+    [
+        "minimal.toml",
+        "citation_altitude.toml",
+        "hexacopter_rotor_limits.toml",
+        "model_file_example.toml",
+    ]
+    .iter()
+    .map(|f| {
+        let mut s = common::shipped_study(f);
+        s.controllers.retain(|c| !matches!(&c.law, LawSpec::Mpc(m) if m.constrained));
+        s.claims.clear();
+        s.criteria.clear();
+        s.samples = s.samples.min(24);
+        if f.starts_with("citation") {
+            // 25 000 steps at 500 Hz: 10 s of it is enough to settle.
+            s.sim.steps = 5000;
+        }
+        s
+    })
+    .collect()
+}
+
+/// A small deterministic generator for the randomised loops (not squall's own RNG).
+struct Lcg(u64);
+
+impl Lcg {
+    fn next(&mut self) -> f64 {
+        self.0 =
+            self.0.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+        (self.0 >> 11) as f64 / (1u64 << 53) as f64
+    }
+    fn range(&mut self, lo: f64, hi: f64) -> f64 {
+        lo + (hi - lo) * self.next()
+    }
+    fn int(&mut self, lo: usize, hi: usize) -> usize {
+        lo + (self.next() * (hi - lo + 1) as f64) as usize % (hi - lo + 1)
+    }
+}
+
+fn matrix(rows: usize, cols: usize, f: &mut impl FnMut(usize, usize) -> f64) -> String {
+    let r: Vec<String> = (0..rows)
+        .map(|i| {
+            format!(
+                "[{}]",
+                (0..cols).map(|j| format!("{:e}", f(i, j))).collect::<Vec<_>>().join(", ")
+            )
+        })
+        .collect();
+    format!("[{}]", r.join(", "))
+}
+
+/// Randomised loop `case`: model file and study text.
+fn random_case(case: u64) -> Study {
+    let mut g = Lcg(0x5eed ^ case.wrapping_mul(0x9e37_79b9_7f4a_7c15));
+    let nx = g.int(2, 6);
+    let nu = g.int(1, 2);
+    let ny = nx;
+    // A: a lightly damped random matrix shifted to a mix of stable and marginal modes.
+    let shift = g.range(-0.6, 0.1);
+    let a_entries: Vec<f64> = (0..nx * nx).map(|_| g.range(-1.0, 1.0)).collect();
+    let a = matrix(nx, nx, &mut |i, j| a_entries[i * nx + j] + if i == j { shift } else { 0.0 });
+    let b_entries: Vec<f64> = (0..nx * (nu + 1)).map(|_| g.range(-1.0, 1.0)).collect();
+    let b = matrix(nx, nu + 1, &mut |i, j| b_entries[i * (nu + 1) + j]);
+    let c = matrix(ny, nx, &mut |i, j| if i == j { 1.0 } else { 0.0 });
+    let d = matrix(ny, nu + 1, &mut |_, _| 0.0);
+    let states: Vec<String> = (0..nx).map(|i| format!("\"x{i}\"")).collect();
+    let outputs: Vec<String> = (0..ny).map(|i| format!("\"y{i}\"")).collect();
+    let inputs: Vec<String> =
+        (0..nu).map(|i| format!("\"u{i}\"")).chain(["\"w\"".to_string()]).collect();
+    let mut limits = String::new();
+    let mut rates = String::new();
+    for i in 0..nu {
+        let lim = g.range(0.3, 3.0);
+        write!(limits, "{}\"u{i}\": [{:e}, {:e}]", if i > 0 { ", " } else { "" }, -lim, lim)
+            .expect("string");
+        write!(rates, "{}\"u{i}\": {:e}", if i > 0 { ", " } else { "" }, g.range(0.5, 20.0))
+            .expect("string");
+    }
+    let model = format!(
+        r#"{{"continuous": true, "A": {a}, "B": {b}, "C": {c}, "D": {d},
+  "states": [{}], "inputs": [{}], "outputs": [{}], "disturbance_inputs": ["w"],
+  "input_limits": {{{limits}}}, "rate_limits": {{{rates}}}}}"#,
+        states.join(", "),
+        inputs.join(", "),
+        outputs.join(", ")
+    );
+    let dt = [0.01, 0.02, 0.05][g.int(0, 2)];
+    let period = g.int(1, 3) as f64 * dt;
+    let delay = g.int(0, 2);
+    let step = g.range(-2.0, 2.0);
+    let scenario = match g.int(0, 2) {
+        0 => format!("[[scenario]]\nname = \"step\"\nreference = {{ x0 = {step:e} }}\n"),
+        1 => "[[scenario]]\nname = \"gust\"\n[scenario.gust]\nchannel = \"w\"\ngradient_m = 30.0\naltitude_m = 3000.0\nairspeed_m_s = 100.0\nstart_s = 0.5\n".to_string(),
+        _ => "[[scenario]]\nname = \"dryden\"\n[scenario.turbulence]\nchannel = \"w\"\nsigma_m_s = 1.0\nlength_m = 300.0\nairspeed_m_s = 100.0\n".to_string(),
+    };
+    let q: Vec<String> = (0..nx).map(|_| format!("{:e}", g.range(0.1, 10.0))).collect();
+    let r: Vec<String> = (0..nu).map(|_| format!("{:e}", g.range(0.05, 5.0))).collect();
+    let estimator = if g.next() < 0.5 {
+        "kind = \"lqg\"\nmeasured = [\"y0\", \"y1\"]\ndisturbance_noise = 1.0\nstate_noise = 1e-3\n"
+    } else {
+        "kind = \"lqr\"\n"
+    };
+    let metrics = "\"peak:y0\", \"rms:y1\", \"max:cmd:u0\", \"min:u0\", \"overshoot:y0\", \"settling_time:y0\", \"peak_time:y1\", \"saturation_fraction:u0\"";
+    let text = format!(
+        r#"[study]
+name = "random_{case}"
+samples = 6
+dt_s = {dt}
+duration_s = 8.0
+[plant]
+file = "m.json"
+[simulation]
+delay_steps = {delay}
+{scenario}
+[[controller]]
+name = "law"
+{estimator}time = "continuous"
+sample_time_s = {period}
+q = [{}]
+r = [{}]
+[metrics]
+list = [{metrics}]
+"#,
+        q.join(", "),
+        r.join(", ")
+    );
+    common::parse_with_files(&format!("random_{case}.toml"), &text, &[("m.json", &model)])
+        .unwrap_or_else(|e| panic!("random case {case}: {e}\n{text}\n{model}"))
+}
+
+/// The suite: every shipped study and `cases` randomised loops.
+fn conformance(choice: BackendChoice, precision: Precision, tol: &Tolerance, cases: u64) {
+    let mut studies = shipped();
+    studies.extend((0..cases).map(random_case));
+    let mut total = 0;
+    let mut bad = Vec::new();
+    for s in &studies {
+        let (n, b) = compare(s, choice, precision, tol);
+        total += n;
+        bad.extend(b);
+    }
+    let statuses: Vec<&str> = SampleStatus::ALL.iter().map(|s| s.as_str()).collect();
+    assert!(
+        bad.is_empty(),
+        "{} of {total} (sample, controller) runs differ ({statuses:?}):\n{}",
+        bad.len(),
+        bad.iter().take(40).cloned().collect::<Vec<_>>().join("\n")
+    );
+    assert!(total >= 100 + 6 * cases as usize, "the suite compared only {total} runs");
+}
+
+#[test]
+fn scalar_reference_conforms_to_itself() {
+    conformance(BackendChoice::CpuScalar, Precision::F64, &F64_EXACT, 4);
+}
+
+#[test]
+fn batched_f64_equals_the_scalar_reference_bit_for_bit() {
+    conformance(BackendChoice::Cpu, Precision::F64, &F64_EXACT, 24);
+}
+
+#[test]
+fn batched_f32_is_within_the_stated_tolerances() {
+    conformance(BackendChoice::Cpu, Precision::F32, &F32, 24);
+}
