@@ -1,7 +1,7 @@
 //! Benchmark workloads (`squall bench ...`): currently the batched LTI kernel benchmark.
 //!
 //! Owns: the synthetic LTI workload (stable, lightly damped random systems driven by a 1-cos
-//! gust), its private deterministic generator, and the JSON report that compares the fast
+//! gust), drawn from the crate's counter-based generator, and the JSON report that compares the fast
 //! kernel of [`crate::sim::cpu::lti`] with the naive scalar baseline in the same run.
 
 use std::time::Instant;
@@ -9,6 +9,7 @@ use std::time::Instant;
 use rayon::prelude::*;
 use serde_json::json;
 
+use crate::sampling::rng;
 use crate::sim::cpu::lti::{self, LtiBatch, LtiFloat};
 
 /// Outputs per system in the LTI workload.
@@ -43,49 +44,34 @@ pub struct LtiBenchConfig {
     pub seed: u64,
 }
 
-/// SplitMix64 with Box–Muller normals: tiny, deterministic and private to the benchmark.
-struct SplitMix64 {
-    /// Generator state.
-    state: u64,
-    /// Second Box–Muller normal, kept for the next call.
-    spare: Option<f64>,
+/// Successive draws along one stream of the crate's generator ([`rng`]): draw `k` is
+/// counter `k`, so the workload is a pure function of `(seed, stream)` like every other draw.
+struct Draws {
+    /// Seed of the generator.
+    seed: u64,
+    /// Stream (one per system, so the systems can be built in parallel and still be
+    /// identical for any thread count).
+    stream: u64,
+    /// Counter of the next draw.
+    next: u64,
 }
 
-impl SplitMix64 {
-    /// Generator for stream `stream` of `seed` (one stream per system, so the systems can be
-    /// built in parallel and still be identical for any thread count).
+impl Draws {
+    /// Draws of stream `stream` of `seed`, from counter 0.
     fn new(seed: u64, stream: u64) -> Self {
-        let mut g =
-            SplitMix64 { state: seed ^ stream.wrapping_mul(0xD1B5_4A32_D192_ED03), spare: None };
-        g.next_u64();
-        g
-    }
-
-    /// Next 64 random bits.
-    fn next_u64(&mut self) -> u64 {
-        self.state = self.state.wrapping_add(0x9E37_79B9_7F4A_7C15);
-        let mut z = self.state;
-        z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-        z ^ (z >> 31)
+        Draws { seed, stream, next: 0 }
     }
 
     /// Uniform in `[0, 1)` with 53 random bits.
     fn uniform(&mut self) -> f64 {
-        (self.next_u64() >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
+        self.next += 1;
+        rng::uniform(self.seed, self.stream, self.next - 1)
     }
 
-    /// Standard normal (Box–Muller).
+    /// Standard normal.
     fn normal(&mut self) -> f64 {
-        if let Some(z) = self.spare.take() {
-            return z;
-        }
-        let u1 = 1.0 - self.uniform(); // (0, 1]: ln is finite
-        let u2 = self.uniform();
-        let r = (-2.0 * u1.ln()).sqrt();
-        let (s, c) = (std::f64::consts::TAU * u2).sin_cos();
-        self.spare = Some(r * s);
-        r * c
+        self.next += 1;
+        rng::normal(self.seed, self.stream, self.next - 1)
     }
 }
 
@@ -141,10 +127,10 @@ fn invert(n: usize, m: &[f64]) -> Option<Vec<f64>> {
 /// rare case it is singular). `b` and the rows of `C` are `randn/√n`, so they have unit norm
 /// on average and the outputs stay of the order of the gust.
 fn workload_system(n: usize, seed: u64, index: usize, a: &mut [f64], b: &mut [f64], c: &mut [f64]) {
-    let mut rng = SplitMix64::new(seed, index as u64);
+    let mut draws = Draws::new(seed, index as u64);
     let (tm, tinv) = loop {
         let tm: Vec<f64> = (0..n * n)
-            .map(|i| f64::from(u8::from(i % (n + 1) == 0)) + 0.1 * rng.normal())
+            .map(|i| f64::from(u8::from(i % (n + 1) == 0)) + 0.1 * draws.normal())
             .collect();
         if let Some(tinv) = invert(n, &tm) {
             break (tm, tinv);
@@ -156,8 +142,8 @@ fn workload_system(n: usize, seed: u64, index: usize, a: &mut [f64], b: &mut [f6
     let blocks = n / 2;
     let mut d = vec![0.0; n * n];
     for k in 0..blocks {
-        let r = rmin + (rmax - rmin) * rng.uniform();
-        let th = (th_lo + (th_hi - th_lo) * (k as f64 + rng.uniform()) / blocks as f64).exp();
+        let r = rmin + (rmax - rmin) * draws.uniform();
+        let th = (th_lo + (th_hi - th_lo) * (k as f64 + draws.uniform()) / blocks as f64).exp();
         let (s, co) = th.sin_cos();
         let i = 2 * k;
         d[i * n + i] = r * co;
@@ -166,7 +152,7 @@ fn workload_system(n: usize, seed: u64, index: usize, a: &mut [f64], b: &mut [f6
         d[(i + 1) * n + i + 1] = r * co;
     }
     if n % 2 == 1 {
-        d[(n - 1) * n + n - 1] = rmin + (rmax - rmin) * rng.uniform();
+        d[(n - 1) * n + n - 1] = rmin + (rmax - rmin) * draws.uniform();
     }
     // TD = T·D exploits D's 2×2 structure; A = TD·T⁻¹ is the one O(n³) product.
     let mut td = vec![0.0; n * n];
@@ -180,10 +166,10 @@ fn workload_system(n: usize, seed: u64, index: usize, a: &mut [f64], b: &mut [f6
     a.copy_from_slice(&lti::matmul_f64(n, &td, &tinv, n));
     let scale = 1.0 / (n as f64).sqrt();
     for v in b.iter_mut() {
-        *v = scale * rng.normal();
+        *v = scale * draws.normal();
     }
     for v in c.iter_mut() {
-        *v = scale * rng.normal();
+        *v = scale * draws.normal();
     }
 }
 
@@ -420,9 +406,9 @@ mod tests {
     #[test]
     fn invert_is_an_inverse() {
         let n = 6;
-        let mut rng = SplitMix64::new(5, 0);
+        let mut draws = Draws::new(5, 0);
         let m: Vec<f64> = (0..n * n)
-            .map(|i| f64::from(u8::from(i % (n + 1) == 0)) + 0.3 * rng.normal())
+            .map(|i| f64::from(u8::from(i % (n + 1) == 0)) + 0.3 * draws.normal())
             .collect();
         let inv = invert(n, &m).expect("invertible");
         for r in 0..n {

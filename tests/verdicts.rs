@@ -1,8 +1,15 @@
-//! Verdicts on real loops: the shipped Citation `mpc_fast` limit cycles (checked against an
-//! independent re-implementation of that loop: on the study's first 64 samples exactly the
-//! 20 whose unconstrained law has ρ > 1 ride a ±0.5 rad, 5 Hz bang-bang cycle, and one with
-//! ρ = 0.99964 is still decaying at 250 s), a slow exponential divergence far below any
-//! absolute bound, a fast one stopped at its own scale, and a QP law riding its limit.
+//! Verdicts on real loops: the shipped Citation `mpc_fast` limit cycles exactly where its
+//! unconstrained law is unstable (on the study's first 64 samples every one whose
+//! unconstrained law has ρ > 1 rides a ±0.5 rad, 5 Hz bang-bang cycle, any with ρ just below 1
+//! is still decaying at 250 s, and the rest settle), a slow exponential divergence far below
+//! any absolute bound, a fast one stopped at its own scale, and a QP law riding its limit.
+//!
+//! The count of ρ > 1 samples depends on the draws, so the test checks the rule and that the
+//! count is a real share (about a third), not a number: under the former Philox-4x64 draws it
+//! was 20, which an independent re-implementation of that loop matched; under Philox-4x32 it
+//! is 21, none of the 64 falls in (0.9995, 1) (the converging status is also checked on the
+//! minimal study below), and one, ρ = 1.0025, grows slowly enough to reach the limit only
+//! for the last 37 % of the run.
 
 mod common;
 
@@ -51,8 +58,13 @@ fn citation_mpc_fast_limit_cycles_exactly_where_its_unconstrained_law_is_unstabl
             assert_eq!(ev.signal, Some(nx), "sample {i}: decided by cmd:de, {ev:?}");
             assert!((ev.cycles - 125.0).abs() <= 1.0, "sample {i}: {} cycles", ev.cycles);
             assert!((ev.ratio - 1.0).abs() < 0.02, "sample {i}: ratio {}", ev.ratio);
-            // It rides the ±0.5 rad limit (the QP, not the limiter, enforces it).
-            assert!(o.metrics[limit] > 0.8, "sample {i}: at the limit {}", o.metrics[limit]);
+            // It rides the ±0.5 rad limit (the QP, not the limiter, enforces it), and reaches it
+            // the sooner the faster the law diverges: a marginal ρ takes most of the run to grow
+            // there (ρ = 1.0025: the last 37 %), ρ > 1.1 rides it for over 80 % of the run (the
+            // bang-bang steps in transition keep the share below 1).
+            let at = o.metrics[limit];
+            assert!(at > 0.3, "sample {i}, ρ = {rho}: at the limit {at}");
+            assert!(rho < 1.1 || at > 0.8, "sample {i}, ρ = {rho}: at the limit {at}");
             assert!(o.metrics[sat] < 1e-3, "sample {i}: the limiter clipped {}", o.metrics[sat]);
         } else if rho > 0.9995 {
             assert_eq!(o.status, SampleStatus::Converging, "sample {i}, ρ = {rho}");
@@ -61,12 +73,14 @@ fn citation_mpc_fast_limit_cycles_exactly_where_its_unconstrained_law_is_unstabl
             assert_eq!(o.status, SampleStatus::Settled, "sample {i}, ρ = {rho}: {:?}", o.evidence);
         }
     }
-    assert_eq!(cycles, 20, "the independent re-implementation finds 20 limit cycles");
+    // About a third of the samples make the unconstrained law unstable (21 with these draws).
+    assert!(cycles >= 10, "only {cycles} samples with ρ > 1");
     let c = &r.controllers[0];
-    assert_eq!(c.stability.failures, 20);
+    assert_eq!(c.stability.failures, cycles);
     let lc = c.stability.by_status.iter().find(|s| s.status == SampleStatus::LimitCycle);
     let lc = lc.expect("a limit-cycle count");
-    assert!(lc.failure && lc.count == 20 && lc.ci95.0 < 20.0 / 64.0 && lc.ci95.1 > 20.0 / 64.0);
+    let share = cycles as f64 / 64.0;
+    assert!(lc.failure && lc.count == cycles && lc.ci95.0 < share && lc.ci95.1 > share);
     // The worst failing sample is shown first, then the worst by each metric.
     assert!(matches!(
         c.worst.first().map(|w| w.by),

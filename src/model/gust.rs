@@ -449,24 +449,10 @@ mod tests {
         (actual - expected).abs() <= rel * expected.abs()
     }
 
-    /// Test-only standard normals: SplitMix64 + Box–Muller (the real generator lives in `sim`).
-    struct Normals(u64);
-
-    impl Normals {
-        fn uniform(&mut self) -> f64 {
-            self.0 = self.0.wrapping_add(0x9E37_79B9_7F4A_7C15);
-            let mut z = self.0;
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^= z >> 31;
-            ((z >> 11) as f64 + 0.5) / (1u64 << 53) as f64
-        }
-
-        fn pair(&mut self) -> [f64; 2] {
-            let r = (-2.0 * self.uniform().ln()).sqrt();
-            let t = 2.0 * std::f64::consts::PI * self.uniform();
-            [r * t.cos(), r * t.sin()]
-        }
+    /// White noise from the crate's generator: the pair of stream `stream` at step `k`, as
+    /// the simulation draws it.
+    fn eta(stream: u64, k: u64) -> [f64; 2] {
+        crate::sampling::normal_pair(2024, stream, k)
     }
 
     #[test]
@@ -684,12 +670,11 @@ mod tests {
     fn dryden_vertical_simulated_variance_is_near_sigma_squared() {
         let (sigma, length, v, dt) = (1.5, 100.0, 100.0, 0.1);
         let f = DrydenVertical::new(sigma, length, v, dt).unwrap();
-        let mut rng = Normals(7);
-        let mut x = f.stationary_state(rng.pair());
-        let n = 200_000;
+        let mut x = f.stationary_state(eta(7, 0));
+        let n = 200_000_u32;
         let mut sum2 = 0.0;
-        for _ in 0..n {
-            let w = f.step(&mut x, rng.pair());
+        for k in 1..=n {
+            let w = f.step(&mut x, eta(7, u64::from(k)));
             sum2 += w * w;
         }
         // ~n T/(2τ) = 10⁴ effective samples → std error of the variance ≈ 1.4 %.
@@ -706,13 +691,12 @@ mod tests {
             assert!(rel_close(var, sigma * sigma, 1e-12), "var = {var}");
         }
         let f = DrydenFirstOrder::new(2.0, 200.0, 100.0, 0.1).unwrap();
-        let mut rng = Normals(11);
-        let mut u = 2.0 * rng.pair()[0];
+        let mut u = 2.0 * eta(11, 0)[0];
         let (mut s2, mut s11) = (0.0, 0.0);
-        let n = 100_000;
-        for _ in 0..n {
+        let n = 100_000_u32;
+        for k in 1..=n {
             let prev = u;
-            f.step(&mut u, rng.pair()[0]);
+            f.step(&mut u, eta(11, u64::from(k))[0]);
             s2 += u * u;
             s11 += u * prev;
         }

@@ -12,18 +12,18 @@
 //! | --- | --- |
 //! | `j` for dimension `j` | `Random` draws and Latin hypercube jitter |
 //! | [`LHS_PERMUTATION_STREAM_BASE`]` + j` | Latin hypercube stratum permutation of dimension `j` |
-//! | [`SOBOL_SCRAMBLE_STREAM_BASE`]` + j` | Sobol scrambling key of dimension `j` |
+//! | [`SOBOL_SCRAMBLE_STREAM_BASE`]` + j` | Sobol scrambling flips of dimension `j` |
 //!
 //! Streams below 2^62 other than the dimension indices are free for other uses.
 
-use crate::sampling::rng::{below, bits, to_unit, uniform};
+use crate::sampling::rng::{below, bits, block, to_unit, uniform};
 use crate::sampling::sobol_directions::{JOE_KUO_6_21201, SOBOL_MAX_DIMS};
 use std::sync::OnceLock;
 
 /// First RNG stream of the Latin hypercube permutations (dimension `j` uses base + `j`).
 pub const LHS_PERMUTATION_STREAM_BASE: u64 = 1 << 62;
 
-/// First RNG stream of the Sobol scrambling keys (dimension `j` uses base + `j`).
+/// First RNG stream of the Sobol scrambling flips (dimension `j` uses base + `j`).
 pub const SOBOL_SCRAMBLE_STREAM_BASE: u64 = 1 << 63;
 
 /// Number of points of the Sobol sequence that 32-bit direction numbers define.
@@ -88,8 +88,8 @@ impl Design {
 ///   on `(seed, count, index)`. This rebuilds the permutations, O(`dims * count`) per call,
 ///   so loops over many samples should build one [`LatinHypercube`] instead.
 /// * `Sobol`: as [`SobolSequence::new`]`(dims, Some(seed)).point(index)`; `count` is ignored.
-///   Direction numbers are expanded once per process; each call still derives the `dims`
-///   scrambling keys (one Philox block each), so loops may prefer one [`SobolSequence`].
+///   Direction numbers are expanded once per process and scrambling needs no set-up, so this
+///   costs what [`SobolSequence::point`] does.
 ///
 /// # Panics
 ///
@@ -247,16 +247,22 @@ fn lhs_coordinate(seed: u64, dim: usize, count: usize, index: usize, stratum: us
 /// the Gray-code order used by Antonov–Saleev, Joe–Kuo's `sobol.cc` and
 /// `scipy.stats.qmc.Sobol`, so unscrambled points agree with scipy bit for bit.
 ///
-/// Scrambling (`Some(seed)`) is Owen's nested uniform scrambling, made deterministic with a
-/// hash: digit `k` of a coordinate (counting from the most significant) is flipped when the
-/// top bit of the SplitMix64 output mix of `key_j ^ (node * golden_ratio_constant)` is set,
-/// where `node` identifies the `k` leading digits (the node of the binary tree Owen's scramble permutes) and `key_j` is
-/// `rng::bits(seed, SOBOL_SCRAMBLE_STREAM_BASE + j, 0)`. Below the 32 sequence digits, the 21
-/// remaining bits of the 53-bit fraction are filled from the same hash of the full 32-digit
-/// node, which is what nested scrambling does to the (all-zero) digits beyond the direction
-/// numbers' precision. Owen scrambling keeps every (t, m, s)-net property of the sequence,
-/// makes each point uniform on the cube, and gives unbiased estimates whose variance can be
-/// estimated from independent seeds; a random digital shift would keep the nets but not
+/// Scrambling (`Some(seed)`) is Owen's nested uniform scrambling, made deterministic with the
+/// crate's generator: digit `k` of a coordinate (counting from the most significant) is flipped
+/// by a random bit that belongs to its node, the `k` leading original digits (the node of the
+/// binary tree Owen's scramble permutes), so flips depend on the original digits as Owen's do.
+/// One Philox block (128 bits) holds the flips of a whole subtree seven levels deep
+/// (1 + 2 + ... + 64 = 127 nodes), so a coordinate costs six blocks: the subtrees rooted at
+/// levels 0, 7, 14, 21 and 28, and the leaf. In dimension `j` the subtree rooted at level `l`
+/// under the prefix `p` (the `l` leading digits) is
+/// `rng::block(seed, SOBOL_SCRAMBLE_STREAM_BASE + j, l · 2^32 + p)`, and the node `d` levels
+/// below its root with the next `d` digits `s` takes bit `2^d − 1 + s` of it (bit `b` is bit
+/// `b mod 32` of word `b / 32`). Below the 32 sequence digits, the 21 remaining bits of the
+/// 53-bit fraction are the top bits of word 0 of the leaf block (level 32, prefix the whole
+/// coordinate), which is what nested scrambling does to the (all-zero) digits beyond the
+/// direction numbers' precision. Owen scrambling keeps every (t, m, s)-net property of the
+/// sequence, makes each point uniform on the cube, and gives unbiased estimates whose variance
+/// can be estimated from independent seeds; a random digital shift would keep the nets but not
 /// remove the sequence's structure.
 ///
 /// Sample indices: scrambled, sample `i` is sequence point `i`, so the first `2^m` samples
@@ -267,7 +273,7 @@ fn lhs_coordinate(seed: u64, dim: usize, count: usize, index: usize, stratum: us
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct SobolSequence {
     directions: &'static [[u32; SOBOL_BITS]],
-    scramble_keys: Option<Vec<u64>>,
+    scramble_seed: Option<u64>,
 }
 
 /// Direction numbers of every embedded dimension, expanded once per process (128 KiB) so
@@ -290,10 +296,7 @@ impl SobolSequence {
             ));
         }
         let directions = &all_direction_numbers()[..dims];
-        let scramble_keys = scramble_seed.map(|seed| {
-            (0..dims).map(|j| bits(seed, SOBOL_SCRAMBLE_STREAM_BASE + j as u64, 0)).collect()
-        });
-        Ok(SobolSequence { directions, scramble_keys })
+        Ok(SobolSequence { directions, scramble_seed })
     }
 
     /// Number of dimensions.
@@ -303,7 +306,7 @@ impl SobolSequence {
 
     /// Whether points are Owen-scrambled.
     pub fn is_scrambled(&self) -> bool {
-        self.scramble_keys.is_some()
+        self.scramble_seed.is_some()
     }
 
     /// The point of sample `index` in `[0, 1)^dims` (sequence point `index` when scrambled,
@@ -319,17 +322,20 @@ impl SobolSequence {
             "Sobol sample {index} is beyond the {SOBOL_MAX_POINTS} points of the sequence"
         );
         let gray = n ^ (n >> 1);
-        match &self.scramble_keys {
+        match self.scramble_seed {
             None => self
                 .directions
                 .iter()
                 .map(|v| f64::from(gray_xor(v, gray)) * TWO_POW_NEG_32)
                 .collect(),
-            Some(keys) => self
+            Some(seed) => self
                 .directions
                 .iter()
-                .zip(keys)
-                .map(|(v, &key)| to_unit(owen_scramble(gray_xor(v, gray), key) << 11))
+                .enumerate()
+                .map(|(j, v)| {
+                    let stream = SOBOL_SCRAMBLE_STREAM_BASE + j as u64;
+                    to_unit(owen_scramble(gray_xor(v, gray), seed, stream) << 11)
+                })
                 .collect(),
         }
     }
@@ -376,33 +382,31 @@ fn direction_numbers(dim: usize) -> [u32; SOBOL_BITS] {
     v
 }
 
-/// SplitMix64's output mix (Stafford's "Mix13"): a bijective 64-bit avalanche used as the hash
-/// behind the scrambling flips.
-fn splitmix64_mix(mut z: u64) -> u64 {
-    z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-    z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-    z ^ (z >> 31)
-}
+/// Levels of the scrambling tree whose flips one Philox block holds: 2^7 − 1 = 127 nodes of
+/// its 128 bits.
+const FLIP_LEVELS: u32 = 7;
 
-/// Spreads node ids before they meet the key, so nearby nodes hash far apart.
-const NODE_SPREAD: u64 = 0x9E37_79B9_7F4A_7C15;
-
-/// Owen-scrambles the 32-digit binary fraction `x` under `key`, returning a 53-bit fraction
-/// (as an integer below 2^53).
-fn owen_scramble(x: u32, key: u64) -> u64 {
+/// Owen-scrambles the 32-digit binary fraction `x` with the flips of `(seed, stream)` (see
+/// [`SobolSequence`]), returning a 53-bit fraction (as an integer below 2^53).
+fn owen_scramble(x: u32, seed: u64, stream: u64) -> u64 {
+    let digits = SOBOL_BITS as u32;
     let mut out = 0_u32;
-    for level in 0..SOBOL_BITS {
-        // The node is the path to this digit: a leading 1 marks the depth, then the `level`
-        // original digits above it. Flips depend on the original digits, as Owen's do.
-        let prefix = if level == 0 { 0 } else { u64::from(x >> (32 - level)) };
-        let node = (1_u64 << level) | prefix;
-        let flip = (splitmix64_mix(key ^ node.wrapping_mul(NODE_SPREAD)) >> 63) as u32;
-        let shift = 31 - level;
-        out |= (((x >> shift) & 1) ^ flip) << shift;
+    for root in (0..digits).step_by(FLIP_LEVELS as usize) {
+        // The subtree's root is the path to digit `root`: its `root` leading original digits.
+        let prefix = if root == 0 { 0 } else { x >> (digits - root) };
+        let flips = block(seed, stream, (u64::from(root) << 32) | u64::from(prefix));
+        for depth in 0..FLIP_LEVELS.min(digits - root) {
+            let level = root + depth;
+            let below_root =
+                if depth == 0 { 0 } else { (x >> (digits - level)) & ((1 << depth) - 1) };
+            let node = (1 << depth) - 1 + below_root;
+            let flip = (flips[(node / 32) as usize] >> (node % 32)) & 1;
+            let shift = digits - 1 - level;
+            out |= (((x >> shift) & 1) ^ flip) << shift;
+        }
     }
-    let leaf = (1_u64 << 32) | u64::from(x);
-    let tail = splitmix64_mix(key ^ leaf.wrapping_mul(NODE_SPREAD)) >> (64 - 21);
-    (u64::from(out) << 21) | tail
+    let leaf = block(seed, stream, (u64::from(digits) << 32) | u64::from(x));
+    (u64::from(out) << 21) | u64::from(leaf[0] >> 11)
 }
 
 /// Full-factorial grid over `axes`, in row-major order: the last axis varies fastest.
@@ -817,6 +821,20 @@ mod tests {
             prop_assert_eq!(xs[0].to_bits(), lo.to_bits());
             prop_assert_eq!(xs[n - 1].to_bits(), hi.to_bits());
             prop_assert!(xs.windows(2).all(|w| w[0] <= w[1]));
+        }
+
+        #[test]
+        fn owen_scramble_is_nested(x: u32, y: u32, seed: u64) {
+            // A nested scramble permutes the digit tree: two coordinates keep their common
+            // leading digits common and still differ in the first digit where they differed.
+            let (sx, sy) = (owen_scramble(x, seed, 9), owen_scramble(y, seed, 9));
+            let common = (x ^ y).leading_zeros();
+            let scrambled_common = ((sx ^ sy) << 11).leading_zeros();
+            if x == y {
+                prop_assert_eq!(sx, sy);
+            } else {
+                prop_assert_eq!(scrambled_common, common);
+            }
         }
 
         #[test]

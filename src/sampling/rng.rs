@@ -1,37 +1,113 @@
 //! Counter-based random numbers and the standard normal transforms built on them.
 //!
-//! Owns the one source of randomness in squall: Philox-4x64-10 (Salmon et al., "Parallel
-//! random numbers: as easy as 1, 2, 3", SC'11), used as a keyed hash. A draw is a pure function
-//! of `(seed, stream, index)`:
+//! Owns the one source of randomness in squall, Philox-4x32-10 (Salmon, Moraes, Dror and Shaw,
+//! "Parallel random numbers: as easy as 1, 2, 3", SC'11, as in the Random123 library) used as a
+//! keyed hash, and the maps from its 32-bit words to uniforms and standard normals, in f64 (the
+//! reference) and f32 (what an f32 device computes). Also owns the standard normal CDF
+//! ([`normal_cdf`], Cody's erfc rationals) and its inverse ([`normal_inv_cdf`], Wichura's
+//! AS241), which the distribution and design code share.
 //!
-//! * key = `[seed, stream]`, counter = `[index, 0, 0, 0]`;
-//! * [`uniform`] takes output word 0 and [`normal`] output word 1 of that block.
+//! A draw is a pure function of `(seed, stream, index)`: sample `i`'s draw for parameter `j` is
+//! the same whatever the sample count, the thread that computes it or the order samples are
+//! visited in, which is what makes parallel Monte Carlo runs reproducible. Philox is chosen over
+//! an ad-hoc hash because its statistical quality is published (it passes TestU01 BigCrush for
+//! every key), and the 4x32 variant over 4x64 because it needs nothing but 32-bit integer
+//! multiplies, which WGSL has (it has no 64-bit integers), so the GPU kernels draw the same
+//! turbulence noise as the CPU, word for word.
 //!
-//! Because nothing is sequential, sample `i`'s draw for parameter `j` is the same whatever the
-//! sample count, the thread that computes it or the order samples are visited in, which is what
-//! makes parallel Monte Carlo runs reproducible. Philox is chosen over an ad-hoc hash because its
-//! statistical quality is published (it passes TestU01 BigCrush for every key) and numpy ships
-//! the same generator, so the implementation is checked against numpy's known answers.
+//! # The contract: `(seed, stream, index)` to numbers
 //!
-//! Also owns the standard normal CDF ([`normal_cdf`], Cody's erfc rationals) and its inverse
-//! ([`normal_inv_cdf`], Wichura's AS241), which the distribution and design code share.
+//! Every implementation (this module, the WGSL kernels) follows these steps. A u64 `x` splits
+//! into the 32-bit halves `x_lo = x mod 2^32` and `x_hi = x >> 32`.
+//!
+//! **Block.** key = `[seed_lo, seed_hi]`, counter = `[index_lo, index_hi, stream_lo,
+//! stream_hi]`, and `[w0, w1, w2, w3] =` [`philox4x32_10`]`(counter, key)` (this is
+//! [`block`]). The 64-bit seed is the whole 64-bit key; stream and index share the 128-bit
+//! counter, so no two `(stream, index)` pairs of a seed encrypt the same counter.
+//!
+//! **Words to values in f64** (the reference):
+//!
+//! | value | words | definition |
+//! | --- | --- | --- |
+//! | [`bits`] | w0, w1 | `w0 · 2^32 + w1`, for integer draws (permutations, keys) |
+//! | [`uniform`] | w0, w1 | `((w0 >> 5) · 2^26 + (w1 >> 6)) · 2^-53`, in [0, 1) |
+//! | [`normal`] | w2, w3 | `Φ⁻¹(u)` of the open uniform `u = ((w2 >> 5) · 2^26 + (w3 >> 6) + ½) · 2^-53` |
+//! | [`normal_pair`] | all four | `[Φ⁻¹(u01), normal]`, `u01` the open uniform of `(w0, w1)` |
+//!
+//! **Words to values in f32** (what an f32 device computes; the same words, so the same draws):
+//!
+//! | value | words | definition |
+//! | --- | --- | --- |
+//! | [`uniform_f32`] | w0 | `(w0 >> 8) · 2^-24`: [`uniform`] truncated to 24 bits |
+//! | [`normal_f32`] | w2, w3 | [`normal`] evaluated in f32 ([`normal_f32_from_words`] lists the steps) |
+//! | [`normal_pair_f32`] | all four | [`normal_pair`] evaluated in f32 |
+//!
+//! `Φ⁻¹` of a word pair `(hi, lo)` (first word `hi`) is always evaluated on the lower tail, where
+//! it is accurate and the probability is exact. With `k = (hi >> 5) · 2^26 + (lo >> 6)`
+//! (53 bits), `u > ½` exactly when bit 31 of `hi` is set; then both words are complemented
+//! (`!hi`, `!lo`), which turns `k` into `2^53 − 1 − k`. Call the result `m` (`m < 2^52`): the
+//! tail probability `t = min(u, 1 − u) = (2m + 1) · 2^-54` is exact in f64, and
+//! `z = Φ⁻¹(t)` for the lower half, `z = −Φ⁻¹(t)` for the upper. So `|z| < 8.3` (no draw is
+//! infinite) and complementing both words negates the normal exactly.
+//!
+//! The transform is the inverse CDF, not Box–Muller: one uniform per normal, a monotone map,
+//! and no sine or cosine (WGSL bounds `sin` and `cos` only to 2^-11 absolute). [`uniform`] and
+//! [`normal`] at the same counter use disjoint words and so are independent; the first
+//! normal of [`normal_pair`] is a monotone function of nearly the same bits as [`uniform`], so a
+//! stream used for pairs should not also be used for uniforms.
+//!
+//! # What agrees with what
+//!
+//! * The words are bit-identical everywhere: integer operations only.
+//! * [`uniform`] (on a device with f64) and [`uniform_f32`] are bit-identical everywhere:
+//!   converting an integer below 2^53 (2^24) and scaling by a power of two are exact, so
+//!   neither rounding nor fusion nor reassociation can change them.
+//! * [`normal`] is the reference. Its tail probability is exact; AS241 then holds it to about
+//!   1e-16 relative (tests: 1e-15 against scipy's `ndtri`).
+//! * [`normal_f32`]: its inputs (side, exponent and 24-bit mantissa of the tail probability)
+//!   are built with integer operations and are bit-identical everywhere; the rest uses `+ − ×
+//!   ÷` and one `sqrt` (its `ln` is built from those too, on the exact exponent). On the CPU
+//!   it is within [`NORMAL_F32_TOLERANCE`]` · max(1, |z|)` of [`normal`] (the tests sweep
+//!   every binade of the tail probability). WGSL rounds `+ − ×` correctly but allows 2.5 ulp
+//!   for `÷`, inherits `sqrt` from `1 / inverseSqrt`, and lets a compiler fuse and
+//!   reassociate, so a shader following the steps agrees with [`normal_f32`] to a few f32
+//!   ulps, not bit for bit (one with IEEE `÷` and `sqrt` and no contraction reproduces it
+//!   exactly), and with [`normal`] within the same tolerance plus those ulps.
+//! * [`normal`] on an f64 device: WGSL has no f64 `ln`; a shader supplies one, and the normal
+//!   then agrees with [`normal`] to about that `ln`'s relative accuracy.
 
-/// Philox-4x64 round multipliers (Random123 `PHILOX_M4x64_0/1`).
-const PHILOX_M0: u64 = 0xD2E7_470E_E14C_6C93;
-const PHILOX_M1: u64 = 0xCA5A_8263_9512_1157;
-/// Philox-4x64 key schedule increments (Weyl constants: golden ratio and sqrt(3) - 1).
-const PHILOX_W0: u64 = 0x9E37_79B9_7F4A_7C15;
-const PHILOX_W1: u64 = 0xBB67_AE85_84CA_A73B;
+/// Philox-4x32 round multipliers (Random123 `PHILOX_M4x32_0/1`).
+const PHILOX_M0: u32 = 0xD251_1F53;
+const PHILOX_M1: u32 = 0xCD9E_8D57;
+/// Philox-4x32 key schedule increments (Random123 `PHILOX_W32_0/1`: the golden ratio and
+/// sqrt(3) - 1 as 32-bit fractions).
+const PHILOX_W0: u32 = 0x9E37_79B9;
+const PHILOX_W1: u32 = 0xBB67_AE85;
 
 /// 2^-53: one unit in the last place of a 53-bit fraction in [0, 1).
 const TWO_POW_NEG_53: f64 = 1.0 / 9_007_199_254_740_992.0;
 
-/// The Philox-4x64-10 block function: encrypts a 256-bit `counter` under a 128-bit `key`.
+/// 2^-54: the tail probability `(2m + 1) · 2^-54` of a word pair.
+const TWO_POW_NEG_54: f64 = TWO_POW_NEG_53 / 2.0;
+
+/// 2^-24: one unit in the last place of a 24-bit fraction in [0, 1).
+const TWO_POW_NEG_24_F32: f32 = 1.0 / 16_777_216.0;
+
+/// Bound on `|normal_f32 − normal| / max(1, |z|)` for the same words: 2^-20 ≈ 9.5e-7, eight
+/// f32 ulps at 1. The worst case measured over 2.1e7 inputs spread over every binade of the
+/// tail probability is 4.8e-7, at |z| ≈ 5 where the degree-7 rationals evaluated in f32 lose
+/// about four ulps; near z = 0 the 24-bit truncation of the tail probability dominates (it
+/// moves `t` by up to 2^-23 relative, about 1.5e-7 in `z`). The bound leaves a factor of two.
+pub const NORMAL_F32_TOLERANCE: f64 = 1.0 / 1_048_576.0;
+
+/// The Philox-4x32-10 block function: encrypts a 128-bit `counter` under a 64-bit `key`.
 ///
-/// Words are little-endian (word 0 least significant), matching Random123 and
-/// `numpy.random.Philox`. Exposed for callers that need more than the two words that
-/// [`uniform`] and [`normal`] use.
-pub fn philox4x64_10(counter: [u64; 4], key: [u64; 2]) -> [u64; 4] {
+/// Word 0 is the least significant and each round is Random123's `philox4x32round`: with the
+/// 64-bit products `p0 = M0 · c0` and `p1 = M1 · c2` split into high and low halves, the new
+/// counter is `[hi(p1) ^ c1 ^ k0, lo(p1), hi(p0) ^ c3 ^ k1, lo(p0)]`; the key gains the Weyl
+/// increments `(W0, W1)` before every round but the first. Ten rounds. Exposed for callers that
+/// need the raw words; the module documentation says how squall maps draws onto it.
+pub fn philox4x32_10(counter: [u32; 4], key: [u32; 2]) -> [u32; 4] {
     let mut ctr = counter;
     let mut k = key;
     for round in 0..10 {
@@ -39,48 +115,197 @@ pub fn philox4x64_10(counter: [u64; 4], key: [u64; 2]) -> [u64; 4] {
             k[0] = k[0].wrapping_add(PHILOX_W0);
             k[1] = k[1].wrapping_add(PHILOX_W1);
         }
-        let p0 = u128::from(PHILOX_M0) * u128::from(ctr[0]);
-        let p1 = u128::from(PHILOX_M1) * u128::from(ctr[2]);
-        // Truncating casts split the 128-bit products into their high and low halves.
-        let (hi0, lo0) = ((p0 >> 64) as u64, p0 as u64);
-        let (hi1, lo1) = ((p1 >> 64) as u64, p1 as u64);
+        let p0 = u64::from(PHILOX_M0) * u64::from(ctr[0]);
+        let p1 = u64::from(PHILOX_M1) * u64::from(ctr[2]);
+        // Truncating casts split the 64-bit products into their high and low halves (WGSL,
+        // without u64, forms the same halves from 16-bit partial products).
+        let (hi0, lo0) = ((p0 >> 32) as u32, p0 as u32);
+        let (hi1, lo1) = ((p1 >> 32) as u32, p1 as u32);
         ctr = [hi1 ^ ctr[1] ^ k[0], lo1, hi0 ^ ctr[3] ^ k[1], lo0];
     }
     ctr
 }
 
-/// The full 256-bit Philox block for `(seed, stream, index)`.
-///
-/// Word 0 feeds [`uniform`] and word 1 feeds [`normal`]; words 2 and 3 are free for callers
-/// that need extra bits tied to the same draw.
-pub fn block(seed: u64, stream: u64, index: u64) -> [u64; 4] {
-    philox4x64_10([index, 0, 0, 0], [seed, stream])
+/// The low and high 32-bit halves of `x`.
+fn halves(x: u64) -> [u32; 2] {
+    // Truncating casts take the low half by definition.
+    [x as u32, (x >> 32) as u32]
 }
 
-/// 64 random bits for `(seed, stream, index)` (word 0 of [`block`], the bits behind
+/// The Philox block `[w0, w1, w2, w3]` of `(seed, stream, index)`: key `[seed_lo, seed_hi]`,
+/// counter `[index_lo, index_hi, stream_lo, stream_hi]`.
+///
+/// Words 0 and 1 feed [`uniform`] and [`bits`], words 2 and 3 [`normal`]; [`normal_pair`] uses
+/// all four.
+pub fn block(seed: u64, stream: u64, index: u64) -> [u32; 4] {
+    let [i0, i1] = halves(index);
+    let [s0, s1] = halves(stream);
+    philox4x32_10([i0, i1, s0, s1], halves(seed))
+}
+
+/// 64 random bits for `(seed, stream, index)`: `w0 · 2^32 + w1` of [`block`] (the words behind
 /// [`uniform`]).
 pub fn bits(seed: u64, stream: u64, index: u64) -> u64 {
-    block(seed, stream, index)[0]
+    let w = block(seed, stream, index);
+    (u64::from(w[0]) << 32) | u64::from(w[1])
 }
 
 /// Uniform draw in [0, 1) with 53 random bits, a pure function of `(seed, stream, index)`.
 ///
-/// The value is `k * 2^-53` for the top 53 bits `k` of word 0, so every representable
-/// multiple of 2^-53 is equally likely and 1.0 is never returned.
+/// [`uniform_from_words`] of words 0 and 1 of [`block`]; every multiple of 2^-53 in [0, 1) is
+/// equally likely and 1.0 is never returned.
 pub fn uniform(seed: u64, stream: u64, index: u64) -> f64 {
-    to_unit(bits(seed, stream, index))
+    let w = block(seed, stream, index);
+    uniform_from_words(w[0], w[1])
 }
 
-/// Standard normal draw, a pure function of `(seed, stream, index)`.
-///
-/// Inverse-CDF method: word 1 of the block becomes the open-interval uniform
-/// `(k + 0.5) * 2^-53` (never 0 or 1, so the result is always finite, |z| < 8.3) and is
-/// mapped through [`normal_inv_cdf`]. Inverse CDF rather than Box–Muller keeps one draw per
-/// value and makes the map monotone. Word 1 rather than word 0 keeps `normal` and [`uniform`]
-/// at the same `(seed, stream, index)` independent.
+/// `((hi >> 5) · 2^26 + (lo >> 6)) · 2^-53`: 27 bits of `hi` above 26 of `lo`, the standard
+/// 53-bit double from two 32-bit words. Every step is exact.
+pub fn uniform_from_words(hi: u32, lo: u32) -> f64 {
+    (f64::from(hi >> 5) * 67_108_864.0 + f64::from(lo >> 6)) * TWO_POW_NEG_53
+}
+
+/// Standard normal draw, a pure function of `(seed, stream, index)`: [`normal_from_words`] of
+/// words 2 and 3 of [`block`], so it is independent of [`uniform`] at the same counter.
 pub fn normal(seed: u64, stream: u64, index: u64) -> f64 {
-    let word = block(seed, stream, index)[1];
-    normal_inv_cdf(((word >> 11) as f64 + 0.5) * TWO_POW_NEG_53)
+    let w = block(seed, stream, index);
+    normal_from_words(w[2], w[3])
+}
+
+/// Two independent standard normals from one block: `[normal_from_words(w0, w1),
+/// normal_from_words(w2, w3)]`, so the second equals [`normal`] at the same counter. One block
+/// per step for the two white-noise inputs of the Dryden filter.
+pub fn normal_pair(seed: u64, stream: u64, index: u64) -> [f64; 2] {
+    let w = block(seed, stream, index);
+    [normal_from_words(w[0], w[1]), normal_from_words(w[2], w[3])]
+}
+
+/// Which side of ½ the open uniform of `(hi, lo)` lies on, and the words with the upper half
+/// folded onto the lower (both complemented), so `(hi >> 5) · 2^26 + (lo >> 6)` is `m < 2^52`.
+fn fold(hi: u32, lo: u32) -> (bool, u32, u32) {
+    let upper = hi >> 31 == 1;
+    if upper { (true, !hi, !lo) } else { (false, hi, lo) }
+}
+
+/// `Φ⁻¹(u)` for the open uniform `u = ((hi >> 5) · 2^26 + (lo >> 6) + ½) · 2^-53`, evaluated on
+/// the exact tail probability `t = min(u, 1 − u) = (2m + 1) · 2^-54` (see the module
+/// documentation): `|z| < 8.3`, never infinite.
+pub fn normal_from_words(hi: u32, lo: u32) -> f64 {
+    let (upper, hi, lo) = fold(hi, lo);
+    let m = (u64::from(hi >> 5) << 26) | u64::from(lo >> 6);
+    // 2m + 1 < 2^53: exact, and so is the power-of-two scaling.
+    let t = (2 * m + 1) as f64 * TWO_POW_NEG_54;
+    // AS241 is exactly odd about ½ (1 − t is exact and its tail branch takes t back), so the
+    // upper half is the negated lower one.
+    let z = normal_inv_cdf(t);
+    if upper { -z } else { z }
+}
+
+/// Uniform draw in [0, 1) as f32 with 24 random bits: `(w0 >> 8) · 2^-24` of [`block`].
+///
+/// Exact, so bit-identical on any device; equal to [`uniform`] at the same counter rounded down
+/// to a multiple of 2^-24.
+pub fn uniform_f32(seed: u64, stream: u64, index: u64) -> f32 {
+    let w = block(seed, stream, index);
+    // w0 >> 8 < 2^24 converts exactly.
+    (w[0] >> 8) as f32 * TWO_POW_NEG_24_F32
+}
+
+/// [`normal`] evaluated in f32: [`normal_f32_from_words`] of words 2 and 3 of [`block`].
+pub fn normal_f32(seed: u64, stream: u64, index: u64) -> f32 {
+    let w = block(seed, stream, index);
+    normal_f32_from_words(w[2], w[3])
+}
+
+/// [`normal_pair`] evaluated in f32.
+pub fn normal_pair_f32(seed: u64, stream: u64, index: u64) -> [f32; 2] {
+    let w = block(seed, stream, index);
+    [normal_f32_from_words(w[0], w[1]), normal_f32_from_words(w[2], w[3])]
+}
+
+/// The tail probability of `(hi, lo)` as f32, bit for bit: `(side, exponent, fraction)` with
+/// `t ≈ 1.fraction · 2^exponent`, the 53-bit odd integer `2m + 1` truncated (toward zero) to
+/// its 24 leading bits. Integer operations only.
+fn tail_f32_parts(hi: u32, lo: u32) -> (bool, i32, u32) {
+    let (upper, hi, lo) = fold(hi, lo);
+    let (m_hi, m_lo) = (hi >> 5, lo >> 6); // 26 bits each (bit 31 of hi is clear)
+    // n = 2m + 1 = m_hi · 2^27 + 2 m_lo + 1, as the two words of a 64-bit integer.
+    let n_hi = m_hi >> 5;
+    let n_lo = (m_hi << 27) | (2 * m_lo + 1);
+    // Left-align n in 32 bits. n_hi < 2^21, so a non-zero n_hi has at least 11 leading zeros
+    // and no shift below is by 0 or 32 (which WGSL forbids).
+    let (lz, top) = if n_hi != 0 {
+        let s = n_hi.leading_zeros();
+        (s, (n_hi << s) | (n_lo >> (32 - s)))
+    } else {
+        // n is odd, so n_lo > 0.
+        let s = n_lo.leading_zeros();
+        (32 + s, n_lo << s)
+    };
+    // n's leading 1 is bit 63 - lz, so t = n · 2^-54 has exponent 9 - lz (at most -2).
+    (upper, 9 - lz as i32, (top >> 8) & 0x007F_FFFF)
+}
+
+/// The steps of [`normal_f32`] for the word pair `(hi, lo)`, for a shader to follow one by one.
+///
+/// 1. Fold the upper half onto the lower and build the tail probability `t` from integers:
+///    `side`, `e` and the 23-bit `fraction` of `2m + 1` truncated to 24 bits (see the
+///    module documentation for `m`); `t = bitcast<f32>((127 + e) << 23 | fraction)`.
+/// 2. `q = 0.5 − t`. If `q ≤ 0.425`: `r = 0.180625 − q·q`, `z = q · A(r) / B(r)`.
+/// 3. Otherwise `r = sqrt(−ln t)` with `ln t = f32(e) · LN_2 + ln(1.fraction)` from
+///    [`ln_f32_parts`]; `z = C(r − 1.6) / D(r − 1.6)` if `r ≤ 5`, else
+///    `z = E(r − 5) / F(r − 5)`.
+/// 4. Negate `z` for the lower side (bit 31 of `hi` clear).
+///
+/// `A … F` are AS241's polynomials (as in [`normal_inv_cdf`]) with every coefficient rounded to
+/// the nearest f32, evaluated by Horner from the highest power (`acc = c7; acc = acc·x + c6;
+/// …`). Every constant is an f32 value fixed here: a shader should spell them as bit patterns
+/// (`bitcast<f32>(0x…u)` of `f32::to_bits`), because WGSL lets a decimal literal that is not
+/// exactly representable round either way.
+pub fn normal_f32_from_words(hi: u32, lo: u32) -> f32 {
+    let (upper, e, fraction) = tail_f32_parts(hi, lo);
+    // Biased exponent 127 + e is in 73..=125: a normal f32 below ½.
+    let t = f32::from_bits(((127 + e) as u32) << 23 | fraction);
+    let q = 0.5 - t;
+    let z = if q <= 0.425 {
+        let r = 0.180625 - q * q;
+        q * poly_f32(&AS241_A_F32, r) / poly_f32(&AS241_B_F32, r)
+    } else {
+        let r = (-ln_f32_parts(e, fraction)).sqrt();
+        if r <= 5.0 {
+            let r = r - 1.6;
+            poly_f32(&AS241_C_F32, r) / poly_f32(&AS241_D_F32, r)
+        } else {
+            let r = r - 5.0;
+            poly_f32(&AS241_E_F32, r) / poly_f32(&AS241_F_F32, r)
+        }
+    };
+    if upper { z } else { -z }
+}
+
+/// `ln(1.fraction · 2^e)` in f32 from `+ − × ÷` on the exact exponent, for [`normal_f32`]
+/// (WGSL's own `log` is only bounded to 3 ulp and differs between devices).
+///
+/// The mantissa `m = 1.fraction` is halved (and `e` raised) when `fraction > 0x3504F3`, the
+/// fraction of √2 in f32, so `m ∈ [√½, √2)` and `f = m − 1` is exact. Then
+/// `ln m = 2 atanh(s) = 2s (1 + s²/3 + s⁴/5 + s⁶/7 + s⁸/9 + …)` with `s = f / (2 + f)`,
+/// `|s| ≤ 0.172`: the first omitted term is below 2e-9 relative. Returns
+/// `f32(e) · LN_2 + 2s · (1 + s²·(1/3 + s²·(1/5 + s²·(1/7 + s²·(1/9)))))`, the reciprocals and
+/// `LN_2` rounded to the nearest f32. Only the tail branch of [`normal_f32`] calls it, on
+/// `t < 0.075`, where `e ≤ −4` and `f32(e) · LN_2` dominates, so the absolute error (about
+/// 1e-6 at e = −54) is a relative one of 3e-8.
+pub fn ln_f32_parts(e: i32, fraction: u32) -> f32 {
+    let (m, e) = if fraction > 0x0035_04F3 {
+        (f32::from_bits(0x3F00_0000 | fraction), e + 1)
+    } else {
+        (f32::from_bits(0x3F80_0000 | fraction), e)
+    };
+    let f = m - 1.0;
+    let s = f / (2.0 + f);
+    let s2 = s * s;
+    let series = 1.0 + s2 * (1.0 / 3.0 + s2 * (1.0 / 5.0 + s2 * (1.0 / 7.0 + s2 * (1.0 / 9.0))));
+    // e is in -54..=0: exact in f32.
+    e as f32 * std::f32::consts::LN_2 + 2.0 * s * series
 }
 
 /// Maps 64 random bits to [0, 1) using the top 53 (the low bits are discarded because an f64
@@ -319,10 +544,39 @@ const CODY_Q: [f64; 5] = [
     2.33520497626869185e-3,
 ];
 
+/// Horner evaluation in f32 of `c[0] + c[1] x + ... + c[n-1] x^(n-1)`, from the highest power.
+fn poly_f32(c: &[f32], x: f32) -> f32 {
+    c.iter().rev().fold(0.0, |acc, &ci| acc * x + ci)
+}
+
+/// AS241's coefficients rounded to the nearest f32, for [`normal_f32_from_words`].
+const fn to_f32(c: [f64; 8]) -> [f32; 8] {
+    let mut out = [0.0_f32; 8];
+    let mut i = 0;
+    while i < 8 {
+        out[i] = c[i] as f32;
+        i += 1;
+    }
+    out
+}
+
+/// AS241 `A` (central numerator) in f32.
+pub(crate) const AS241_A_F32: [f32; 8] = to_f32(AS241_A);
+/// AS241 `B` (central denominator) in f32.
+pub(crate) const AS241_B_F32: [f32; 8] = to_f32(AS241_B);
+/// AS241 `C` (near-tail numerator) in f32.
+pub(crate) const AS241_C_F32: [f32; 8] = to_f32(AS241_C);
+/// AS241 `D` (near-tail denominator) in f32.
+pub(crate) const AS241_D_F32: [f32; 8] = to_f32(AS241_D);
+/// AS241 `E` (far-tail numerator) in f32.
+pub(crate) const AS241_E_F32: [f32; 8] = to_f32(AS241_E);
+/// AS241 `F` (far-tail denominator) in f32.
+pub(crate) const AS241_F_F32: [f32; 8] = to_f32(AS241_F);
+
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::reference_data::{ints, nums, parse};
+    use crate::reference_data::{int, ints, num, nums, parse};
     use proptest::prelude::*;
     use serde_json::Value;
 
@@ -348,33 +602,184 @@ mod tests {
         if want.abs() > 0.0 { ((got - want) / want).abs() } else { got.abs() }
     }
 
+    /// Words of a JSON array of u32.
+    fn words<const N: usize>(v: &Value) -> [u32; N] {
+        let w: Vec<u32> =
+            ints(v).into_iter().map(|x| u32::try_from(x).expect("a 32-bit word")).collect();
+        w.try_into().expect("word count")
+    }
+
     #[test]
-    fn philox_matches_numpy_known_answers() {
+    fn philox_matches_random123_known_answers() {
+        // Random123's kat_vectors lines for philox4x32 10 (counter words 0-3, key words 0-1,
+        // then the output), confirmed with randomgen 2.5.1 by tests/data/gen_rng.py.
+        assert_eq!(
+            philox4x32_10([0; 4], [0; 2]),
+            [0x6627_e8d5, 0xe169_c58d, 0xbc57_ac4c, 0x9b00_dbd8]
+        );
+        assert_eq!(
+            philox4x32_10([u32::MAX; 4], [u32::MAX; 2]),
+            [0x408f_276d, 0x41c8_3b0e, 0xa20b_c7c6, 0x6d54_51fd]
+        );
+        assert_eq!(
+            philox4x32_10(
+                [0x243f_6a88, 0x85a3_08d3, 0x1319_8a2e, 0x0370_7344],
+                [0xa409_3822, 0x299f_31d0]
+            ),
+            [0xd16c_fe09, 0x94fd_cceb, 0x5001_e420, 0x2412_6ea1]
+        );
+    }
+
+    #[test]
+    fn philox_matches_randomgen_blocks() {
         let data = reference();
-        let cases = data["philox4x64_10"].as_array().expect("cases");
-        assert!(cases.len() >= 5);
+        let cases = data["philox4x32_10"].as_array().expect("cases");
+        assert!(cases.len() >= 7);
         for case in cases {
-            let c = ints(&case["counter"]);
-            let k = ints(&case["key"]);
-            let want = ints(&case["output"]);
-            let got = philox4x64_10([c[0], c[1], c[2], c[3]], [k[0], k[1]]);
-            assert_eq!(got.to_vec(), want, "counter {c:?} key {k:?}");
+            let (c, k) = (words::<4>(&case["counter"]), words::<2>(&case["key"]));
+            assert_eq!(
+                philox4x32_10(c, k),
+                words::<4>(&case["output"]),
+                "counter {c:x?} key {k:x?}"
+            );
         }
     }
 
     #[test]
-    fn philox_zero_block_is_random123_known_answer() {
-        // Random123's kat_vectors line "philox4x64 10 0 0 0 0 0 0".
-        let got = philox4x64_10([0; 4], [0; 2]);
+    fn draws_follow_the_documented_mapping() {
+        // gen_rng.py builds key and counter from (seed, stream, index) by the module
+        // documentation, encrypts them with randomgen and maps the words with exact rationals
+        // and scipy's ndtri: an independent implementation of the whole contract.
+        let data = reference();
+        let draws = data["draws"].as_array().expect("draws");
+        assert_eq!(draws.len(), 125);
+        for d in draws {
+            let (seed, stream, index) = (int(&d["seed"]), int(&d["stream"]), int(&d["index"]));
+            let at = format!("(seed {seed}, stream {stream}, index {index})");
+            let w = words::<4>(&d["block"]);
+            assert_eq!(block(seed, stream, index), w, "{at}");
+            assert_eq!(bits(seed, stream, index), (u64::from(w[0]) << 32) | u64::from(w[1]));
+            assert_eq!(
+                uniform(seed, stream, index).to_bits(),
+                num(&d["uniform"]).to_bits(),
+                "{at}"
+            );
+            let u32_want = num(&d["uniform_f32"]);
+            assert_eq!(f64::from(uniform_f32(seed, stream, index)).to_bits(), u32_want.to_bits());
+            let [first, second] = normal_pair(seed, stream, index);
+            assert_eq!(second.to_bits(), normal(seed, stream, index).to_bits(), "{at}");
+            for (got, key) in [(second, "normal"), (first, "normal_first")] {
+                let want = num(&d[key]);
+                assert!(rel_err(got, want) <= 1e-15, "{at} {key}: {got:e}, scipy {want:e}");
+            }
+            // The f32 path against the exact quantile of its own (truncated) input: the f32
+            // evaluation error alone, a few ulps, within the same bound.
+            let z32 = f64::from(normal_f32(seed, stream, index));
+            let want = num(&d["normal_f32_exact"]);
+            let err = (z32 - want).abs() / want.abs().max(1.0);
+            assert!(err <= NORMAL_F32_TOLERANCE, "{at}: {z32} vs {want}");
+            let pair32 = normal_pair_f32(seed, stream, index);
+            assert_eq!(pair32[1].to_bits(), normal_f32(seed, stream, index).to_bits());
+            for (z32, z) in [(pair32[0], first), (pair32[1], second)] {
+                let err = (f64::from(z32) - z).abs() / z.abs().max(1.0);
+                assert!(err <= NORMAL_F32_TOLERANCE, "{at}: f32 {z32} vs f64 {z}");
+            }
+        }
+    }
+
+    /// Word pairs whose tail probability spans every binade: the 53-bit integer `k` shifted
+    /// right by 0..=52 (so `m` runs from 2^52 down to 1), with junk in the 11 unused low bits,
+    /// on both sides of ½.
+    fn words_in_every_binade(per_shift: u64) -> Vec<(u32, u32)> {
+        let mut out = Vec::new();
+        for shift in 0..=52_u64 {
+            for i in 0..per_shift {
+                let r = bits(7, shift, i);
+                let k = (r >> 11) >> shift;
+                let junk = r as u32;
+                let hi = (((k >> 26) as u32) << 5) | (junk & 31);
+                let lo = (((k & ((1 << 26) - 1)) as u32) << 6) | ((junk >> 5) & 63);
+                out.push((hi, lo));
+                out.push((!hi, !lo));
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn normal_f32_tracks_the_f64_reference_in_every_binade() {
+        let mut worst = 0.0_f64;
+        for (hi, lo) in words_in_every_binade(4000) {
+            let z = normal_from_words(hi, lo);
+            let z32 = f64::from(normal_f32_from_words(hi, lo));
+            let err = (z32 - z).abs() / z.abs().max(1.0);
+            assert!(err <= NORMAL_F32_TOLERANCE, "words {hi:08x} {lo:08x}: {z32} vs {z}");
+            worst = worst.max(err);
+        }
+        // The bound is not loose by orders of magnitude (it is stated to the GPU backend).
+        assert!(worst > NORMAL_F32_TOLERANCE / 8.0, "worst {worst:e}");
+    }
+
+    #[test]
+    fn tail_f32_is_2m_plus_1_truncated_to_24_bits() {
+        for (hi, lo) in words_in_every_binade(200) {
+            let (upper, e, fraction) = tail_f32_parts(hi, lo);
+            let k = (u64::from(hi >> 5) << 26) | u64::from(lo >> 6);
+            assert_eq!(upper, k >= 1 << 52);
+            let m = if upper { (1 << 53) - 1 - k } else { k };
+            let n = 2 * m + 1;
+            let drop = (64 - n.leading_zeros()).saturating_sub(24);
+            let want = ((n >> drop) << drop) as f64 * TWO_POW_NEG_54;
+            let got = f64::from(f32::from_bits(((127 + e) as u32) << 23 | fraction));
+            assert_eq!(got.to_bits(), want.to_bits(), "words {hi:08x} {lo:08x}");
+        }
+    }
+
+    #[test]
+    fn ln_f32_parts_is_within_two_ulps_of_ln() {
+        for e in -54..=0 {
+            for i in 0..2000_u64 {
+                let fraction = (bits(3, 0, i) >> 41) as u32;
+                let x = f64::from(f32::from_bits(((127 + e) as u32) << 23 | fraction));
+                let got = f64::from(ln_f32_parts(e, fraction));
+                let want = x.ln();
+                // Two ulps of the result, or two ulps of ln 2 where the result is near 0 (an
+                // absolute error, as WGSL bounds its own log on [0.5, 2]).
+                let ulp = f64::from(f32::EPSILON) * want.abs().max(std::f64::consts::LN_2);
+                assert!((got - want).abs() <= 2.0 * ulp, "ln {x:e}: {got} vs {want}");
+            }
+        }
+    }
+
+    #[test]
+    fn normals_are_odd_under_complemented_words_and_never_infinite() {
+        for (hi, lo) in words_in_every_binade(50) {
+            let z = normal_from_words(hi, lo);
+            assert_eq!((-z).to_bits(), normal_from_words(!hi, !lo).to_bits());
+            let z32 = normal_f32_from_words(hi, lo);
+            assert_eq!((-z32).to_bits(), normal_f32_from_words(!hi, !lo).to_bits());
+        }
+        // The extreme words: t = 2^-54 on either side; Φ⁻¹(2^-54) from scipy.special.ndtri.
+        for (hi, lo, sign) in [(0, 0, -1.0), (u32::MAX, u32::MAX, 1.0)] {
+            let z = normal_from_words(hi, lo);
+            assert!((z - sign * 8.292_361_075_813_597).abs() < 1e-12, "{z}");
+            let z32 = f64::from(normal_f32_from_words(hi, lo));
+            assert!((z32 - z).abs() < 8.3 * NORMAL_F32_TOLERANCE, "{z32}");
+        }
+    }
+
+    #[test]
+    fn uniform_words_map_to_the_documented_extremes() {
+        assert_eq!(uniform_from_words(0, 0).to_bits(), 0.0_f64.to_bits());
         assert_eq!(
-            got,
-            [
-                0x1655_4d9e_ca36_314c,
-                0xdb20_fe9d_672d_0fdc,
-                0xd7e7_72ce_e186_176b,
-                0x7e68_b68a_ec7b_a23b
-            ]
+            uniform_from_words(u32::MAX, u32::MAX).to_bits(),
+            (1.0 - TWO_POW_NEG_53).to_bits()
         );
+        assert_eq!(uniform_from_words(1 << 31, 0).to_bits(), 0.5_f64.to_bits());
+        // The low 5 bits of w0 and 6 of w1 are discarded.
+        assert_eq!(uniform_from_words(31, 63).to_bits(), 0.0_f64.to_bits());
+        assert_eq!(uniform_from_words(32, 0).to_bits(), (67_108_864.0 * TWO_POW_NEG_53).to_bits());
+        assert_eq!(uniform_from_words(0, 64).to_bits(), TWO_POW_NEG_53.to_bits());
     }
 
     #[test]
@@ -484,6 +889,55 @@ mod tests {
     }
 
     #[test]
+    fn normal_f32_moments_and_ks() {
+        let n = 100_000_u64;
+        let mut xs: Vec<f64> = (0..n).map(|i| f64::from(normal_f32(99, 1, i))).collect();
+        let nf = n as f64;
+        let mean = xs.iter().sum::<f64>() / nf;
+        let var = xs.iter().map(|x| (x - mean) * (x - mean)).sum::<f64>() / (nf - 1.0);
+        assert!(mean.abs() < 5.0 / nf.sqrt(), "mean {mean}");
+        assert!((var - 1.0).abs() < 5.0 * (2.0 / nf).sqrt(), "var {var}");
+        let d = ks_statistic(&mut xs, normal_cdf);
+        assert!(d < 1.95 / nf.sqrt(), "KS {d}");
+    }
+
+    /// Sample correlation of two equally long series.
+    fn correlation(a: &[f64], b: &[f64]) -> f64 {
+        let n = a.len() as f64;
+        let (ma, mb) = (a.iter().sum::<f64>() / n, b.iter().sum::<f64>() / n);
+        let cov: f64 = a.iter().zip(b).map(|(x, y)| (x - ma) * (y - mb)).sum();
+        let va: f64 = a.iter().map(|x| (x - ma) * (x - ma)).sum();
+        let vb: f64 = b.iter().map(|y| (y - mb) * (y - mb)).sum();
+        cov / (va * vb).sqrt()
+    }
+
+    #[test]
+    fn neighbouring_streams_seeds_and_indices_are_uncorrelated() {
+        // Neighbours differ in one counter or key bit, where a weak mixer would show: streams
+        // s and s + 1 (the Dryden channels of neighbouring samples), seeds s and s + 1, index
+        // i against i + 1 (lag-1 autocorrelation), and the two normals of one pair.
+        let n = 50_000_u64;
+        let series = |seed: u64, stream: u64, shift: u64| -> Vec<f64> {
+            (0..n).map(|i| normal(seed, stream, i + shift)).collect()
+        };
+        let base = series(5, 40, 0);
+        let pairs: Vec<[f64; 2]> = (0..n).map(|i| normal_pair(5, 40, i)).collect();
+        let (p0, p1): (Vec<f64>, Vec<f64>) = pairs.iter().map(|p| (p[0], p[1])).unzip();
+        let cases = [
+            ("stream + 1", correlation(&base, &series(5, 41, 0))),
+            ("seed + 1", correlation(&base, &series(6, 40, 0))),
+            ("index + 1", correlation(&base, &series(5, 40, 1))),
+            ("stream + 2^32", correlation(&base, &series(5, 40 + (1 << 32), 0))),
+            ("pair", correlation(&p0, &p1)),
+        ];
+        for (what, r) in cases {
+            // Under independence r has sd 1/sqrt(n) ≈ 0.0045; 5 sd.
+            assert!(r.abs() < 5.0 / (n as f64).sqrt(), "{what}: correlation {r}");
+        }
+        assert_eq!(p1, base);
+    }
+
+    #[test]
     fn below_covers_range_without_exceeding() {
         for n in [1_u64, 2, 3, 10, 1000] {
             for i in 0..200 {
@@ -504,6 +958,21 @@ mod tests {
         #[test]
         fn normal_is_finite(seed: u64, stream: u64, index: u64) {
             prop_assert!(normal(seed, stream, index).abs() < 8.3);
+            prop_assert!(normal_f32(seed, stream, index).abs() < 8.3);
+        }
+
+        #[test]
+        fn uniform_f32_is_the_uniform_truncated_to_24_bits(seed: u64, stream: u64, index: u64) {
+            let u = uniform(seed, stream, index);
+            let u32_ = f64::from(uniform_f32(seed, stream, index));
+            prop_assert_eq!(u32_.to_bits(), ((u * 16_777_216.0).floor() / 16_777_216.0).to_bits());
+        }
+
+        #[test]
+        fn normal_f32_is_within_tolerance_of_normal(hi: u32, lo: u32) {
+            let z = normal_from_words(hi, lo);
+            let z32 = f64::from(normal_f32_from_words(hi, lo));
+            prop_assert!((z32 - z).abs() <= NORMAL_F32_TOLERANCE * z.abs().max(1.0));
         }
 
         #[test]

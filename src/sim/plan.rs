@@ -10,7 +10,7 @@ use super::verdict::VerdictSettings;
 use crate::control::Controller;
 use crate::model::gust::{DrydenVertical, OneMinusCosine};
 use crate::model::{Actuation, StateSpace};
-use crate::sampling::normal;
+use crate::sampling::normal_pair;
 
 /// One plant variant: the discrete plant at the simulation step for one parameter set.
 #[derive(Debug, Clone)]
@@ -60,16 +60,17 @@ pub struct TurbulenceInput {
     pub filter: DrydenVertical,
     /// Seed of the noise.
     pub seed: u64,
-    /// Realisation: white noise η\[k\] = normal(seed, stream, ·), so every controller of a
-    /// sample sees the same turbulence (paired comparison) and runs are reproducible.
+    /// Realisation: white noise η\[k\] = normal_pair(seed, stream, k), so every controller of
+    /// a sample sees the same turbulence (paired comparison) and runs are reproducible.
     pub stream: u64,
 }
 
 impl TurbulenceInput {
-    /// The two standard normals driving step `k` (k = 0 draws the stationary start).
+    /// The two standard normals driving step `k` (k = 0 draws the stationary start): both
+    /// from the one Philox block at counter `k` ([`normal_pair`]), so a device draws one
+    /// block per lane and step.
     pub fn eta(&self, k: usize) -> [f64; 2] {
-        let i = 2 * k as u64;
-        [normal(self.seed, self.stream, i), normal(self.seed, self.stream, i + 1)]
+        normal_pair(self.seed, self.stream, k as u64)
     }
 }
 
