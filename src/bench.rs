@@ -1,8 +1,10 @@
 //! Benchmark workloads (`squall bench ...`): currently the batched LTI kernel benchmark.
 //!
 //! Owns: the synthetic LTI workload (stable, lightly damped random systems driven by a 1-cos
-//! gust), its private deterministic generator, and the JSON report that compares the fast
-//! kernel of [`crate::sim::cpu::lti`] with the naive scalar baseline in the same run.
+//! gust), its private deterministic generator, and the JSON reports that compare the fast
+//! kernel of [`crate::sim::cpu::lti`] ([`run_lti_bench`]) or the GPU kernel of
+//! [`crate::sim::gpu::lti`] ([`run_lti_bench_gpu`]) with the naive scalar baseline in the
+//! same run.
 
 use std::time::Instant;
 
@@ -10,6 +12,10 @@ use rayon::prelude::*;
 use serde_json::json;
 
 use crate::sim::cpu::lti::{self, LtiBatch, LtiFloat};
+use crate::sim::gpu::{
+    AdapterPolicy, GpuContext, GpuError, LtiGpuRun, LtiGpuSettings, LtiKernel, LtiProblem,
+};
+use crate::sim::{NoProgress, Precision};
 
 /// Outputs per system in the LTI workload.
 pub const LTI_OUTPUTS: usize = 3;
@@ -27,6 +33,18 @@ pub const LTI_RADIUS: (f64, f64) = (0.985, 0.995);
 const REPEATS: usize = 3;
 /// Work (floating-point operations) the baseline is allowed, so it stays quick (~0.3 s).
 const BASELINE_FLOPS: f64 = 4e8;
+/// Most distinct systems the GPU benchmark generates; larger batches reuse them cyclically
+/// (lane `i` runs system `i mod pool`), so 10⁶ lanes need no 10⁶ host matrices and the pool
+/// stays resident on the device. Lanes sharing a system are `pool` lanes apart (different
+/// workgroups, different times), so with a pool larger than the GPU's L2 the traffic is
+/// still that of distinct systems.
+pub const GPU_POOL: usize = 16384;
+/// Cap on the pool's `A` matrices (row-major `f64` on the host), bytes: the pool shrinks for
+/// large `n` (n = 96: 3640 systems, 268 MB).
+pub const GPU_POOL_BYTES: usize = 256 << 20;
+/// Work the CPU fast kernel is given in the GPU benchmark (a prefix of the systems), flops:
+/// about 0.1–0.5 s on the development machine.
+const CPU_KERNEL_FLOPS: f64 = 3e10;
 
 /// Size and precision of the LTI benchmark.
 #[derive(Clone, Debug)]
@@ -337,16 +355,167 @@ fn run_typed<T: LtiFloat>(cfg: &LtiBenchConfig) -> serde_json::Value {
 /// Largest `|fast − base|` over the systems `base` covers (a prefix of `fast`), relative to the
 /// largest metric of that system (peaks and RMS separately).
 fn max_rel_diff(fast: &lti::LtiMetrics, base: &lti::LtiMetrics, p: usize) -> f64 {
-    let mut worst: f64 = 0.0;
-    for (f, r) in [(&fast.peak_abs, &base.peak_abs), (&fast.rms, &base.rms)] {
+    let (peak, rms) = rel_diff_parts(fast, base, p);
+    peak.max(rms)
+}
+
+/// [`max_rel_diff`] of the peaks and of the RMS values, separately.
+fn rel_diff_parts(fast: &lti::LtiMetrics, base: &lti::LtiMetrics, p: usize) -> (f64, f64) {
+    let part = |f: &[f64], r: &[f64]| {
+        let mut worst: f64 = 0.0;
         for (fs, rs) in f.chunks(p.max(1)).zip(r.chunks(p.max(1))) {
             let scale = rs.iter().fold(f64::MIN_POSITIVE, |m, v| m.max(v.abs()));
             for (x, y) in fs.iter().zip(rs) {
                 worst = worst.max((x - y).abs() / scale);
             }
         }
+        worst
+    };
+    (part(&fast.peak_abs, &base.peak_abs), part(&fast.rms, &base.rms))
+}
+
+/// Runs the LTI benchmark on the GPU (adapter chosen by `policy`) and returns one JSON line of
+/// the same shape as [`run_lti_bench`] (`bench` = `sim/gpu/lti/n=../S=../K=..`), plus:
+/// `adapter` {name, driver, driver_info, backend, device_type, f64}, `adapter_choice`,
+/// `end_to_end_seconds` (upload + dispatches + readback), `steps_per_dispatch`,
+/// `dispatches`, `chunks`, `systems_per_chunk`, `distinct_systems`,
+/// `bytes_per_sample_step` (matrix and vector words the kernel reads per lane and step),
+/// `parity` {vs the naive f64 loop: `max_rel_diff_peak`, `max_rel_diff_rms`; vs the CPU
+/// fast kernel: `cpu_kernel_max_rel_diff`}, and `cpu_kernel` (the [`lti::propagate`] kernel
+/// on a prefix of the same systems, timed the same way).
+///
+/// * `seconds` is the best of `REPEATS` runs' dispatch time (first submission to last
+///   completion, all chunks); the pipeline is compiled once, before timing.
+/// * Systems beyond [`GPU_POOL`] repeat the pool cyclically (see there); the baseline and the
+///   CPU kernel run on prefixes of the pool sized by work, so parity is checked on real lanes.
+pub fn run_lti_bench_gpu(
+    cfg: &LtiBenchConfig,
+    policy: AdapterPolicy,
+) -> Result<serde_json::Value, GpuError> {
+    let (n, s, k, p) = (cfg.states.max(1), cfg.samples, cfg.steps, LTI_OUTPUTS);
+    let t0 = Instant::now();
+    let ctx = GpuContext::new(policy)?;
+    let precision = if cfg.f32 { Precision::F32 } else { Precision::F64 };
+    let kernel = LtiKernel::new(&ctx, precision)?;
+    let pool = s.clamp(1, GPU_POOL).min((GPU_POOL_BYTES / (n * n * 8)).max(1));
+    let (a, b, c, w) = lti_workload(&LtiBenchConfig { states: n, samples: pool, ..cfg.clone() });
+    let setup = t0.elapsed().as_secs_f64();
+    let problem = LtiProblem { states: n, outputs: p, systems: s, a: &a, b: &b, c: &c, w: &w };
+    let settings = LtiGpuSettings::default();
+    let mut best: Option<(LtiGpuRun, f64)> = None;
+    for _ in 0..REPEATS {
+        let t = Instant::now();
+        let run = kernel.propagate(&ctx, &problem, &settings, &NoProgress)?;
+        let end_to_end = t.elapsed().as_secs_f64();
+        if best.as_ref().is_none_or(|(b, _)| run.dispatch_seconds < b.dispatch_seconds) {
+            best = Some((run, end_to_end));
+        }
     }
-    worst
+    let Some((run, end_to_end)) = best else {
+        return Err(GpuError::Unsupported("no timed repetition".into()));
+    };
+
+    let flops = lti_flops_per_sample_step(n, p);
+    let work = (s * k) as f64;
+    let size = if cfg.f32 { 4.0 } else { 8.0 };
+    let (sys, kk) = (n as f64, p as f64);
+    let bytes_per_sample_step = size * (sys * sys + sys + kk * sys);
+
+    // The CPU fast kernel on a prefix of the same systems, sized by work.
+    let sc = ((CPU_KERNEL_FLOPS / (flops * k.max(1) as f64)).ceil() as usize).clamp(1, pool);
+    let (cpu_json, cpu_metrics) = if cfg.f32 {
+        cpu_kernel_on_prefix::<f32>(n, p, sc, &a, &b, &c, &w)
+    } else {
+        cpu_kernel_on_prefix::<f64>(n, p, sc, &a, &b, &c, &w)
+    };
+
+    // The naive f64 reference on a prefix, sized by work.
+    let sb = ((BASELINE_FLOPS / (flops * k.max(1) as f64)).ceil() as usize).min(pool);
+    let t = Instant::now();
+    let base =
+        lti::propagate_naive(n, p, &a[..sb * n * n], &b[..sb * n], &c[..sb * p * n], &w, None);
+    let tb = t.elapsed().as_secs_f64();
+    let wb = (sb * k) as f64;
+    let (d_peak, d_rms) = rel_diff_parts(&run.metrics, &base, p);
+    let mut cpu_json = cpu_json;
+    cpu_json["max_rel_diff"] = json!(max_rel_diff(&cpu_metrics, &base, p));
+    let info = ctx.adapter();
+    Ok(json!({
+        "bench": format!("sim/gpu/lti/n={n}/S={s}/K={k}"),
+        "backend": "gpu",
+        "precision": if cfg.f32 { "f32" } else { "f64" },
+        "threads": rayon::current_num_threads(),
+        "states": n,
+        "samples": s,
+        "steps": k,
+        "seconds": run.dispatch_seconds,
+        "sample_steps_per_s": work / run.dispatch_seconds,
+        "gflops": work * flops / run.dispatch_seconds * 1e-9,
+        "end_to_end_seconds": end_to_end,
+        "end_to_end_sample_steps_per_s": work / end_to_end,
+        "setup_seconds": setup,
+        "kernel": "lti_step",
+        "adapter": {
+            "name": info.name,
+            "driver": info.driver,
+            "driver_info": info.driver_info,
+            "backend": info.backend,
+            "device_type": info.kind.as_str(),
+            "f64": info.f64,
+        },
+        "adapter_choice": ctx.reason(),
+        "repeats": REPEATS,
+        "steps_per_dispatch": run.steps_per_dispatch,
+        "dispatches": run.dispatches,
+        "chunks": run.chunks,
+        "systems_per_chunk": run.systems_per_chunk,
+        "pool_resident": run.pool_resident,
+        "distinct_systems": pool,
+        "flops_per_sample_step": flops,
+        "bytes_per_sample_step": bytes_per_sample_step,
+        "max_rel_diff": d_peak.max(d_rms),
+        "parity": {
+            "reference": "naive_rowmajor_1thread",
+            "samples": sb,
+            "max_rel_diff_peak": d_peak,
+            "max_rel_diff_rms": d_rms,
+            "cpu_kernel_max_rel_diff": max_rel_diff(&run.metrics, &cpu_metrics, p),
+        },
+        "cpu_kernel": cpu_json,
+        "baseline": {
+            "name": "naive_rowmajor_1thread",
+            "samples": sb,
+            "seconds": tb,
+            "sample_steps_per_s": wb / tb,
+            "gflops": wb * flops / tb * 1e-9,
+        },
+    }))
+}
+
+/// The CPU fast kernel ([`lti::propagate`], automatic lifting) on the first `sc` systems:
+/// its JSON entry and metrics.
+fn cpu_kernel_on_prefix<T: LtiFloat>(
+    n: usize,
+    p: usize,
+    sc: usize,
+    a: &[f64],
+    b: &[f64],
+    c: &[f64],
+    w: &[f64],
+) -> (serde_json::Value, lti::LtiMetrics) {
+    let batch = LtiBatch::<T>::from_row_major(n, p, &a[..sc * n * n], &b[..sc * n], &c[..sc * p * n]);
+    let (best, metrics) = time_propagate(&batch, w);
+    let work = (sc * w.len()) as f64;
+    let entry = json!({
+        "name": batch.kernel_name(),
+        "lift": batch.lift(),
+        "precision": T::NAME,
+        "samples": sc,
+        "seconds": best,
+        "sample_steps_per_s": work / best,
+        "gflops": work * lti_flops_per_sample_step(n, p) / best * 1e-9,
+    });
+    (entry, metrics)
 }
 
 #[cfg(test)]

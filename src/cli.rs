@@ -12,6 +12,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use squall::report::json::{Provenance, fnv1a64};
 use squall::run::{self, RunOptions, StageProgress};
 use squall::sim::Progress;
+use squall::sim::gpu::{AdapterPolicy, choose_adapter, enumerate_adapters};
 
 #[derive(Parser)]
 #[command(
@@ -30,6 +31,15 @@ enum BackendChoice {
     Auto,
     /// The rayon CPU backend (f64 reference).
     Cpu,
+}
+
+/// Where `bench lti` runs.
+#[derive(Clone, Copy, ValueEnum)]
+enum BenchBackend {
+    /// The CPU kernel of sim/cpu/lti.rs.
+    Cpu,
+    /// The WGSL kernel (shaders/lti_step.wgsl) on the best wgpu adapter, software included.
+    Gpu,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -85,6 +95,10 @@ enum Command {
 enum BenchCommand {
     /// Batched dense LTI systems driven by a 1-cos gust (prints one JSON line).
     Lti {
+        /// Backend: the CPU kernel, or the GPU kernel (with the CPU kernel and the naive
+        /// baseline on the same systems in the same run).
+        #[arg(long, value_enum, default_value = "cpu")]
+        backend: BenchBackend,
         /// States per system.
         #[arg(long, default_value_t = 40)]
         states: usize,
@@ -341,7 +355,7 @@ fn cmd_check(path: &Path, samples: Option<usize>) -> anyhow::Result<u8> {
 
 fn cmd_bench(which: BenchCommand) -> anyhow::Result<u8> {
     match which {
-        BenchCommand::Lti { states, samples, steps, precision, seed, threads } => {
+        BenchCommand::Lti { backend, states, samples, steps, precision, seed, threads } => {
             threads_pool(threads)?;
             if states == 0 || samples == 0 || steps == 0 {
                 anyhow::bail!("--states, --samples and --steps must be positive");
@@ -353,7 +367,13 @@ fn cmd_bench(which: BenchCommand) -> anyhow::Result<u8> {
                 f32: matches!(precision, PrecisionChoice::F32),
                 seed,
             };
-            println!("{}", squall::bench::run_lti_bench(&cfg));
+            match backend {
+                BenchBackend::Cpu => println!("{}", squall::bench::run_lti_bench(&cfg)),
+                BenchBackend::Gpu => println!(
+                    "{}",
+                    squall::bench::run_lti_bench_gpu(&cfg, AdapterPolicy::AllowSoftware)?
+                ),
+            }
         }
         BenchCommand::Qp { study, samples } => {
             let study = Arc::new(load(&study)?);
@@ -361,6 +381,28 @@ fn cmd_bench(which: BenchCommand) -> anyhow::Result<u8> {
                 println!("{line}");
             }
         }
+    }
+    Ok(0)
+}
+
+/// `squall backends`: the CPU backend, every wgpu adapter (one line each), and what
+/// `--backend auto` would pick and why.
+fn cmd_backends() -> anyhow::Result<u8> {
+    println!("cpu\tavailable\trayon; f64 reference, batched f32/f64 LTI kernel; Clarabel for QP laws");
+    let adapters = enumerate_adapters();
+    if adapters.is_empty() {
+        println!("gpu\tnone\twgpu found no adapter (no Vulkan/Metal driver)");
+    }
+    for a in &adapters {
+        println!("gpu {}\t{}", a.index, a.describe());
+    }
+    match choose_adapter(&adapters, AdapterPolicy::HardwareOnly) {
+        Ok(c) => println!("auto\tgpu {}: {}", c.index, c.reason),
+        Err(e) => println!("auto\tcpu: {e}"),
+    }
+    match choose_adapter(&adapters, AdapterPolicy::AllowSoftware) {
+        Ok(c) => println!("gpu\t--backend gpu uses gpu {}: {}", c.index, c.reason),
+        Err(e) => println!("gpu\t--backend gpu fails: {e}"),
     }
     Ok(0)
 }
@@ -374,11 +416,7 @@ pub fn main() -> u8 {
             RunArgs { backend, opts: RunOptions { samples, seed }, out, force, threads },
         ),
         Command::Check { study, samples } => cmd_check(&study, samples),
-        Command::Backends => {
-            println!("cpu\tavailable\trayon, f64 reference; Clarabel for QP laws");
-            println!("gpu\tnot built\tthe wgpu backend is a later issue");
-            Ok(0)
-        }
+        Command::Backends => cmd_backends(),
         Command::Bench { which } => cmd_bench(which),
     };
     match result {

@@ -3,6 +3,7 @@
 //! stability in [`stability`]).
 
 pub mod cpu;
+pub mod gpu;
 pub mod plan;
 pub mod qp;
 pub mod signal;
@@ -210,6 +211,9 @@ pub enum SimError {
         /// Solver message.
         message: String,
     },
+    /// The GPU backend failed (no adapter, shader, memory, device lost).
+    #[error("GPU backend: {0}")]
+    Gpu(#[from] gpu::GpuError),
 }
 
 /// Progress reporting (the CLI draws a bar; the library only counts).

@@ -50,3 +50,21 @@ pub fn shipped_study(file: &str) -> squall::study::Study {
     squall::study::parse(&path.display().to_string(), &text, &squall::study::no_files)
         .expect("study loads")
 }
+
+/// The GPU context for a GPU test (any adapter, software included), or `None` after printing
+/// `skipped: no wgpu adapter` when there is none. With `SQUALL_REQUIRE_GPU=1` (CI, after it
+/// installed software Vulkan) a missing adapter fails the test instead of skipping it.
+pub fn gpu_or_skip(test: &str) -> Option<squall::sim::gpu::GpuContext> {
+    use squall::sim::gpu::{AdapterPolicy, GpuContext};
+    match GpuContext::new(AdapterPolicy::AllowSoftware) {
+        Ok(ctx) => Some(ctx),
+        Err(e) => {
+            assert!(
+                std::env::var("SQUALL_REQUIRE_GPU").as_deref() != Ok("1"),
+                "{test}: SQUALL_REQUIRE_GPU=1 but no GPU context: {e}"
+            );
+            println!("skipped: no wgpu adapter ({test}: {e})");
+            None
+        }
+    }
+}

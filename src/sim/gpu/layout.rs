@@ -1,0 +1,236 @@
+//! Rust mirrors of the WGSL structs the host fills, with explicit padding.
+//!
+//! Each struct has the name of its WGSL twin (`shaders/common.wgsl` or a kernel file), is
+//! `#[repr(C)]` + [`bytemuck::Pod`], and uses only `u32` members, so one mirror serves the
+//! f32 and the f64 module. WGSL's uniform layout rounds struct sizes up to 16 bytes; the
+//! `_pad` members make that explicit rather than leaving it to chance. The test at the bottom
+//! parses every composed module with naga (the version wgpu-core itself uses), validates it,
+//! and compares every mirror's size and member offsets with naga's layout.
+
+use bytemuck::{Pod, Zeroable};
+
+/// `StepWindow` (common.wgsl): the slice of a run one dispatch advances.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct StepWindow {
+    /// First step of this dispatch (index into the run's input signal).
+    pub step_begin: u32,
+    /// Steps this dispatch advances.
+    pub step_count: u32,
+    /// Steps of the whole run.
+    pub total_steps: u32,
+    /// Pads to 16 bytes.
+    pub _pad: u32,
+}
+
+/// `LtiShape` (lti_step.wgsl): the lanes of one chunk and the system pool they read.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct LtiShape {
+    /// Lanes in the chunk: the stride of the state and accumulator arrays.
+    pub systems: u32,
+    /// States per system.
+    pub states: u32,
+    /// Outputs per system.
+    pub outputs: u32,
+    /// Systems in the matrix buffers: their stride.
+    pub pool_size: u32,
+    /// Lane `s` of the chunk runs system `(pool_offset + s) mod pool_size`.
+    pub pool_offset: u32,
+    /// Pads to 32 bytes (uniform structs are multiples of 16).
+    pub _pad0: u32,
+    /// Padding.
+    pub _pad1: u32,
+    /// Padding.
+    pub _pad2: u32,
+}
+
+/// `LtiParams` (lti_step.wgsl): the uniform of one `lti_step` dispatch.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct LtiParams {
+    /// The chunk's shape.
+    pub shape: LtiShape,
+    /// This dispatch's steps.
+    pub window: StepWindow,
+}
+
+/// Size and member offsets of one mirror, as Rust lays it out (for the naga comparison).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct MirrorLayout {
+    /// Struct name, identical in WGSL and Rust.
+    pub name: &'static str,
+    /// `size_of`.
+    pub size: usize,
+    /// `(member, offset_of)` in declaration order.
+    pub members: Vec<(&'static str, usize)>,
+}
+
+/// Builds a [`MirrorLayout`] from a struct and its member list.
+macro_rules! mirror {
+    ($ty:ident { $($field:ident),* $(,)? }) => {
+        MirrorLayout {
+            name: stringify!($ty),
+            size: std::mem::size_of::<$ty>(),
+            members: vec![$((stringify!($field), std::mem::offset_of!($ty, $field))),*],
+        }
+    };
+}
+
+/// Every mirrored struct (the test checks each against naga; add new ones here).
+pub fn mirrors() -> Vec<MirrorLayout> {
+    vec![
+        mirror!(StepWindow { step_begin, step_count, total_steps, _pad }),
+        mirror!(LtiShape {
+            systems,
+            states,
+            outputs,
+            pool_size,
+            pool_offset,
+            _pad0,
+            _pad1,
+            _pad2
+        }),
+        mirror!(LtiParams { shape, window }),
+    ]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::sim::Precision;
+    use crate::sim::gpu::context::Binding;
+    use crate::sim::gpu::shader::{Kernel, MAX_OUTPUTS, MAX_STATES, WORKGROUP_SIZE, compose};
+    use naga::valid::{Capabilities, ValidationFlags, Validator};
+
+    /// Parses and validates `source` with the capabilities `precision` needs (f32 modules
+    /// must validate *without* FLOAT64: they run on every adapter).
+    fn validated(label: &str, precision: Precision, source: &str) -> naga::Module {
+        let module = naga::front::wgsl::parse_str(source)
+            .unwrap_or_else(|e| panic!("{label}: {}", e.emit_to_string(source)));
+        let caps = match precision {
+            Precision::F32 => Capabilities::empty(),
+            Precision::F64 => Capabilities::FLOAT64,
+        };
+        if let Err(e) = Validator::new(ValidationFlags::all(), caps).validate(&module) {
+            panic!("{label} ({precision:?}): {}", e.emit_to_string(source));
+        }
+        module
+    }
+
+    fn modules() -> Vec<(Kernel, Precision, naga::Module)> {
+        let mut out = vec![];
+        for kernel in Kernel::ALL {
+            for precision in [Precision::F32, Precision::F64] {
+                let m = validated(kernel.label(), precision, &kernel.module(precision));
+                out.push((kernel, precision, m));
+            }
+        }
+        out
+    }
+
+    /// The struct named `name` in `module`: (span, [(member, offset)]).
+    fn naga_struct(module: &naga::Module, name: &str) -> Option<(u32, Vec<(String, u32)>)> {
+        module.types.iter().find_map(|(_, ty)| match (&ty.name, &ty.inner) {
+            (Some(n), naga::TypeInner::Struct { members, span }) if n == name => Some((
+                *span,
+                members.iter().map(|m| (m.name.clone().unwrap_or_default(), m.offset)).collect(),
+            )),
+            _ => None,
+        })
+    }
+
+    fn u32_constant(module: &naga::Module, name: &str) -> Option<u32> {
+        module.constants.iter().find_map(|(_, c)| {
+            if c.name.as_deref() != Some(name) {
+                return None;
+            }
+            match module.global_expressions[c.init] {
+                naga::Expression::Literal(naga::Literal::U32(v)) => Some(v),
+                _ => None,
+            }
+        })
+    }
+
+    #[test]
+    fn every_shader_module_validates_and_mirrors_match_naga_layout() {
+        let mods = modules();
+        for mirror in mirrors() {
+            // Each mirror must appear in at least one module, with the same layout in all.
+            let mut seen = 0;
+            for (kernel, precision, module) in &mods {
+                let Some((span, members)) = naga_struct(module, mirror.name) else { continue };
+                seen += 1;
+                let at = format!("{} in {} ({precision:?})", mirror.name, kernel.label());
+                assert_eq!(span as usize, mirror.size, "{at}: size");
+                let rust: Vec<(String, usize)> =
+                    mirror.members.iter().map(|(n, o)| (n.to_string(), *o)).collect();
+                let wgsl: Vec<(String, usize)> =
+                    members.into_iter().map(|(n, o)| (n, o as usize)).collect();
+                assert_eq!(rust, wgsl, "{at}: members and offsets");
+            }
+            assert!(seen > 0, "{} is mirrored but no shader declares it", mirror.name);
+        }
+    }
+
+    #[test]
+    fn shader_constants_and_entry_points_match_the_host() {
+        for (kernel, precision, module) in modules() {
+            let at = format!("{} ({precision:?})", kernel.label());
+            assert_eq!(u32_constant(&module, "WORKGROUP_SIZE"), Some(WORKGROUP_SIZE), "{at}");
+            assert_eq!(u32_constant(&module, "MAX_STATES"), Some(MAX_STATES as u32), "{at}");
+            assert_eq!(u32_constant(&module, "MAX_OUTPUTS"), Some(MAX_OUTPUTS as u32), "{at}");
+            let ep = module.entry_points.iter().find(|e| e.name == kernel.label());
+            let ep = ep.unwrap_or_else(|| panic!("{at}: no entry point named like the kernel"));
+            assert_eq!(ep.stage, naga::ShaderStage::Compute, "{at}");
+            assert_eq!(ep.workgroup_size, [WORKGROUP_SIZE, 1, 1], "{at}");
+        }
+    }
+
+    #[test]
+    fn host_bind_group_layouts_match_the_shader_globals() {
+        // The host declares every kernel's bind-group layout explicitly (no `layout: None`);
+        // it must say exactly what the shader's globals are, binding by binding.
+        for (kernel, precision, module) in modules() {
+            let mut globals: Vec<(u32, Binding)> = module
+                .global_variables
+                .iter()
+                .filter_map(|(_, g)| {
+                    let rb = g.binding.as_ref()?;
+                    assert_eq!(rb.group, 0, "{}: one bind group", kernel.label());
+                    let kind = match g.space {
+                        naga::AddressSpace::Uniform => Binding::Uniform,
+                        naga::AddressSpace::Storage { access }
+                            if access.contains(naga::StorageAccess::STORE) =>
+                        {
+                            Binding::Storage
+                        }
+                        naga::AddressSpace::Storage { .. } => Binding::ReadOnlyStorage,
+                        other => panic!("{}: unexpected space {other:?}", kernel.label()),
+                    };
+                    Some((rb.binding, kind))
+                })
+                .collect();
+            globals.sort_by_key(|(b, _)| *b);
+            let host: Vec<(u32, Binding)> =
+                kernel.bindings().iter().enumerate().map(|(i, b)| (i as u32, *b)).collect();
+            assert_eq!(globals, host, "{} ({precision:?})", kernel.label());
+        }
+    }
+
+    #[test]
+    fn f64_modules_need_float64_and_f32_modules_do_not() {
+        // The f64 module must be rejected without the capability (so a device without
+        // SHADER_F64 is refused up front, not at dispatch), and a broken module must fail.
+        let source = Kernel::LtiStep.module(Precision::F64);
+        let module = naga::front::wgsl::parse_str(&source).expect("parses");
+        let v = Validator::new(ValidationFlags::all(), Capabilities::empty()).validate(&module);
+        assert!(v.is_err(), "f64 module validated without FLOAT64");
+        let broken = compose(Precision::F32, "fn f() -> u32 { return 1.5; }");
+        let parsed = naga::front::wgsl::parse_str(&broken);
+        let rejected = parsed.map_or(true, |m| {
+            Validator::new(ValidationFlags::all(), Capabilities::empty()).validate(&m).is_err()
+        });
+        assert!(rejected, "a mistyped module passed naga");
+    }
+}

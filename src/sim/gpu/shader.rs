@@ -1,0 +1,79 @@
+//! The WGSL sources (embedded from `shaders/` with `include_str!`) and how a kernel's module
+//! is composed from them for one precision.
+//!
+//! Naming: `shaders/lti_step.wgsl` ⇄ [`LTI_STEP_WGSL`] ⇄ label and entry point `"lti_step"`.
+//! WGSL has no include: a module is `alias real = f32;` (or `f64`) + [`COMMON_WGSL`] + the
+//! kernel, so each kernel has one source for both precisions.
+
+use crate::sim::Precision;
+use crate::sim::gpu::context::Binding;
+
+/// `shaders/common.wgsl`: shared constants, structs and helpers.
+pub const COMMON_WGSL: &str = include_str!("../../../shaders/common.wgsl");
+/// `shaders/lti_step.wgsl`: batched open-loop LTI propagation.
+pub const LTI_STEP_WGSL: &str = include_str!("../../../shaders/lti_step.wgsl");
+
+/// Invocations per workgroup (`WORKGROUP_SIZE` in `common.wgsl`; checked by a test).
+pub const WORKGROUP_SIZE: u32 = 64;
+/// Largest state dimension of the kernels (`MAX_STATES` in `common.wgsl`; checked by a test).
+pub const MAX_STATES: usize = 128;
+/// Largest number of outputs with on-device metrics (`MAX_OUTPUTS`; checked by a test).
+pub const MAX_OUTPUTS: usize = 8;
+
+/// A compute kernel of `shaders/`: one file, one entry point of the same name.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Kernel {
+    /// `lti_step.wgsl`.
+    LtiStep,
+}
+
+impl Kernel {
+    /// Every kernel (the validation test walks them all).
+    pub const ALL: [Kernel; 1] = [Kernel::LtiStep];
+
+    /// Label of its pipeline and name of its entry point.
+    pub fn label(self) -> &'static str {
+        match self {
+            Kernel::LtiStep => "lti_step",
+        }
+    }
+
+    /// Its bind group 0, binding by binding: the explicit layout the host creates (a test
+    /// checks it against the shader's globals).
+    pub fn bindings(self) -> &'static [Binding] {
+        use Binding::{ReadOnlyStorage as R, Storage as W, Uniform as U};
+        match self {
+            // params, a, b, c, w, state, acc
+            Kernel::LtiStep => &[U, R, R, R, R, W, W],
+        }
+    }
+
+    /// Its WGSL file's text.
+    pub fn source(self) -> &'static str {
+        match self {
+            Kernel::LtiStep => LTI_STEP_WGSL,
+        }
+    }
+
+    /// The complete module for `precision`: the precision prelude, `common.wgsl`, the kernel.
+    pub fn module(self, precision: Precision) -> String {
+        compose(precision, self.source())
+    }
+}
+
+/// WGSL name of the element type of `precision`.
+pub fn real_type(precision: Precision) -> &'static str {
+    match precision {
+        Precision::F32 => "f32",
+        Precision::F64 => "f64",
+    }
+}
+
+/// `alias real = …;` + [`COMMON_WGSL`] + `kernel_source`: a module for `precision`. Public so
+/// that kernels outside [`Kernel`] (and tests) go through the same composition.
+pub fn compose(precision: Precision, kernel_source: &str) -> String {
+    format!(
+        "// precision prelude (src/sim/gpu/shader.rs)\nalias real = {};\n\n{COMMON_WGSL}\n{kernel_source}",
+        real_type(precision)
+    )
+}
