@@ -4,6 +4,7 @@
 
 pub mod backend;
 pub mod cpu;
+pub mod gpu;
 pub mod loop_data;
 pub mod plan;
 pub mod qp;
@@ -250,6 +251,9 @@ pub enum SimError {
         /// What went wrong.
         message: String,
     },
+    /// The GPU backend failed (no adapter, shader, memory, device lost).
+    #[error("GPU backend: {0}")]
+    Gpu(#[from] gpu::GpuError),
 }
 
 /// Progress reporting (the CLI draws a bar; the library only counts).

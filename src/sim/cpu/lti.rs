@@ -1159,11 +1159,10 @@ mod tests {
 
     #[test]
     fn blocked_kernel_matches_naive() {
-        // 130 states (f32) / 70 states (f64) exceed the fixed kernels' 8 blocks. At n = 130 the
-        // workload's T = I + 0.1·randn has ‖0.1·randn‖ ≈ 0.2·√n ≈ 2.3, so A is strongly
-        // non-normal: every f32 variant (fused, unfused, lifted) differs from the f64 reference
-        // by 5e-5..2e-4 here (about 3000·eps), hence the looser bound.
-        check::<f32>(130, 2, 3, 41, false, 1e-3);
+        // 130 states (f32) / 70 states (f64) exceed the fixed kernels' 8 blocks. The workload's
+        // T = I + 0.3·randn/√n is well conditioned at any n, so the f32 bound is the same as
+        // for small systems.
+        check::<f32>(130, 2, 3, 41, false, TOL_F32);
         check::<f64>(70, 2, 3, 41, true, TOL_F64);
     }
 
