@@ -6,6 +6,7 @@ pub mod backend;
 pub mod cpu;
 pub mod gpu;
 pub mod loop_data;
+pub mod outcome;
 pub mod plan;
 pub mod qp;
 pub mod signal;

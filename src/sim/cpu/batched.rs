@@ -24,12 +24,12 @@ use std::ops::{Add, Mul, Sub};
 
 use super::closed_loop::limit_tolerances;
 use super::simd::{Isa, IsaKernels, run_isa};
+use crate::sim::SampleOutcome;
 use crate::sim::loop_data::{LoopData, LoopLaw};
+use crate::sim::outcome::{LaneTotals, MetricTotals};
 use crate::sim::plan::{Plan, Scenario, TurbulenceInput};
-use crate::sim::signal::{LimiterChannel, MetricKind};
 use crate::sim::trajectory::{Recorder, Trajectory};
-use crate::sim::verdict::{Evidence, Reason, Segments, Track, judge_tail};
-use crate::sim::{QpCounters, SampleOutcome, SampleStatus};
+use crate::sim::verdict::{Reason, Segments, Track};
 
 /// The element type of the batched kernels.
 pub trait Real:
@@ -677,110 +677,55 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         std::mem::swap(&mut x, &mut x_next);
     }
 
-    // Per lane: status and metrics, as the reference.
-    let is_qp = false;
+    // Per lane: the totals, turned into status and metrics as every backend does.
     job.out = (0..L)
         .map(|l| {
-            let linear = !limited[l] && !is_qp && rho[l].is_finite();
-            let stop = stopped[l];
-            let (status, evidence) = match stop {
-                _ if linear && rho[l] >= 1.0 => (
-                    SampleStatus::Unstable,
-                    Evidence {
-                        stopped_s: stop.map(|s| s.1),
-                        ..Evidence::of(Reason::SpectralRadius)
-                    },
-                ),
-                Some((reason, at, signal)) => (
-                    SampleStatus::Diverged,
-                    Evidence { stopped_s: Some(at), signal, ..Evidence::of(reason) },
-                ),
-                None if linear => (SampleStatus::Stable, Evidence::of(Reason::SpectralRadius)),
-                None if job.scenarios[l].persistent() => {
-                    (SampleStatus::Bounded, Evidence::of(Reason::Bounded))
-                }
-                None => {
-                    let tr: Vec<Track> = tracks
-                        .iter()
-                        .map(|t| Track {
-                            reference: t.reference[l].f64(),
-                            lo: t.lo[l].f64(),
-                            hi: t.hi[l].f64(),
-                            lo2: t.lo2[l].f64(),
-                            hi2: t.hi2[l].f64(),
-                            lo3: t.lo3[l].f64(),
-                            hi3: t.hi3[l].f64(),
-                            err2: t.err2[l].f64(),
-                            err3: t.err3[l].f64(),
-                            side: t.side[l],
-                            crossings: t.crossings[l],
-                        })
-                        .collect();
-                    judge_tail(&tr, vs)
-                }
-            };
-            let complete = stop.is_none();
-            let n = count as f64;
-            let metrics = plan
-                .metrics
-                .iter()
-                .zip(&accs)
-                .map(|(m, acc)| {
-                    if !complete || count == 0 {
-                        return f64::NAN;
-                    }
-                    let fraction = |counts: &[V<u64, L>], any: &V<u64, L>| match plan
-                        .signals
-                        .limiter_channel(m.signal)
-                    {
-                        Some(LimiterChannel::Actuator(j)) => counts[j][l] as f64 / n,
-                        Some(LimiterChannel::Input(j)) => {
-                            if mixer {
-                                any[l] as f64 / n
-                            } else {
-                                counts[j][l] as f64 / n
-                            }
-                        }
-                        None => f64::NAN,
-                    };
-                    match m.kind {
-                        MetricKind::Peak => acc.peak[l].f64(),
-                        MetricKind::Rms => (acc.sum_sq[l].f64() / n).sqrt(),
-                        MetricKind::Max => acc.max[l].f64(),
-                        MetricKind::Min => acc.min[l].f64(),
-                        MetricKind::PeakTime => acc.peak_t[l],
-                        MetricKind::Overshoot => {
-                            let (r, f) = (acc.reference[l], acc.first[l]);
-                            if acc.stepped[l] {
-                                if r > f {
-                                    sel_max(acc.err_max[l], T::ZERO).f64()
-                                } else {
-                                    sel_max(acc.err_min[l].neg(), T::ZERO).f64()
-                                }
-                            } else {
-                                sel_max(acc.err_max[l].abs(), acc.err_min[l].abs()).f64()
-                            }
-                        }
-                        MetricKind::SettlingTime => match acc.last_out[l] {
-                            -1 => 0.0,
-                            last if last as u64 + 1 >= count => f64::NAN,
-                            last => (last + 1) as f64 * dt,
-                        },
-                        MetricKind::SaturationFraction => fraction(&sat, &any_sat),
-                        MetricKind::LimitFraction => fraction(&at_lim, &any_at),
-                        MetricKind::Exceedance => acc.exceed[l] as f64 / n,
-                        MetricKind::ReductionPeak | MetricKind::ReductionRms => f64::NAN,
-                    }
-                })
-                .collect();
-            SampleOutcome {
-                status,
-                evidence,
-                spectral_radius: rho[l],
+            let totals = LaneTotals {
+                metrics: accs
+                    .iter()
+                    .map(|a| MetricTotals {
+                        peak: a.peak[l].f64(),
+                        peak_t: a.peak_t[l],
+                        sum_sq: a.sum_sq[l].f64(),
+                        max: a.max[l].f64(),
+                        min: a.min[l].f64(),
+                        first: a.first[l].f64(),
+                        reference: a.reference[l].f64(),
+                        err_max: a.err_max[l].f64(),
+                        err_min: a.err_min[l].f64(),
+                        stepped: a.stepped[l],
+                        last_out: a.last_out[l],
+                        exceed: a.exceed[l],
+                    })
+                    .collect(),
+                tracks: tracks
+                    .iter()
+                    .map(|t| Track {
+                        reference: t.reference[l].f64(),
+                        lo: t.lo[l].f64(),
+                        hi: t.hi[l].f64(),
+                        lo2: t.lo2[l].f64(),
+                        hi2: t.hi2[l].f64(),
+                        lo3: t.lo3[l].f64(),
+                        hi3: t.hi3[l].f64(),
+                        err2: t.err2[l].f64(),
+                        err3: t.err3[l].f64(),
+                        side: t.side[l],
+                        crossings: t.crossings[l],
+                    })
+                    .collect(),
+                saturated: sat.iter().map(|c| c[l]).collect(),
+                any_saturated: any_sat[l],
+                at_limit: at_lim.iter().map(|c| c[l]).collect(),
+                any_at_limit: any_at[l],
                 limited: limited[l],
-                metrics,
-                qp: QpCounters::default(),
-            }
+                stopped: stopped[l],
+                steps: count,
+                rho: rho[l],
+                persistent: job.scenarios[l].persistent(),
+                mixer,
+            };
+            totals.outcome(plan)
         })
         .collect();
     job.trajectory = recorder.map(Recorder::finish);

@@ -1,0 +1,152 @@
+//! From a lane's totals to its [`SampleOutcome`]: the one place that turns what a batched
+//! kernel accumulated over a run (metric accumulators, verdict tracks, limiter counters, the
+//! divergence stop) into a status, its evidence and the metric values. The batched CPU
+//! kernels and the GPU kernels both fill a [`LaneTotals`] per sample (in f64: a kernel's
+//! `f32` values convert exactly, so the order relations below are those of the kernel's own
+//! precision) and call [`LaneTotals::outcome`]; the scalar reference computes the same rule
+//! in `cpu::closed_loop`.
+
+use super::plan::Plan;
+use super::signal::{LimiterChannel, MetricKind};
+use super::verdict::{Evidence, Reason, Track, judge_tail};
+use super::{QpCounters, SampleOutcome, SampleStatus};
+
+/// What one metric accumulated over a run (the reference's `Acc`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct MetricTotals {
+    /// Largest |s|.
+    pub peak: f64,
+    /// Time of the first largest |s| (s).
+    pub peak_t: f64,
+    /// Σ s².
+    pub sum_sq: f64,
+    /// Largest s.
+    pub max: f64,
+    /// Smallest s.
+    pub min: f64,
+    /// s at step 0.
+    pub first: f64,
+    /// The signal's final reference (0 for non-outputs).
+    pub reference: f64,
+    /// Largest s − reference.
+    pub err_max: f64,
+    /// Smallest s − reference.
+    pub err_min: f64,
+    /// Whether the run starts away from the reference (a step response).
+    pub stepped: bool,
+    /// Last step outside the settling band (−1: never).
+    pub last_out: i64,
+    /// Steps outside the metric's limits.
+    pub exceed: u64,
+}
+
+/// What one lane accumulated over a run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LaneTotals {
+    /// Per metric of the plan.
+    pub metrics: Vec<MetricTotals>,
+    /// Verdict tracks on [x; commanded actuators].
+    pub tracks: Vec<Track>,
+    /// Per actuator: steps its limiter clipped.
+    pub saturated: Vec<u64>,
+    /// Steps any limiter clipped.
+    pub any_saturated: u64,
+    /// Per actuator: steps at a position limit.
+    pub at_limit: Vec<u64>,
+    /// Steps any actuator was at a limit.
+    pub any_at_limit: u64,
+    /// Whether any limiter clipped while the run was alive.
+    pub limited: bool,
+    /// The divergence stop: reason, time (s), signal.
+    pub stopped: Option<(Reason, f64, Option<usize>)>,
+    /// Steps simulated.
+    pub steps: u64,
+    /// Spectral radius of the linear loop.
+    pub rho: f64,
+    /// Whether the scenario is persistently excited (turbulence).
+    pub persistent: bool,
+    /// Whether the variant has a mixer.
+    pub mixer: bool,
+}
+
+impl LaneTotals {
+    /// Status, evidence and metric values (QP counters zero: Affine laws only).
+    pub fn outcome(&self, plan: &Plan) -> SampleOutcome {
+        let linear = !self.limited && self.rho.is_finite();
+        let stop = self.stopped;
+        let (status, evidence) = match stop {
+            _ if linear && self.rho >= 1.0 => (
+                SampleStatus::Unstable,
+                Evidence { stopped_s: stop.map(|s| s.1), ..Evidence::of(Reason::SpectralRadius) },
+            ),
+            Some((reason, at, signal)) => (
+                SampleStatus::Diverged,
+                Evidence { stopped_s: Some(at), signal, ..Evidence::of(reason) },
+            ),
+            None if linear => (SampleStatus::Stable, Evidence::of(Reason::SpectralRadius)),
+            None if self.persistent => (SampleStatus::Bounded, Evidence::of(Reason::Bounded)),
+            None => judge_tail(&self.tracks, &plan.settings.verdict),
+        };
+        let complete = stop.is_none();
+        let count = self.steps;
+        let n = count as f64;
+        let dt = plan.settings.dt_s;
+        let metrics = plan
+            .metrics
+            .iter()
+            .zip(&self.metrics)
+            .map(|(m, acc)| {
+                if !complete || count == 0 {
+                    return f64::NAN;
+                }
+                let fraction =
+                    |counts: &[u64], any: u64| match plan.signals.limiter_channel(m.signal) {
+                        Some(LimiterChannel::Actuator(j)) => counts[j] as f64 / n,
+                        Some(LimiterChannel::Input(j)) => {
+                            if self.mixer {
+                                any as f64 / n
+                            } else {
+                                counts[j] as f64 / n
+                            }
+                        }
+                        None => f64::NAN,
+                    };
+                match m.kind {
+                    MetricKind::Peak => acc.peak,
+                    MetricKind::Rms => (acc.sum_sq / n).sqrt(),
+                    MetricKind::Max => acc.max,
+                    MetricKind::Min => acc.min,
+                    MetricKind::PeakTime => acc.peak_t,
+                    MetricKind::Overshoot => {
+                        let (r, f) = (acc.reference, acc.first);
+                        // max(v, 0) as the kernels select it (NaN and −0 pass through).
+                        let pos = |v: f64| if 0.0 > v { 0.0 } else { v };
+                        if acc.stepped {
+                            if r > f { pos(acc.err_max) } else { pos(-acc.err_min) }
+                        } else {
+                            let (a, b) = (acc.err_max.abs(), acc.err_min.abs());
+                            if b > a { b } else { a }
+                        }
+                    }
+                    MetricKind::SettlingTime => match acc.last_out {
+                        -1 => 0.0,
+                        last if last as u64 + 1 >= count => f64::NAN,
+                        last => (last + 1) as f64 * dt,
+                    },
+                    MetricKind::SaturationFraction => fraction(&self.saturated, self.any_saturated),
+                    MetricKind::LimitFraction => fraction(&self.at_limit, self.any_at_limit),
+                    MetricKind::Exceedance => acc.exceed as f64 / n,
+                    MetricKind::ReductionPeak | MetricKind::ReductionRms => f64::NAN,
+                }
+            })
+            .collect();
+        SampleOutcome {
+            status,
+            evidence,
+            spectral_radius: self.rho,
+            limited: self.limited,
+            metrics,
+            qp: QpCounters::default(),
+        }
+    }
+}
