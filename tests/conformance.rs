@@ -59,8 +59,9 @@ fn compare(
     choice: BackendChoice,
     precision: Precision,
     tol: &Tolerance,
-) -> (usize, Vec<String>) {
+) -> (usize, Vec<String>, Vec<(String, f64)>) {
     let study = Arc::new(study.clone());
+    let mut worst: Vec<(String, f64)> = Vec::new();
     let run_on = |backend, precision| -> Results {
         let opts = RunOptions { backend, precision, ..RunOptions::default() };
         run::run(study.clone(), &opts, &Quiet).expect("run")
@@ -87,6 +88,14 @@ fn compare(
             };
             for (s, (a, b)) in ra.iter().zip(rb).enumerate() {
                 let (x, y) = (a.metrics[m], b.metrics[m]);
+                if x.is_finite() && y.is_finite() && scale(x) > 0.0 {
+                    let d = (x - y).abs() / scale(x);
+                    let kind = format!("{:?}", spec.kind);
+                    match worst.iter_mut().find(|(k, _)| *k == kind) {
+                        Some((_, w)) => *w = w.max(d),
+                        None => worst.push((kind, d)),
+                    }
+                }
                 let ok = if x.is_nan() || y.is_nan() {
                     x.is_nan() && y.is_nan()
                 } else {
@@ -114,7 +123,7 @@ fn compare(
             }
         }
     }
-    (compared, bad)
+    (compared, bad, worst)
 }
 
 /// The shipped studies with QP laws removed and samples capped.
@@ -255,10 +264,21 @@ fn conformance(choice: BackendChoice, precision: Precision, tol: &Tolerance, cas
     studies.extend((0..cases).map(random_case));
     let mut total = 0;
     let mut bad = Vec::new();
+    let mut worst: Vec<(String, f64)> = Vec::new();
     for s in &studies {
-        let (n, b) = compare(s, choice, precision, tol);
+        let (n, b, w) = compare(s, choice, precision, tol);
         total += n;
         bad.extend(b);
+        for (kind, d) in w {
+            match worst.iter_mut().find(|(k, _)| *k == kind) {
+                Some((_, x)) => *x = x.max(d),
+                None => worst.push((kind, d)),
+            }
+        }
+    }
+    // The measured deviations, for the tolerance comments (`--nocapture` shows them).
+    for (kind, d) in &worst {
+        println!("{choice:?}/{precision:?}: worst {kind} deviation {d:.3e} of its scale");
     }
     let statuses: Vec<&str> = SampleStatus::ALL.iter().map(|s| s.as_str()).collect();
     assert!(
@@ -283,4 +303,39 @@ fn batched_f64_equals_the_scalar_reference_bit_for_bit() {
 #[test]
 fn batched_f32_is_within_the_stated_tolerances() {
     conformance(BackendChoice::Cpu, Precision::F32, &F32, 24);
+}
+
+/// f64 on the GPU: the same operations in the same order as the batched CPU kernel, so
+/// every metric should match to rounding; the only different arithmetic is the turbulence
+/// noise's `ln` (hand-built from + − × ÷, a few ulps from the CPU's) and whatever
+/// contraction the driver applies. Tolerance 1e-12 of the metric's scale, statuses identical.
+fn gpu_f64_rel(_kind: MetricKind) -> f64 {
+    1e-12
+}
+
+const GPU_F64: Tolerance = Tolerance { rel: gpu_f64_rel, rho_band: 0.0 };
+
+/// Random loops for the GPU runs: fewer than the CPU's 24, because llvmpipe (CI's adapter)
+/// runs the kernel a few hundred steps per dispatch at a few Msample-steps/s.
+const GPU_CASES: u64 = 8;
+
+#[test]
+fn gpu_f32_is_within_the_stated_tolerances() {
+    if common::gpu_or_skip("gpu_f32_is_within_the_stated_tolerances").is_none() {
+        return;
+    }
+    conformance(BackendChoice::Gpu, Precision::F32, &F32, GPU_CASES);
+}
+
+#[test]
+fn gpu_f64_is_within_1e_12_of_the_reference() {
+    let Some(ctx) = common::gpu_or_skip("gpu_f64_is_within_1e_12_of_the_reference") else {
+        return;
+    };
+    if !ctx.supports_f64() {
+        println!("skipped: adapter `{}` has no SHADER_F64", ctx.adapter().name);
+        return;
+    }
+    drop(ctx);
+    conformance(BackendChoice::Gpu, Precision::F64, &GPU_F64, GPU_CASES);
 }

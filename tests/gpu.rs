@@ -278,3 +278,271 @@ fn backends_lists_the_adapter_and_the_auto_choice() {
         assert!(auto.starts_with("auto\tcpu"), "a software adapter is never auto: {auto}");
     }
 }
+
+// ---- The closed-loop kernel ------------------------------------------------------------
+
+/// A test kernel over `common.wgsl` and the precision's normal transform: per item of six
+/// input words (seed, stream, index as (lo, hi) pairs) the Philox block, the two normals of
+/// the block and the normal of the first two input words taken as a raw (hi, lo) pair.
+const PHILOX_PROBE: &str = r#"
+@group(0) @binding(0) var<storage, read> inp: array<u32>;
+@group(0) @binding(1) var<storage, read_write> words_out: array<u32>;
+@group(0) @binding(2) var<storage, read_write> normals_out: array<real>;
+
+@compute @workgroup_size(WORKGROUP_SIZE)
+fn philox_probe(@builtin(global_invocation_id) gid: vec3<u32>) {
+    let i = gid.x;
+    if (i >= arrayLength(&inp) / 6u) {
+        return;
+    }
+    let b = 6u * i;
+    let w = philox_block(vec2<u32>(inp[b], inp[b + 1u]), vec2<u32>(inp[b + 2u], inp[b + 3u]),
+        vec2<u32>(inp[b + 4u], inp[b + 5u]));
+    words_out[4u * i] = w.x;
+    words_out[4u * i + 1u] = w.y;
+    words_out[4u * i + 2u] = w.z;
+    words_out[4u * i + 3u] = w.w;
+    normals_out[3u * i] = normal_from_words(w.x, w.y);
+    normals_out[3u * i + 1u] = normal_from_words(w.z, w.w);
+    normals_out[3u * i + 2u] = normal_from_words(inp[b], inp[b + 1u]);
+}
+"#;
+
+/// (seed, stream, index) triples: edges, and word pairs in every binade of the tail
+/// probability (the first two words double as a raw (hi, lo) pair), both halves.
+fn philox_inputs() -> Vec<(u64, u64, u64)> {
+    let mut v = vec![(0, 0, 0), (u64::MAX, u64::MAX, u64::MAX), (1, 2, 3), (0x5eed, 7, 1 << 40)];
+    let mut x: u64 = 0x9e37_79b9_7f4a_7c15;
+    for s in 0..32u32 {
+        for _ in 0..4 {
+            x = x.wrapping_mul(6_364_136_223_846_793_005).wrapping_add(1_442_695_040_888_963_407);
+            let lo = (x >> 32) as u32;
+            let hi = (1u32 << s) | ((x as u32) & ((1u32 << s) - 1).min(0x7FFF_FFFF));
+            let seed = (u64::from(hi) << 32) | u64::from(lo);
+            v.push((seed.swap_bytes(), x, x >> 7));
+            // Low words first in the kernel's input: seed_lo = hi, seed_hi = lo of the pair.
+            v.push(((u64::from(lo) << 32) | u64::from(hi), x ^ 1, x >> 3));
+            v.push(((u64::from(!lo) << 32) | u64::from(!hi), x ^ 2, x >> 5));
+        }
+    }
+    v
+}
+
+fn probe(ctx: &GpuContext, precision: Precision) -> (Vec<(u64, u64, u64)>, Vec<u32>, Vec<f64>) {
+    use squall::sim::gpu::shader::normal_source;
+    let source = compose(precision, &format!("{}\n{PHILOX_PROBE}", normal_source(precision)));
+    let kernel = ctx
+        .create_kernel(&KernelSpec {
+            label: "philox_probe",
+            source: &source,
+            entry_point: "philox_probe",
+            bindings: &[Binding::ReadOnlyStorage, Binding::Storage, Binding::Storage],
+        })
+        .expect("probe compiles");
+    let inputs = philox_inputs();
+    let words: Vec<u32> = inputs
+        .iter()
+        .flat_map(|&(seed, stream, index)| {
+            [seed as u32, (seed >> 32) as u32, stream as u32, (stream >> 32) as u32]
+                .into_iter()
+                .chain([index as u32, (index >> 32) as u32])
+        })
+        .collect();
+    let n = inputs.len();
+    let inp = ctx.buffer_from("probe in", Binding::ReadOnlyStorage, &words).expect("buffer");
+    let out = ctx.buffer_zeroed("probe words", Binding::Storage, 16 * n as u64).expect("buffer");
+    let size = if precision == Precision::F64 { 8 } else { 4 };
+    let normals =
+        ctx.buffer_zeroed("probe normals", Binding::Storage, 3 * size * n as u64).expect("buffer");
+    let bind = ctx.bind(&kernel, &[&inp, &out, &normals]).expect("bind");
+    ctx.dispatch_passes(&kernel, &bind, (n as u32).div_ceil(64), 1, |_| Ok(()), |_| {})
+        .expect("dispatch");
+    let w: Vec<u32> = ctx.read_back(&out, 4 * n).expect("read");
+    let z: Vec<f64> = if precision == Precision::F64 {
+        ctx.read_back::<f64>(&normals, 3 * n).expect("read")
+    } else {
+        ctx.read_back::<f32>(&normals, 3 * n).expect("read").into_iter().map(f64::from).collect()
+    };
+    (inputs, w, z)
+}
+
+#[test]
+fn gpu_philox_words_equal_rng_block_and_normals_track_the_cpu() {
+    use squall::sampling::rng;
+    let Some(ctx) = common::gpu_or_skip("gpu_philox_words_equal_rng_block") else { return };
+    for precision in [Precision::F32, Precision::F64] {
+        if precision == Precision::F64 && !ctx.supports_f64() {
+            continue;
+        }
+        let (inputs, w, z) = probe(&ctx, precision);
+        let mut worst: f64 = 0.0;
+        for (i, &(seed, stream, index)) in inputs.iter().enumerate() {
+            let b = rng::block(seed, stream, index);
+            assert_eq!(&w[4 * i..4 * i + 4], &b, "block({seed}, {stream}, {index})");
+            let pairs = [(b[0], b[1]), (b[2], b[3]), (seed as u32, (seed >> 32) as u32)];
+            for (j, &(hi, lo)) in pairs.iter().enumerate() {
+                let want = match precision {
+                    Precision::F32 => f64::from(rng::normal_f32_from_words(hi, lo)),
+                    Precision::F64 => rng::normal_from_words(hi, lo),
+                };
+                let got = z[3 * i + j];
+                worst = worst.max((got - want).abs() / want.abs().max(1.0));
+            }
+        }
+        println!("{precision:?}: worst normal deviation {worst:.2e} (relative to max(1, |z|))");
+        // f32: a few ulps of the same steps (WGSL's ÷ and sqrt may differ by 2.5 ulp); f64:
+        // only the hand-built ln differs from the CPU's, by a few ulps.
+        let tol = match precision {
+            Precision::F32 => 4.0 * f64::from(f32::EPSILON),
+            Precision::F64 => 1e-14,
+        };
+        assert!(worst <= tol, "{precision:?}: normals off by {worst:e}");
+    }
+}
+
+/// The nominal plan of `file` with its samples repeated to `n` (sample i runs scenario
+/// i mod scenarios on the nominal variant).
+fn repeated_plan(file: &str, n: usize) -> squall::sim::Plan {
+    use squall::sim::{FixedSource, Plan, Sample};
+    let study = common::shipped_study(file);
+    let designs = squall::run::design_nominal(&study).expect("designs");
+    let nominal = squall::run::plan::nominal_plan(&study, &designs, &study.metrics, study.seed)
+        .expect("plan");
+    let variant = nominal.source.variant(0).expect("variant");
+    let scenarios: Vec<_> =
+        (0..nominal.samples()).map(|s| nominal.source.scenario(s).expect("scenario")).collect();
+    let ns = scenarios.len();
+    let samples = (0..n).map(|i| Sample { variant: 0, scenario: i % ns }).collect();
+    Plan::fixed(
+        nominal.settings.clone(),
+        FixedSource { variants: vec![variant], scenarios, samples },
+        nominal.controllers.clone(),
+        nominal.signals.clone(),
+        nominal.metrics.clone(),
+    )
+}
+
+fn same_outcomes(a: &squall::sim::Outcomes, b: &squall::sim::Outcomes) -> Result<(), String> {
+    for (c, (ra, rb)) in a.runs.iter().zip(&b.runs).enumerate() {
+        if ra.len() != rb.len() {
+            return Err(format!("controller {c}: {} vs {} outcomes", ra.len(), rb.len()));
+        }
+        for (s, (x, y)) in ra.iter().zip(rb).enumerate() {
+            let bits = |o: &squall::sim::SampleOutcome| -> Vec<u64> {
+                o.metrics.iter().map(|v| v.to_bits()).collect()
+            };
+            if x.status != y.status
+                || format!("{:?}", x.evidence) != format!("{:?}", y.evidence)
+                || bits(x) != bits(y)
+                || x.limited != y.limited
+            {
+                return Err(format!("controller {c}, sample {s}: {x:?} vs {y:?}"));
+            }
+        }
+    }
+    Ok(())
+}
+
+#[test]
+fn gpu_closed_loop_chunks_and_dispatch_windows_do_not_change_results() {
+    use squall::sim::Backend;
+    use squall::sim::gpu::{ClosedLoopSettings, GpuBackend};
+    let Some(ctx) = common::gpu_or_skip("gpu_closed_loop_chunks") else { return };
+    let plan = repeated_plan("minimal.toml", 40);
+    let lqr = plan.controllers.iter().position(|c| c.name == "lqr").expect("lqr");
+    let one = GpuBackend::new(ctx, Precision::F32).expect("backend");
+    assert!(one.supports(&plan, lqr).is_ok());
+    let whole = one.simulate(&plan, &[lqr], &NoProgress).expect("one chunk");
+    let ctx = common::gpu_or_skip("gpu_closed_loop_chunks").expect("opened above");
+    let small = ClosedLoopSettings {
+        max_chunk_lanes: Some(7),
+        max_steps_per_dispatch: 13,
+        ..ClosedLoopSettings::default()
+    };
+    let split = GpuBackend::new(ctx, Precision::F32)
+        .expect("backend")
+        .with_settings(small)
+        .with_block_samples(17);
+    let parts = split.simulate(&plan, &[lqr], &NoProgress).expect("chunks");
+    same_outcomes(&whole, &parts).expect("identical for any chunking");
+    assert_eq!(whole.runs[0].len(), 40);
+}
+
+#[test]
+fn gpu_backend_refuses_loops_over_the_state_limit_and_qp_laws() {
+    use squall::sim::gpu::GpuBackend;
+    use squall::sim::gpu::shader::MAX_STATES;
+    use squall::sim::{Backend, Unsupported};
+    let Some(ctx) = common::gpu_or_skip("gpu_backend_refuses") else { return };
+    let backend = GpuBackend::new(ctx, Precision::F32).expect("backend");
+    // A stable diagonal plant of MAX_STATES + 1 states with one input, closed by LQR.
+    let n = MAX_STATES + 1;
+    let rows = |f: &dyn Fn(usize, usize) -> f64, r: usize, c: usize| -> String {
+        let v: Vec<String> = (0..r)
+            .map(|i| format!("[{}]", (0..c).map(|j| format!("{:e}", f(i, j))).collect::<Vec<_>>().join(",")))
+            .collect();
+        format!("[{}]", v.join(","))
+    };
+    let names = |p: &str, k: usize| -> String {
+        (0..k).map(|i| format!("\"{p}{i}\"")).collect::<Vec<_>>().join(",")
+    };
+    let model = format!(
+        r#"{{"continuous": true, "A": {}, "B": {}, "C": {}, "D": {},
+  "states": [{}], "inputs": ["u"], "outputs": ["y"]}}"#,
+        rows(&|i, j| if i == j { -1.0 - i as f64 * 0.01 } else { 0.0 }, n, n),
+        rows(&|_, _| 1.0, n, 1),
+        rows(&|_, j| if j == 0 { 1.0 } else { 0.0 }, 1, n),
+        rows(&|_, _| 0.0, 1, 1),
+        names("x", n)
+    );
+    let text = r#"[study]
+name = "big"
+samples = 1
+dt_s = 0.1
+duration_s = 1.0
+[plant]
+file = "m.json"
+[[scenario]]
+name = "step"
+reference = { x0 = 1.0 }
+[[controller]]
+name = "law"
+kind = "lqr"
+time = "discrete"
+q = [1.0]
+r = [1.0]
+[metrics]
+list = ["peak:y"]
+"#
+    .replace("q = [1.0]", &format!("q = [{}]", vec!["1.0"; n].join(",")));
+    let study = common::parse_with_files("big.toml", &text, &[("m.json", &model)]).expect("study");
+    let designs = squall::run::design_nominal(&study).expect("designs");
+    let plan = squall::run::plan::nominal_plan(&study, &designs, &study.metrics, 1).expect("plan");
+    assert_eq!(
+        backend.supports(&plan, 0),
+        Err(Unsupported::StateDimension { states: n, limit: MAX_STATES })
+    );
+    // The minimal study's MPC is a QP law: the CPU's.
+    let minimal = repeated_plan("minimal.toml", 1);
+    let mpc = minimal.controllers.iter().position(|c| c.name == "mpc").expect("mpc");
+    let lqr = minimal.controllers.iter().position(|c| c.name == "lqr").expect("lqr");
+    assert_eq!(backend.supports(&minimal, mpc), Err(Unsupported::QpLaw));
+    assert_eq!(backend.supports(&minimal, lqr), Ok(()));
+}
+
+#[test]
+fn gpu_device_loss_finishes_the_run_on_the_cpu() {
+    use squall::sim::Backend;
+    use squall::sim::cpu::BatchedBackend;
+    use squall::sim::gpu::GpuBackend;
+    let Some(ctx) = common::gpu_or_skip("gpu_device_loss_finishes_on_the_cpu") else { return };
+    let plan = repeated_plan("minimal.toml", 5);
+    let lqr = plan.controllers.iter().position(|c| c.name == "lqr").expect("lqr");
+    let backend = GpuBackend::new(ctx, Precision::F32).expect("backend");
+    backend.context().lose_device_for_test();
+    let out = backend.simulate(&plan, &[lqr], &NoProgress).expect("finished on the cpu");
+    let cpu = BatchedBackend { precision: Precision::F32 }
+        .simulate(&plan, &[lqr], &NoProgress)
+        .expect("cpu");
+    same_outcomes(&out, &cpu).expect("the cpu's outcomes");
+}

@@ -3,6 +3,7 @@
 //! controller and sends the rest to the CPU reference.
 
 use super::cpu::{BatchedBackend, CpuBackend};
+use super::gpu::{AdapterPolicy, GpuBackend, GpuContext, enumerate_adapters};
 use super::{Backend, Precision, SimError};
 
 /// What the user asked for (`--backend`).
@@ -27,7 +28,7 @@ pub struct Opened {
     pub why: String,
 }
 
-/// Opens the backend for `choice` at `precision` (default f64 on the CPU).
+/// Opens the backend for `choice` at `precision` (default f64 on the CPU, f32 on the GPU).
 pub fn open_backend(
     choice: BackendChoice,
     precision: Option<Precision>,
@@ -50,10 +51,42 @@ pub fn open_backend(
                 why: "the scalar f64 reference, as asked".into(),
             })
         }
-        BackendChoice::Auto => Ok(cpu("batched CPU kernels: this build has no GPU backend".into())),
-        BackendChoice::Gpu => Err(SimError::Backend {
-            backend: "gpu".into(),
-            message: "this build has no GPU backend yet".into(),
-        }),
+        BackendChoice::Auto => {
+            // One enumeration decides; a device is opened only for a hardware adapter.
+            let found = enumerate_adapters();
+            if !found.iter().any(|a| a.kind.is_hardware()) {
+                let names: Vec<String> = found.into_iter().map(|a| a.name).collect();
+                return Ok(cpu(if names.is_empty() {
+                    "batched CPU kernels: no GPU adapter".to_string()
+                } else {
+                    format!(
+                        "batched CPU kernels: no hardware GPU adapter (found only {})",
+                        names.join(", ")
+                    )
+                }));
+            }
+            match GpuContext::new(AdapterPolicy::HardwareOnly) {
+                Ok(ctx) => {
+                    let why = format!("gpu: {}", ctx.reason());
+                    gpu(ctx, precision, why)
+                }
+                Err(e) => Ok(cpu(format!("batched CPU kernels: the GPU did not open ({e})"))),
+            }
+        }
+        BackendChoice::Gpu => {
+            let ctx = GpuContext::new(AdapterPolicy::AllowSoftware).map_err(|e| {
+                SimError::Backend { backend: "gpu".into(), message: e.to_string() }
+            })?;
+            let why = format!("gpu, as asked: {}", ctx.reason());
+            gpu(ctx, precision, why)
+        }
     }
+}
+
+/// The GPU backend on `ctx` at `precision` (default f32).
+fn gpu(ctx: GpuContext, precision: Option<Precision>, why: String) -> Result<Opened, SimError> {
+    let precision = precision.unwrap_or(Precision::F32);
+    let backend = GpuBackend::new(ctx, precision)
+        .map_err(|e| SimError::Backend { backend: "gpu".into(), message: e.to_string() })?;
+    Ok(Opened { backend: Box::new(backend), why })
 }

@@ -220,7 +220,8 @@ impl BatchedBackend {
         }
     }
 
-    fn run_block(&self, plan: &Plan, block: &Block) -> Vec<Vec<SampleOutcome>> {
+    /// Runs one built block: outcomes per asked controller (the GPU backend's fallback).
+    pub(crate) fn run_block(&self, plan: &Plan, block: &Block) -> Vec<Vec<SampleOutcome>> {
         let nc = block.loops.first().map_or(0, Vec::len);
         let f32 = self.precision == Precision::F32;
         (0..nc)

@@ -55,6 +55,207 @@ pub struct LtiParams {
     pub window: StepWindow,
 }
 
+/// `ClosedLoopParams` (closed_loop.wgsl): the uniform of one `closed_loop` dispatch — the
+/// chunk's dimensions and the offsets of every section of its buffers (see the shader's
+/// header for what each names). All `u32`; the host fills it once per chunk and changes only
+/// `window` between dispatches.
+#[repr(C)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Pod, Zeroable)]
+pub struct ClosedLoopParams {
+    /// This dispatch's steps.
+    pub window: StepWindow,
+    /// `lanes` (see closed_loop.wgsl).
+    pub lanes: u32,
+    /// `nx` (see closed_loop.wgsl).
+    pub nx: u32,
+    /// `nu` (see closed_loop.wgsl).
+    pub nu: u32,
+    /// `nw` (see closed_loop.wgsl).
+    pub nw: u32,
+    /// `ny` (see closed_loop.wgsl).
+    pub ny: u32,
+    /// `na` (see closed_loop.wgsl).
+    pub na: u32,
+    /// `nm` (see closed_loop.wgsl).
+    pub nm: u32,
+    /// `nmet` (see closed_loop.wgsl).
+    pub nmet: u32,
+    /// `period` (see closed_loop.wgsl).
+    pub period: u32,
+    /// `delay` (see closed_loop.wgsl).
+    pub delay: u32,
+    /// `mixer` (see closed_loop.wgsl).
+    pub mixer: u32,
+    /// `zero_law` (see closed_loop.wgsl).
+    pub zero_law: u32,
+    /// `kalman` (see closed_loop.wgsl).
+    pub kalman: u32,
+    /// `n_refin` (see closed_loop.wgsl).
+    pub n_refin: u32,
+    /// `seg_s2` (see closed_loop.wgsl).
+    pub seg_s2: u32,
+    /// `seg_s3` (see closed_loop.wgsl).
+    pub seg_s3: u32,
+    /// `r_loops` (see closed_loop.wgsl).
+    pub r_loops: u32,
+    /// `loop_stride` (see closed_loop.wgsl).
+    pub loop_stride: u32,
+    /// Offset of a block in a loop record (`o_mx`).
+    pub o_mx: u32,
+    /// Offset of a block in a loop record (`o_my`).
+    pub o_my: u32,
+    /// Offset of a block in a loop record (`o_k`).
+    pub o_k: u32,
+    /// Offset of a block in a loop record (`o_k0`).
+    pub o_k0: u32,
+    /// Offset of a block in a loop record (`o_kex`).
+    pub o_kex: u32,
+    /// Offset of a block in a loop record (`o_key`).
+    pub o_key: u32,
+    /// Offset of a block in a loop record (`o_kel`).
+    pub o_kel: u32,
+    /// Offset of a block in a loop record (`o_alloc`).
+    pub o_alloc: u32,
+    /// Offset of a block in a loop record (`o_atrim`).
+    pub o_atrim: u32,
+    /// Offset of a block in a loop record (`o_dlo`).
+    pub o_dlo: u32,
+    /// Offset of a block in a loop record (`o_dhi`).
+    pub o_dhi: u32,
+    /// Offset of a block in a loop record (`o_lo`).
+    pub o_lo: u32,
+    /// Offset of a block in a loop record (`o_hi`).
+    pub o_hi: u32,
+    /// Offset of a block in a loop record (`o_back`).
+    pub o_back: u32,
+    /// Offset of a block in a loop record (`o_trim`).
+    pub o_trim: u32,
+    /// Offset of a block in a loop record (`o_rstep`).
+    pub o_rstep: u32,
+    /// Offset of a block in a loop record (`o_rfin`).
+    pub o_rfin: u32,
+    /// Offset of a block in a loop record (`o_ltol`).
+    pub o_ltol: u32,
+    /// First word of the `metrics` section of `words`.
+    pub w_metrics: u32,
+    /// First word of the `measured` section of `words`.
+    pub w_measured: u32,
+    /// First word of the `refin` section of `words`.
+    pub w_refin: u32,
+    /// First `state` slot of `macc`.
+    pub s_macc: u32,
+    /// First `state` slot of `track`.
+    pub s_track: u32,
+    /// First `state` slot of `x`.
+    pub s_x: u32,
+    /// First `state` slot of `xn`.
+    pub s_xn: u32,
+    /// First `state` slot of `xe`.
+    pub s_xe: u32,
+    /// First `state` slot of `xref`.
+    pub s_xref: u32,
+    /// First `state` slot of `w`.
+    pub s_w: u32,
+    /// First `state` slot of `uhold`.
+    pub s_uhold: u32,
+    /// First `state` slot of `unew`.
+    pub s_unew: u32,
+    /// First `state` slot of `acmd`.
+    pub s_acmd: u32,
+    /// First `state` slot of `a`.
+    pub s_a: u32,
+    /// First `state` slot of `adev`.
+    pub s_adev: u32,
+    /// First `state` slot of `uapp`.
+    pub s_uapp: u32,
+    /// First `state` slot of `fifo`.
+    pub s_fifo: u32,
+    /// First `state` slot of `uplant`.
+    pub s_uplant: u32,
+    /// First `state` slot of `y`.
+    pub s_y: u32,
+    /// First `state` slot of `pred`.
+    pub s_pred: u32,
+    /// First `state` slot of `innov`.
+    pub s_innov: u32,
+    /// First `state` slot of `v`.
+    pub s_v: u32,
+    /// First `state` slot of `ext`.
+    pub s_ext: u32,
+    /// First `state` slot of `turb`.
+    pub s_turb: u32,
+    /// First `state` slot of `sigma`.
+    pub s_sigma: u32,
+    /// First `state` slot of `scale`.
+    pub s_scale: u32,
+    /// First `state` slot of `mref`.
+    pub s_mref: u32,
+    /// First `state` slot of `tref`.
+    pub s_tref: u32,
+    /// First `state` slot of `tcoef`.
+    pub s_tcoef: u32,
+    /// First `istate` slot of `alive`.
+    pub i_alive: u32,
+    /// First `istate` slot of `reason`.
+    pub i_reason: u32,
+    /// First `istate` slot of `stop_k`.
+    pub i_stop_k: u32,
+    /// First `istate` slot of `stop_sig`.
+    pub i_stop_sig: u32,
+    /// First `istate` slot of `limited`.
+    pub i_limited: u32,
+    /// First `istate` slot of `count`.
+    pub i_count: u32,
+    /// First `istate` slot of `sat`.
+    pub i_sat: u32,
+    /// First `istate` slot of `anysat`.
+    pub i_anysat: u32,
+    /// First `istate` slot of `atlim`.
+    pub i_atlim: u32,
+    /// First `istate` slot of `anyat`.
+    pub i_anyat: u32,
+    /// First `istate` slot of `macc`.
+    pub i_macc: u32,
+    /// First `istate` slot of `track`.
+    pub i_track: u32,
+    /// First `istate` slot of `loop`.
+    pub i_loop: u32,
+    /// First `istate` slot of `refnext`.
+    pub i_refnext: u32,
+    /// First `istate` slot of `refcount`.
+    pub i_refcount: u32,
+    /// First `istate` slot of `refw`.
+    pub i_refw: u32,
+    /// First `istate` slot of `refr`.
+    pub i_refr: u32,
+    /// First `istate` slot of `gch`.
+    pub i_gch: u32,
+    /// First `istate` slot of `gbegin`.
+    pub i_gbegin: u32,
+    /// First `istate` slot of `glen`.
+    pub i_glen: u32,
+    /// First `istate` slot of `groff`.
+    pub i_groff: u32,
+    /// First `istate` slot of `tch`.
+    pub i_tch: u32,
+    /// First `istate` slot of `seed_lo`.
+    pub i_seed_lo: u32,
+    /// First `istate` slot of `seed_hi`.
+    pub i_seed_hi: u32,
+    /// First `istate` slot of `stream_lo`.
+    pub i_stream_lo: u32,
+    /// First `istate` slot of `stream_hi`.
+    pub i_stream_hi: u32,
+    /// First `istate` slot of `scale_until`.
+    pub i_scale_until: u32,
+    /// Pads to a multiple of 16 bytes.
+    pub _pad0: u32,
+    /// Padding.
+    pub _pad1: u32,
+    /// Padding.
+    pub _pad2: u32,
+}
+
 /// Size and member offsets of one mirror, as Rust lays it out (for the naga comparison).
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct MirrorLayout {
@@ -83,6 +284,7 @@ pub fn mirrors() -> Vec<MirrorLayout> {
         mirror!(StepWindow { step_begin, step_count, total_steps, _pad }),
         mirror!(LtiShape { systems, states, outputs, pool_size, pool_offset, _pad0, _pad1, _pad2 }),
         mirror!(LtiParams { shape, window }),
+        mirror!(ClosedLoopParams { window, lanes, nx, nu, nw, ny, na, nm, nmet, period, delay, mixer, zero_law, kalman, n_refin, seg_s2, seg_s3, r_loops, loop_stride, o_mx, o_my, o_k, o_k0, o_kex, o_key, o_kel, o_alloc, o_atrim, o_dlo, o_dhi, o_lo, o_hi, o_back, o_trim, o_rstep, o_rfin, o_ltol, w_metrics, w_measured, w_refin, s_macc, s_track, s_x, s_xn, s_xe, s_xref, s_w, s_uhold, s_unew, s_acmd, s_a, s_adev, s_uapp, s_fifo, s_uplant, s_y, s_pred, s_innov, s_v, s_ext, s_turb, s_sigma, s_scale, s_mref, s_tref, s_tcoef, i_alive, i_reason, i_stop_k, i_stop_sig, i_limited, i_count, i_sat, i_anysat, i_atlim, i_anyat, i_macc, i_track, i_loop, i_refnext, i_refcount, i_refw, i_refr, i_gch, i_gbegin, i_glen, i_groff, i_tch, i_seed_lo, i_seed_hi, i_stream_lo, i_stream_hi, i_scale_until, _pad0, _pad1, _pad2 }),
     ]
 }
 

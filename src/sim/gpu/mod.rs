@@ -4,8 +4,10 @@
 //! Data flows one way: [`shader`] composes WGSL modules from `shaders/`, [`layout`] mirrors
 //! the structs the host fills, [`context`] (the only file that calls wgpu for setup,
 //! submission and readback) turns them into pipelines, buffers and dispatches, [`chunk`]
-//! splits a batch to the device's limits, and [`lti`] is the first kernel host
-//! (`shaders/lti_step.wgsl`, the twin of [`crate::sim::cpu::lti::propagate_naive`]).
+//! splits a batch to the device's limits, [`lti`] is the first kernel host
+//! (`shaders/lti_step.wgsl`, the twin of [`crate::sim::cpu::lti::propagate_naive`]),
+//! [`closed_loop`] hosts the closed-loop kernel (`shaders/closed_loop.wgsl`, the twin of the
+//! batched CPU loop) and [`backend`] is the [`crate::sim::Backend`] on top of it.
 //!
 //! Every failure is a [`GpuError`] — no adapter, a shader that does not validate, out of
 //! memory, a lost device — never a panic: wgpu's default handler (which panics) is replaced
@@ -13,7 +15,9 @@
 //! a run on the CPU after a device failure checks [`GpuError::is_device_failure`] and prints
 //! [`GpuError::fallback_line`].
 
+pub mod backend;
 pub mod chunk;
+pub mod closed_loop;
 pub mod context;
 pub mod layout;
 pub mod lti;
@@ -23,6 +27,8 @@ pub use context::{
     AdapterChoice, AdapterKind, AdapterPolicy, AdapterSummary, Binding, DeviceLimits, GpuBindings,
     GpuBuffer, GpuContext, GpuKernel, KernelSpec, choose_adapter, enumerate_adapters,
 };
+pub use backend::{GPU_BLOCK_SAMPLES, GpuBackend};
+pub use closed_loop::{ClosedLoopKernel, ClosedLoopSettings};
 pub use lti::{LtiGpuRun, LtiGpuSettings, LtiKernel, LtiProblem};
 
 /// Why the GPU backend could not do what it was asked. Setup problems and device failures

@@ -12,10 +12,18 @@ use crate::sim::gpu::context::Binding;
 pub const COMMON_WGSL: &str = include_str!("../../../shaders/common.wgsl");
 /// `shaders/lti_step.wgsl`: batched open-loop LTI propagation.
 pub const LTI_STEP_WGSL: &str = include_str!("../../../shaders/lti_step.wgsl");
+/// `shaders/closed_loop.wgsl`: the closed loop of an `Affine` or `Zero` law.
+pub const CLOSED_LOOP_WGSL: &str = include_str!("../../../shaders/closed_loop.wgsl");
+/// `shaders/normal_f32.wgsl`: `normal_from_words` of the f32 kernels.
+pub const NORMAL_F32_WGSL: &str = include_str!("../../../shaders/normal_f32.wgsl");
+/// `shaders/normal_f64.wgsl`: `normal_from_words` of the f64 kernels.
+pub const NORMAL_F64_WGSL: &str = include_str!("../../../shaders/normal_f64.wgsl");
 
 /// Invocations per workgroup (`WORKGROUP_SIZE` in `common.wgsl`; checked by a test).
 pub const WORKGROUP_SIZE: u32 = 64;
-/// Largest state dimension of the kernels (`MAX_STATES` in `common.wgsl`; checked by a test).
+/// Largest state dimension of the kernels (`MAX_STATES` in `common.wgsl`; checked by a test):
+/// the LTI kernel's private arrays and the closed loop's limit (`GpuBackend::supports` refuses
+/// a larger loop with `Unsupported::StateDimension`).
 pub const MAX_STATES: usize = 128;
 /// Largest number of outputs with on-device metrics (`MAX_OUTPUTS`; checked by a test).
 pub const MAX_OUTPUTS: usize = 8;
@@ -25,16 +33,19 @@ pub const MAX_OUTPUTS: usize = 8;
 pub enum Kernel {
     /// `lti_step.wgsl`.
     LtiStep,
+    /// `closed_loop.wgsl` (with `normal_f32.wgsl` or `normal_f64.wgsl` before it).
+    ClosedLoop,
 }
 
 impl Kernel {
     /// Every kernel (the validation test walks them all).
-    pub const ALL: [Kernel; 1] = [Kernel::LtiStep];
+    pub const ALL: [Kernel; 2] = [Kernel::LtiStep, Kernel::ClosedLoop];
 
     /// Label of its pipeline and name of its entry point.
     pub fn label(self) -> &'static str {
         match self {
             Kernel::LtiStep => "lti_step",
+            Kernel::ClosedLoop => "closed_loop",
         }
     }
 
@@ -45,6 +56,8 @@ impl Kernel {
         match self {
             // params, a, b, c, w, state, acc
             Kernel::LtiStep => &[U, R, R, R, R, W, W],
+            // params, words, reals, state, istate
+            Kernel::ClosedLoop => &[U, R, R, W, W],
         }
     }
 
@@ -52,12 +65,27 @@ impl Kernel {
     pub fn source(self) -> &'static str {
         match self {
             Kernel::LtiStep => LTI_STEP_WGSL,
+            Kernel::ClosedLoop => CLOSED_LOOP_WGSL,
         }
     }
 
-    /// The complete module for `precision`: the precision prelude, `common.wgsl`, the kernel.
+    /// The complete module for `precision`: the precision prelude, `common.wgsl`, the
+    /// precision's normal transform where the kernel draws noise, the kernel.
     pub fn module(self, precision: Precision) -> String {
-        compose(precision, self.source())
+        match self {
+            Kernel::LtiStep => compose(precision, self.source()),
+            Kernel::ClosedLoop => {
+                compose(precision, &format!("{}\n{}", normal_source(precision), self.source()))
+            }
+        }
+    }
+}
+
+/// `normal_from_words` for `precision` (`normal_f32.wgsl` or `normal_f64.wgsl`).
+pub fn normal_source(precision: Precision) -> &'static str {
+    match precision {
+        Precision::F32 => NORMAL_F32_WGSL,
+        Precision::F64 => NORMAL_F64_WGSL,
     }
 }
 

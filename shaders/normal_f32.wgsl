@@ -1,0 +1,122 @@
+// normal_f32.wgsl — `normal_from_words` for the f32 kernels: the documented steps of
+// `rng::normal_f32_from_words` (tail probability from integers, AS241 with every coefficient
+// rounded to f32, `ln` from `ln_f32_parts`). Every constant is the exact decimal value of the
+// f32 the CPU uses (its bit pattern beside it): an exactly representable literal cannot round
+// either way, and naga does not evaluate `bitcast` in a const expression. Composed by
+// src/sim/gpu/shader.rs after common.wgsl for the f32 closed-loop module only.
+
+const AS241_A0_F32: f32 = 3.3871328830718994; // bits 0x4058C6C9, 3.3871328727963666080e0
+const AS241_A1_F32: f32 = 133.14166259765625; // bits 0x43052444, 1.3314166789178437745e2
+const AS241_A2_F32: f32 = 1971.5909423828125; // bits 0x44F672E9, 1.9715909503065514427e3
+const AS241_A3_F32: f32 = 13731.693359375; // bits 0x46568EC6, 1.3731693765509461125e4
+const AS241_A4_F32: f32 = 45921.953125; // bits 0x473361F4, 4.5921953931549871457e4
+const AS241_A5_F32: f32 = 67265.7734375; // bits 0x478360E3, 6.7265770927008700853e4
+const AS241_A6_F32: f32 = 33430.57421875; // bits 0x47029693, 3.3430575583588128105e4
+const AS241_A7_F32: f32 = 2509.080810546875; // bits 0x451CD14B, 2.5090809287301226727e3
+const AS241_B0_F32: f32 = 1.0; // bits 0x3F800000, 1.0
+const AS241_B1_F32: f32 = 42.313331604003906; // bits 0x422940DA, 4.2313330701600911252e1
+const AS241_B2_F32: f32 = 687.18701171875; // bits 0x442BCBF8, 6.8718700749205790830e2
+const AS241_B3_F32: f32 = 5394.19580078125; // bits 0x45A89191, 5.3941960214247511077e3
+const AS241_B4_F32: f32 = 21213.794921875; // bits 0x46A5BB97, 2.1213794301586595867e4
+const AS241_B5_F32: f32 = 39307.89453125; // bits 0x47198BE5, 3.9307895800092710610e4
+const AS241_B6_F32: f32 = 28729.0859375; // bits 0x46E0722C, 2.8729085735721942674e4
+const AS241_B7_F32: f32 = 5226.4951171875; // bits 0x45A353F6, 5.2264952788528545610e3
+const AS241_C0_F32: f32 = 1.4234371185302734; // bits 0x3FB63330, 1.42343711074968357734e0
+const AS241_C1_F32: f32 = 4.630337715148926; // bits 0x40942BBA, 4.63033784615654529590e0
+const AS241_C2_F32: f32 = 5.769497394561768; // bits 0x40B89FB9, 5.76949722146069140550e0
+const AS241_C3_F32: f32 = 3.64784836769104; // bits 0x40697659, 3.64784832476320460504e0
+const AS241_C4_F32: f32 = 1.2704582214355469; // bits 0x3FA29E60, 1.27045825245236838258e0
+const AS241_C5_F32: f32 = 0.24178072810173035; // bits 0x3E77955E, 2.41780725177450611770e-1
+const AS241_C6_F32: f32 = 0.022723844274878502; // bits 0x3CBA275B, 2.27238449892691845833e-2
+const AS241_C7_F32: f32 = 0.000774545012973249; // bits 0x3A4B0AD6, 7.74545014278341407640e-4
+const AS241_D0_F32: f32 = 1.0; // bits 0x3F800000, 1.0
+const AS241_D1_F32: f32 = 2.053191661834717; // bits 0x4003677E, 2.05319162663775882187e0
+const AS241_D2_F32: f32 = 1.6763848066329956; // bits 0x3FD693C7, 1.67638483018380384940e0
+const AS241_D3_F32: f32 = 0.6897673606872559; // bits 0x3F309498, 6.89767334985100004550e-1
+const AS241_D4_F32: f32 = 0.1481039822101593; // bits 0x3E17A892, 1.48103976427480074590e-1
+const AS241_D5_F32: f32 = 0.015198666602373123; // bits 0x3C7903D4, 1.51986665636164571966e-2
+const AS241_D6_F32: f32 = 0.0005475938087329268; // bits 0x3A0F8C66, 5.47593808499534494600e-4
+const AS241_D7_F32: f32 = 1.0507500425305238e-09; // bits 0x309069FB, 1.05075007164441684324e-9
+const AS241_E0_F32: f32 = 6.657904624938965; // bits 0x40D50D8E, 6.65790464350110377720e0
+const AS241_E1_F32: f32 = 5.463784694671631; // bits 0x40AED753, 5.46378491116411436990e0
+const AS241_E2_F32: f32 = 1.7848265171051025; // bits 0x3FE47532, 1.78482653991729133580e0
+const AS241_E3_F32: f32 = 0.2965605854988098; // bits 0x3E97D6CA, 2.96560571828504891230e-1
+const AS241_E4_F32: f32 = 0.026532189920544624; // bits 0x3CD95A09, 2.65321895265761230930e-2
+const AS241_E5_F32: f32 = 0.0012426609173417091; // bits 0x3AA2E0C8, 1.24266094738807843860e-3
+const AS241_E6_F32: f32 = 2.711555498535745e-05; // bits 0x37E37636, 2.71155556874348757815e-5
+const AS241_E7_F32: f32 = 2.010334441138184e-07; // bits 0x3457DBA7, 2.01033439929228813265e-7
+const AS241_F0_F32: f32 = 1.0; // bits 0x3F800000, 1.0
+const AS241_F1_F32: f32 = 0.5998321771621704; // bits 0x3F198E9A, 5.99832206555887937690e-1
+const AS241_F2_F32: f32 = 0.13692988455295563; // bits 0x3E0C3759, 1.36929880922735805310e-1
+const AS241_F3_F32: f32 = 0.014875361695885658; // bits 0x3C73B7CA, 1.48753612908506148525e-2
+const AS241_F4_F32: f32 = 0.0007868691463954747; // bits 0x3A4E45E5, 7.86869131145613259100e-4
+const AS241_F5_F32: f32 = 1.84631826414261e-05; // bits 0x379AE162, 1.84631831751005468180e-5
+const AS241_F6_F32: f32 = 1.4215117971616564e-07; // bits 0x3418A238, 1.42151175831644588870e-7
+const AS241_F7_F32: f32 = 2.0442631962214186e-15; // bits 0x27134E00, 2.04426310338993978564e-15
+const NORM_F32_HALF: f32 = 0.5; // bits 0x3F000000, 0.5
+const NORM_F32_Q_SPLIT: f32 = 0.42500001192092896; // bits 0x3ED9999A, 0.425
+const NORM_F32_R_CENTRAL: f32 = 0.18062500655651093; // bits 0x3E38F5C3, 0.180625
+const NORM_F32_R_SHIFT: f32 = 1.600000023841858; // bits 0x3FCCCCCD, 1.6
+const NORM_F32_R_SPLIT: f32 = 5.0; // bits 0x40A00000, 5.0
+const LN_F32_LN2: f32 = 0.6931471824645996; // bits 0x3F317218, 0.6931471805599453
+const LN_F32_THIRD: f32 = 0.3333333432674408; // bits 0x3EAAAAAB, 0.3333333333333333
+const LN_F32_FIFTH: f32 = 0.20000000298023224; // bits 0x3E4CCCCD, 0.2
+const LN_F32_SEVENTH: f32 = 0.1428571492433548; // bits 0x3E124925, 0.14285714285714285
+const LN_F32_NINTH: f32 = 0.1111111119389534; // bits 0x3DE38E39, 0.1111111111111111
+
+fn poly8_f32(c0: f32, c1: f32, c2: f32, c3: f32, c4: f32, c5: f32, c6: f32, c7: f32, x: f32) -> f32 {
+    var acc = c7;
+    acc = acc * x + c6;
+    acc = acc * x + c5;
+    acc = acc * x + c4;
+    acc = acc * x + c3;
+    acc = acc * x + c2;
+    acc = acc * x + c1;
+    acc = acc * x + c0;
+    return acc;
+}
+
+// `rng::ln_f32_parts`: ln(1.fraction · 2^e) from + − × ÷ on the exact exponent.
+fn ln_f32_parts(e_in: i32, fraction: u32) -> f32 {
+    var m = bitcast<f32>(0x3F800000u | fraction);
+    var e = e_in;
+    if (fraction > 0x003504F3u) {
+        m = bitcast<f32>(0x3F000000u | fraction);
+        e = e_in + 1;
+    }
+    let f = m - 1.0;
+    let s = f / (2.0 + f);
+    let s2 = s * s;
+    let series = 1.0 + s2 * (LN_F32_THIRD + s2 * (LN_F32_FIFTH + s2 * (LN_F32_SEVENTH + s2 * LN_F32_NINTH)));
+    return f32(e) * LN_F32_LN2 + 2.0 * s * series;
+}
+
+// `rng::normal_f32_from_words(hi, lo)`.
+fn normal_from_words(hi: u32, lo: u32) -> f32 {
+    let p = tail_parts(hi, lo);
+    let e = 9 - i32(p.lz);
+    let fraction = (p.top_hi >> 8u) & 0x007FFFFFu;
+    let t = bitcast<f32>((u32(127 + e) << 23u) | fraction);
+    let q = NORM_F32_HALF - t;
+    var z: f32;
+    if (q <= NORM_F32_Q_SPLIT) {
+        let r = NORM_F32_R_CENTRAL - q * q;
+        z = q * poly8_f32(AS241_A0_F32, AS241_A1_F32, AS241_A2_F32, AS241_A3_F32, AS241_A4_F32, AS241_A5_F32, AS241_A6_F32, AS241_A7_F32, r)
+            / poly8_f32(AS241_B0_F32, AS241_B1_F32, AS241_B2_F32, AS241_B3_F32, AS241_B4_F32, AS241_B5_F32, AS241_B6_F32, AS241_B7_F32, r);
+    } else {
+        let r0 = sqrt(-ln_f32_parts(e, fraction));
+        if (r0 <= NORM_F32_R_SPLIT) {
+            let r = r0 - NORM_F32_R_SHIFT;
+            z = poly8_f32(AS241_C0_F32, AS241_C1_F32, AS241_C2_F32, AS241_C3_F32, AS241_C4_F32, AS241_C5_F32, AS241_C6_F32, AS241_C7_F32, r)
+                / poly8_f32(AS241_D0_F32, AS241_D1_F32, AS241_D2_F32, AS241_D3_F32, AS241_D4_F32, AS241_D5_F32, AS241_D6_F32, AS241_D7_F32, r);
+        } else {
+            let r = r0 - NORM_F32_R_SPLIT;
+            z = poly8_f32(AS241_E0_F32, AS241_E1_F32, AS241_E2_F32, AS241_E3_F32, AS241_E4_F32, AS241_E5_F32, AS241_E6_F32, AS241_E7_F32, r)
+                / poly8_f32(AS241_F0_F32, AS241_F1_F32, AS241_F2_F32, AS241_F3_F32, AS241_F4_F32, AS241_F5_F32, AS241_F6_F32, AS241_F7_F32, r);
+        }
+    }
+    if (p.upper) {
+        return z;
+    }
+    return -z;
+}
