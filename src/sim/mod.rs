@@ -273,7 +273,7 @@ impl Progress for NoProgress {
 /// A simulation backend. The run asks `supports` per controller and sends what a backend
 /// cannot run to the CPU reference; reports never simulate, they ask `trajectory`.
 pub trait Backend: Sync {
-    /// Name ("cpu", "cpu-batched", "gpu").
+    /// Name ("cpu-scalar", "cpu-batched-f64", "gpu-f32", …).
     fn name(&self) -> String;
     /// Precision.
     fn precision(&self) -> Precision;

@@ -28,6 +28,7 @@ use crate::sim::SampleOutcome;
 use crate::sim::loop_data::{LoopData, LoopLaw};
 use crate::sim::outcome::{LaneTotals, MetricTotals};
 use crate::sim::plan::{Plan, Scenario, TurbulenceInput};
+use crate::sim::signal::MetricKind;
 use crate::sim::trajectory::{Recorder, Trajectory};
 use crate::sim::verdict::{Reason, Segments, Track};
 
@@ -173,6 +174,29 @@ struct Tracks<T: Real, const L: usize> {
     crossings: V<u32, L>,
 }
 
+/// Which accumulators a metric kind reads (the others keep their initial values).
+#[derive(Clone, Copy)]
+struct Needs {
+    peak: bool,
+    sum_sq: bool,
+    max_min: bool,
+    error: bool,
+    settle: bool,
+}
+
+impl Needs {
+    fn of(kind: MetricKind) -> Self {
+        use MetricKind as K;
+        Needs {
+            peak: matches!(kind, K::Peak | K::PeakTime),
+            sum_sq: matches!(kind, K::Rms),
+            max_min: matches!(kind, K::Max | K::Min),
+            error: matches!(kind, K::Overshoot),
+            settle: matches!(kind, K::SettlingTime),
+        }
+    }
+}
+
 #[inline(always)]
 fn sel_max<T: Real>(a: T, b: T) -> T {
     if b > a { b } else { a }
@@ -183,7 +207,9 @@ fn sel_min<T: Real>(a: T, b: T) -> T {
     if b < a { b } else { a }
 }
 
-/// out\[i\] = c\[i\] + Σ_j m\[i·n + j\] z\[j\], folded in column order, per lane.
+/// out\[i\] = c\[i\] + Σ_j m\[i·n + j\] z\[j\], folded in column order, per lane. Four rows
+/// advance together (four independent add chains hide the add latency); each row's sum
+/// keeps the reference's order, so the result is the same bit for bit.
 #[inline(always)]
 fn affine_lanes<T: Real, const L: usize>(
     m: &[V<T, L>],
@@ -192,8 +218,25 @@ fn affine_lanes<T: Real, const L: usize>(
     out: &mut [V<T, L>],
 ) {
     let n = z.len();
-    for (i, o) in out.iter_mut().enumerate() {
-        let mut acc = c.map_or([T::ZERO; L], |c| c[i]);
+    let init = |i: usize| c.map_or([T::ZERO; L], |c| c[i]);
+    let rows = out.len();
+    let mut i = 0;
+    while i + 4 <= rows {
+        let mut acc = [init(i), init(i + 1), init(i + 2), init(i + 3)];
+        for j in 0..n {
+            let zj = &z[j];
+            for (r, a) in acc.iter_mut().enumerate() {
+                let mij = &m[(i + r) * n + j];
+                for l in 0..L {
+                    a[l] = a[l] + mij[l] * zj[l];
+                }
+            }
+        }
+        out[i..i + 4].copy_from_slice(&acc);
+        i += 4;
+    }
+    for (i, o) in out.iter_mut().enumerate().skip(i) {
+        let mut acc = init(i);
         for j in 0..n {
             let (mij, zj) = (&m[i * n + j], &z[j]);
             for l in 0..L {
@@ -227,7 +270,18 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
 
     // Per-lane data.
     let m_x: Vec<V<T, L>> = interleave(&job.loops, |d| &d.m_x);
-    let m_y: Vec<V<T, L>> = interleave(&job.loops, |d| &d.m_y);
+    // Outputs: only the rows something reads (a metric, the estimator, the recording).
+    let m_y_all: Vec<V<T, L>> = interleave(&job.loops, |d| &d.m_y);
+    let y_rows: Vec<usize> = (0..ny)
+        .filter(|&i| {
+            job.record.is_some()
+                || measured.contains(&i)
+                || plan.metrics.iter().any(|m| m.signal == i)
+        })
+        .collect();
+    let m_y: Vec<V<T, L>> =
+        y_rows.iter().flat_map(|&i| m_y_all[i * nz..(i + 1) * nz].iter().copied()).collect();
+    let mut y_sub: Vec<V<T, L>> = vec![[T::ZERO; L]; y_rows.len()];
     const EMPTY: &[f64] = &[];
     let k_law: Vec<V<T, L>> = interleave(&job.loops, |d| match &d.law {
         LoopLaw::Affine { k, .. } => &k[..],
@@ -302,6 +356,8 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let mut z: Vec<V<T, L>> = vec![[T::ZERO; L]; nz];
     let mut ze: Vec<V<T, L>> = vec![[T::ZERO; L]; if kalman.is_some() { nz } else { 0 }];
     let mut innov: Vec<V<T, L>> = vec![[T::ZERO; L]; nm];
+    let mut pred: Vec<V<T, L>> = vec![[T::ZERO; L]; nm];
+    let mut xe_pred: Vec<V<T, L>> = vec![[T::ZERO; L]; if kalman.is_some() { nx } else { 0 }];
     let nsig = plan.signals.len();
     let mut sig: Vec<V<T, L>> = vec![[T::ZERO; L]; nsig];
     let mut sat: Vec<V<u64, L>> = vec![[0; L]; na];
@@ -346,6 +402,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             }
         })
         .collect();
+    let needs: Vec<Needs> = plan.metrics.iter().map(|m| Needs::of(m.kind)).collect();
     let limits: Vec<Option<(T, T)>> =
         plan.metrics.iter().map(|m| m.limits.map(|(lo, hi)| (T::of(lo), T::of(hi)))).collect();
 
@@ -422,34 +479,45 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                 tb.filter.step(st, tb.eta(k + 1));
             }
         }
-        // Divergence of the state the step starts from.
+        // Divergence of the state the step starts from: the tests as lane masks, the
+        // (rare) stop itself per lane.
+        let mut norm: V<T, L> = [T::ZERO; L];
+        let mut finite: V<bool, L> = [true; L];
+        for xi in &x {
+            for l in 0..L {
+                finite[l] &= xi[l].is_finite();
+                norm[l] = sel_max(norm[l], xi[l].abs());
+            }
+        }
+        let mut beyond: V<bool, L> = [false; L];
+        let mut scaling: V<bool, L> = [false; L];
+        for l in 0..L {
+            scaling[l] = k <= scale_until[l];
+        }
+        for i in 0..nx {
+            for l in 0..L {
+                let err = (x[i][l] - x_ref[i][l]).abs();
+                sigma[l] = if scaling[l] { sel_max(sigma[l], err) } else { sigma[l] };
+                beyond[l] |= !(err <= scale_limit[l]);
+            }
+        }
         for l in 0..L {
             if !alive[l] {
                 continue;
             }
-            let mut norm = T::ZERO;
-            let mut finite = true;
-            for xi in &x {
-                let v = xi[l];
-                finite &= v.is_finite();
-                norm = sel_max(norm, v.abs());
+            if scaling[l] && k == scale_until[l] {
+                scale_limit[l] = factor * sel_max(sigma[l], T::of(f64::MIN_POSITIVE));
             }
-            let reason = if !finite {
+            let reason = if !finite[l] {
                 Some((Reason::NonFinite, None))
-            } else if norm > bound {
+            } else if norm[l] > bound {
                 Some((Reason::BeyondBound, None))
-            } else if k <= scale_until[l] {
-                for i in 0..nx {
-                    sigma[l] = sel_max(sigma[l], (x[i][l] - x_ref[i][l]).abs());
-                }
-                if k == scale_until[l] {
-                    scale_limit[l] = factor * sel_max(sigma[l], T::of(f64::MIN_POSITIVE));
-                }
-                None
-            } else {
+            } else if !scaling[l] && beyond[l] {
                 (0..nx)
                     .position(|i| !((x[i][l] - x_ref[i][l]).abs() <= scale_limit[l]))
                     .map(|i| (Reason::BeyondScale, Some(i)))
+            } else {
+                None
             };
             if let Some((r, sig_i)) = reason {
                 stopped[l] = Some((r, t, sig_i));
@@ -533,21 +601,22 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         z[..nx].copy_from_slice(&x);
         z[nx..nx + nu].copy_from_slice(&u_plant);
         z[nx + nu..].copy_from_slice(&w);
-        affine_lanes(&m_y, &z, None, &mut y);
+        affine_lanes(&m_y, &z, None, &mut y_sub);
+        for (&i, v) in y_rows.iter().zip(&y_sub) {
+            y[i] = *v;
+        }
         if tick && kalman.is_some() {
             ze[..nx].copy_from_slice(&xe);
             ze[nx..nx + nu].copy_from_slice(&u_app);
             ze[nx + nu..].copy_from_slice(&w);
-            let mut pred = vec![[T::ZERO; L]; nm];
             affine_lanes(&ke_y, &ze, None, &mut pred);
             for (r, &oi) in measured.iter().enumerate() {
                 for l in 0..L {
                     innov[r][l] = y[oi][l] - pred[r][l];
                 }
             }
-            let mut v = vec![[T::ZERO; L]; nx];
-            affine_lanes(&ke_x, &ze, None, &mut v);
-            affine_lanes(&ke_l, &innov, Some(&v), &mut xe);
+            affine_lanes(&ke_x, &ze, None, &mut xe_pred);
+            affine_lanes(&ke_l, &innov, Some(&xe_pred), &mut xe);
         }
         // Signal vector.
         sig[..ny].copy_from_slice(&y);
@@ -573,21 +642,24 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             }
         }
         let ex = plan.signals.excess_index();
-        for l in 0..L {
-            let mut excess = T::ZERO;
-            for j in 0..na {
-                excess = sel_max(excess, design_lower[j][l] - a_cmd[j][l]);
-                excess = sel_max(excess, a_cmd[j][l] - design_upper[j][l]);
+        let mut excess: V<T, L> = [T::ZERO; L];
+        for j in 0..na {
+            for l in 0..L {
+                excess[l] = sel_max(excess[l], design_lower[j][l] - a_cmd[j][l]);
+                excess[l] = sel_max(excess[l], a_cmd[j][l] - design_upper[j][l]);
             }
-            sig[ex][l] = excess;
         }
-        // Metrics (the reference's `Acc::push`, per lane).
+        sig[ex] = excess;
+        // Metrics (the reference's `Acc::push`, per lane): each metric updates only the
+        // accumulators its kind reads, with selects rather than branches so every lane loop
+        // is one vector operation.
         let two = T::of(0.02);
         let rel = T::of(1e-12);
         let one = T::of(1.0);
         for (mi, m) in plan.metrics.iter().enumerate() {
             let s = &sig[m.signal];
             let acc = &mut accs[mi];
+            let need = needs[mi];
             if k == 0 {
                 for l in 0..L {
                     acc.first[l] = s[l];
@@ -596,26 +668,40 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                     acc.band_step[l] = two * (acc.reference[l] - acc.first[l]).abs();
                 }
             }
-            for l in 0..L {
-                let v = s[l];
-                let mag = v.abs();
-                if mag > acc.peak[l] {
-                    acc.peak[l] = mag;
-                    acc.peak_t[l] = t;
+            if need.peak {
+                for l in 0..L {
+                    let mag = s[l].abs();
+                    let gt = mag > acc.peak[l];
+                    acc.peak[l] = if gt { mag } else { acc.peak[l] };
+                    acc.peak_t[l] = if gt { t } else { acc.peak_t[l] };
                 }
-                acc.sum_sq[l] = acc.sum_sq[l] + v * v;
-                acc.max[l] = sel_max(acc.max[l], v);
-                acc.min[l] = sel_min(acc.min[l], v);
-                let e = v - acc.reference[l];
-                acc.err_max[l] = sel_max(acc.err_max[l], e);
-                acc.err_min[l] = sel_min(acc.err_min[l], e);
-                let ae = e.abs();
-                if ae > acc.err_peak[l] {
-                    acc.err_peak[l] = ae;
+            }
+            if need.sum_sq {
+                for l in 0..L {
+                    acc.sum_sq[l] = acc.sum_sq[l] + s[l] * s[l];
                 }
-                let band = if acc.stepped[l] { acc.band_step[l] } else { two * acc.err_peak[l] };
-                if ae > band {
-                    acc.last_out[l] = k as i64;
+            }
+            if need.max_min {
+                for l in 0..L {
+                    acc.max[l] = sel_max(acc.max[l], s[l]);
+                    acc.min[l] = sel_min(acc.min[l], s[l]);
+                }
+            }
+            if need.error {
+                for l in 0..L {
+                    let e = s[l] - acc.reference[l];
+                    acc.err_max[l] = sel_max(acc.err_max[l], e);
+                    acc.err_min[l] = sel_min(acc.err_min[l], e);
+                }
+            }
+            if need.settle {
+                let kk = k as i64;
+                for l in 0..L {
+                    let ae = (s[l] - acc.reference[l]).abs();
+                    acc.err_peak[l] = if ae > acc.err_peak[l] { ae } else { acc.err_peak[l] };
+                    let band =
+                        if acc.stepped[l] { acc.band_step[l] } else { two * acc.err_peak[l] };
+                    acc.last_out[l] = if ae > band { kk } else { acc.last_out[l] };
                 }
             }
             if let Some((lo, hi)) = limits[mi] {
@@ -766,13 +852,14 @@ macro_rules! lane_kernels {
     };
 }
 
-lane_kernels!(f64x8, f64, 8);
-lane_kernels!(f32x16, f32, 16);
+lane_kernels!(f64_lanes, f64, 32);
+lane_kernels!(f32_lanes, f32, 64);
 
-/// Lanes per vector group: 8 in f64, 16 in f32 (one 512-bit register per lane vector).
-pub const LANES_F64: usize = 8;
+/// Lanes per group: 32 in f64, 64 in f32 (four 512-bit registers per lane vector, so the
+/// loop bookkeeping of every operation is shared by four vector instructions).
+pub const LANES_F64: usize = 32;
 /// See [`LANES_F64`].
-pub const LANES_F32: usize = 16;
+pub const LANES_F32: usize = 64;
 
 /// Runs up to `L` samples (loops and scenarios; fewer are padded by repeating the last) with
 /// the flavour `isa`; returns one outcome per given sample and lane 0's trajectory.
@@ -799,7 +886,8 @@ fn run_group<'a, const L: usize>(
     (job.out, job.trajectory)
 }
 
-/// Runs a group of at most 8 (f64) or 16 (f32) samples in the batched kernel.
+/// Runs a group of at most [`LANES_F64`] (f64) or [`LANES_F32`] (f32) samples in the
+/// batched kernel.
 pub fn run_samples<'a>(
     f32_lanes: bool,
     plan: &'a Plan,
@@ -809,8 +897,8 @@ pub fn run_samples<'a>(
 ) -> (Vec<SampleOutcome>, Option<Trajectory>) {
     let isa = Isa::best();
     if f32_lanes {
-        run_group::<16>(isa, &f32x16::kernels(), plan, loops, scenarios, record)
+        run_group::<LANES_F32>(isa, &f32_lanes::kernels(), plan, loops, scenarios, record)
     } else {
-        run_group::<8>(isa, &f64x8::kernels(), plan, loops, scenarios, record)
+        run_group::<LANES_F64>(isa, &f64_lanes::kernels(), plan, loops, scenarios, record)
     }
 }

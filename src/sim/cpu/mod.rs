@@ -290,7 +290,7 @@ impl Backend for BatchedBackend {
 
 impl Backend for CpuBackend {
     fn name(&self) -> String {
-        "cpu".into()
+        "cpu-scalar".into()
     }
 
     fn precision(&self) -> Precision {
