@@ -479,7 +479,12 @@ fn gpu_backend_refuses_loops_over_the_state_limit_and_qp_laws() {
     let n = MAX_STATES + 1;
     let rows = |f: &dyn Fn(usize, usize) -> f64, r: usize, c: usize| -> String {
         let v: Vec<String> = (0..r)
-            .map(|i| format!("[{}]", (0..c).map(|j| format!("{:e}", f(i, j))).collect::<Vec<_>>().join(",")))
+            .map(|i| {
+                format!(
+                    "[{}]",
+                    (0..c).map(|j| format!("{:e}", f(i, j))).collect::<Vec<_>>().join(",")
+                )
+            })
             .collect();
         format!("[{}]", v.join(","))
     };

@@ -74,9 +74,8 @@ pub fn open_backend(
             }
         }
         BackendChoice::Gpu => {
-            let ctx = GpuContext::new(AdapterPolicy::AllowSoftware).map_err(|e| {
-                SimError::Backend { backend: "gpu".into(), message: e.to_string() }
-            })?;
+            let ctx = GpuContext::new(AdapterPolicy::AllowSoftware)
+                .map_err(|e| SimError::Backend { backend: "gpu".into(), message: e.to_string() })?;
             let why = format!("gpu, as asked: {}", ctx.reason());
             gpu(ctx, precision, why)
         }

@@ -173,6 +173,9 @@ impl ChunkLayout {
         let mut s = Slots::default();
         p.s_macc = s.take(M_REALS * nmet);
         p.s_track = s.take(T_REALS * ntrack);
+        // The references the totals are finalised against (written by the host).
+        p.s_mref = s.take(nmet);
+        p.s_tref = s.take(ntrack);
         let state_totals = s.0 as usize;
         p.s_x = s.take(nx);
         p.s_xn = s.take(nx);
@@ -195,8 +198,6 @@ impl ChunkLayout {
         p.s_turb = s.take(2);
         p.s_sigma = s.take(1);
         p.s_scale = s.take(1);
-        p.s_mref = s.take(nmet);
-        p.s_tref = s.take(ntrack);
         p.s_tcoef = s.take(10);
         // Integer state: totals first.
         let mut i = Slots::default();
@@ -279,7 +280,8 @@ fn loop_lens(ld: &LoopData) -> [usize; 18] {
         LoopLaw::Affine { k, k0 } => (k.len(), k0.len()),
         _ => (0, 0),
     };
-    let (kex, key, kel) = ld.kalman.as_ref().map_or((0, 0, 0), |k| (k.m_x.len(), k.m_y.len(), k.l.len()));
+    let (kex, key, kel) =
+        ld.kalman.as_ref().map_or((0, 0, 0), |k| (k.m_x.len(), k.m_y.len(), k.l.len()));
     let na = ld.na;
     [
         ld.m_x.len(),
@@ -718,20 +720,24 @@ fn run<T: GpuReal>(
         ("reals", (u64::from(layout.params.loop_stride) + pool_per_lane) * size),
         ("words", 2 * pool_per_lane * 4),
     ];
-    let limits = ChunkLimits::for_device(&ctx.limits(), settings.max_chunk_bytes, settings.max_chunk_lanes);
+    let limits =
+        ChunkLimits::for_device(&ctx.limits(), settings.max_chunk_bytes, settings.max_chunk_lanes);
     let per_chunk = chunk::lanes_per_chunk(&per_lane, &limits)?.min(total);
     let mut out = Vec::with_capacity(total);
     let mut done_lanes = 0usize;
     for range in chunk::chunks(total, per_chunk) {
         let len = range.len();
-        let packed: Packed<T> = pack(plan, &layout, &loops[range.clone()], &scenarios[range.clone()])?;
+        let packed: Packed<T> =
+            pack(plan, &layout, &loops[range.clone()], &scenarios[range.clone()])?;
         let per_step = layout.loop_iterations_per_step(packed.max_refs);
         let spd = steps_per_dispatch(settings, len, steps, per_step, ctx.loop_iteration_limit());
         let passes = steps.div_ceil(spd);
         let mut params = layout.params;
         params.lanes = len as u32;
-        let words = ctx.buffer_from("closed_loop words", Binding::ReadOnlyStorage, &packed.words)?;
-        let reals = ctx.buffer_from("closed_loop reals", Binding::ReadOnlyStorage, &packed.reals)?;
+        let words =
+            ctx.buffer_from("closed_loop words", Binding::ReadOnlyStorage, &packed.words)?;
+        let reals =
+            ctx.buffer_from("closed_loop reals", Binding::ReadOnlyStorage, &packed.reals)?;
         let state = ctx.buffer_from("closed_loop state", Binding::Storage, &packed.state)?;
         let istate = ctx.buffer_from("closed_loop istate", Binding::Storage, &packed.istate)?;
         let uniform = ctx.buffer_from("closed_loop params", Binding::Uniform, &[params])?;
@@ -765,7 +771,10 @@ fn run<T: GpuReal>(
         let ist: Vec<u32> = ctx.read_back(&istate, layout.istate_totals * len)?;
         for l in 0..len {
             let lane = range.start + l;
-            out.push(totals(plan, &layout, &st, &ist, len, l, loops[lane], scenarios[lane]).outcome(plan));
+            out.push(
+                totals(plan, &layout, &st, &ist, len, l, loops[lane], scenarios[lane])
+                    .outcome(plan),
+            );
         }
         done_lanes += len;
     }

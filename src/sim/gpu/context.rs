@@ -461,6 +461,11 @@ impl GpuContext {
         let i = block_on(internal.pop());
         let o = block_on(oom.pop());
         if let Some(e) = v.or(i).or(o) {
+            // On a lost device every object is invalid: give the loss callback its chance
+            // to run, so the error says "lost" (and the run falls back) rather than
+            // "invalid buffer".
+            let _ = self.device.poll(wgpu::PollType::Poll);
+            self.check()?;
             return Err(from_wgpu(label, e));
         }
         self.check()?;
@@ -541,19 +546,12 @@ impl GpuContext {
         kind: Binding,
         data: &[T],
     ) -> Result<GpuBuffer, GpuError> {
-        let bytes: &[u8] = bytemuck::cast_slice(data);
-        // wgpu refuses zero-sized bindings; an empty upload becomes a small zeroed buffer.
-        if bytes.is_empty() {
-            return self.buffer_zeroed(label, kind, 0);
-        }
-        let buffer = self.scoped(label, || {
-            self.device.create_buffer_init(&wgpu::util::BufferInitDescriptor {
-                label: Some(label),
-                contents: bytes,
-                usage: Self::usage(kind),
-            })
-        })?;
-        Ok(GpuBuffer { label: label.to_string(), kind, buffer })
+        // A zeroed buffer and a queued write rather than `mapped_at_creation`: on a lost
+        // device wgpu panics mapping the new buffer, while a write is a captured error.
+        let bytes = std::mem::size_of_val(data) as u64;
+        let buffer = self.buffer_zeroed(label, kind, bytes)?;
+        self.write(&buffer, 0, data)?;
+        Ok(buffer)
     }
 
     /// A zero-filled buffer of `bytes` bytes for a `kind` binding, rounded up to a multiple

@@ -23,12 +23,12 @@ pub mod layout;
 pub mod lti;
 pub mod shader;
 
+pub use backend::{GPU_BLOCK_SAMPLES, GpuBackend};
+pub use closed_loop::{ClosedLoopKernel, ClosedLoopSettings};
 pub use context::{
     AdapterChoice, AdapterKind, AdapterPolicy, AdapterSummary, Binding, DeviceLimits, GpuBindings,
     GpuBuffer, GpuContext, GpuKernel, KernelSpec, choose_adapter, enumerate_adapters,
 };
-pub use backend::{GPU_BLOCK_SAMPLES, GpuBackend};
-pub use closed_loop::{ClosedLoopKernel, ClosedLoopSettings};
 pub use lti::{LtiGpuRun, LtiGpuSettings, LtiKernel, LtiProblem};
 
 /// Why the GPU backend could not do what it was asked. Setup problems and device failures
