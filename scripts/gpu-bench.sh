@@ -48,8 +48,18 @@ for n in 24 48 96; do
   done
 done
 
-# == Shipped studies: `squall bench loop STUDY --backend gpu` goes here once the closed-loop
-# kernels land (issue 6, item 7), next to `--backend cpu` on the same machine.
+# Shipped studies: the closed-loop kernel (f64 and f32) and the batched CPU kernels, each
+# beside the scalar reference, on the same sampled plants. LOOP_SAMPLES sets the Monte Carlo
+# size (default 16384: enough lanes to fill a large GPU; the scalar reference on 16 cores
+# takes ~4 s per citation controller per repetition).
+LOOP_SAMPLES="${LOOP_SAMPLES:-16384}"
+echo "== bench loop (samples = $LOOP_SAMPLES; JSON lines in $out.loop)"
+for study in citation_altitude hexacopter_rotor_limits minimal; do
+  for backend in gpu cpu; do
+    "$bin" bench loop "studies/$study.toml" --backend "$backend" --samples "$LOOP_SAMPLES" \
+      --repeats 2 | tee -a "$out.loop" || echo "$study $backend: failed"
+  done
+done
 
 if command -v python3 >/dev/null 2>&1; then
   python3 - "$out" <<'PY'

@@ -328,7 +328,10 @@ fn philox_inputs() -> Vec<(u64, u64, u64)> {
     v
 }
 
-fn probe(ctx: &GpuContext, precision: Precision) -> (Vec<(u64, u64, u64)>, Vec<u32>, Vec<f64>) {
+/// (seed, stream, index) inputs, the device's Philox words, and its normals.
+type Probe = (Vec<(u64, u64, u64)>, Vec<u32>, Vec<f64>);
+
+fn probe(ctx: &GpuContext, precision: Precision) -> Probe {
     use squall::sim::gpu::shader::normal_source;
     let source = compose(precision, &format!("{}\n{PHILOX_PROBE}", normal_source(precision)));
     let kernel = ctx

@@ -341,7 +341,7 @@ fn pack_loop<T: GpuReal>(plan: &Plan, ld: &LoopData, out: &mut Vec<T>) {
     out.extend(tols.iter().map(|&v| T::of(v)));
 }
 
-/// The first step k with `k · dt + 1e-12 >= time_s` (the CPU's test), or [`NONE`] when no
+/// The first step k with `k · dt + 1e-12 >= time_s` (the CPU's test), or `u32::MAX` when no
 /// step of the run reaches it.
 pub fn reference_step_index(time_s: f64, dt: f64, steps: usize) -> u32 {
     let due = |k: usize| k as f64 * dt + 1e-12 >= time_s;
@@ -590,8 +590,8 @@ fn pack<T: GpuReal>(
             };
             put(p.s_mref + m as u32, r);
         }
-        for t in 0..nx + na {
-            let r = if t < nx { final_ref[t] } else { ld.alloc_trim[t - nx] };
+        // Track references: the final state reference, then the actuator trims.
+        for (t, &r) in final_ref[..nx].iter().chain(&ld.alloc_trim[..na]).enumerate() {
             put(p.s_tref + t as u32, T::of(r));
         }
         if let Some(tb) = &sc.turbulence {
