@@ -174,6 +174,16 @@ struct Tracks<T: Real, const L: usize> {
     crossings: V<u32, L>,
 }
 
+/// Where a signal of the signal vector comes from in the loop state.
+#[derive(Clone, Copy)]
+enum SigSrc {
+    Output(usize),
+    Input(usize),
+    Command(usize),
+    Actuator(usize),
+    ActuatorCommand(usize),
+}
+
 /// Which accumulators a metric kind reads (the others keep their initial values).
 #[derive(Clone, Copy)]
 struct Needs {
@@ -207,9 +217,57 @@ fn sel_min<T: Real>(a: T, b: T) -> T {
     if b < a { b } else { a }
 }
 
-/// out\[i\] = c\[i\] + Σ_j m\[i·n + j\] z\[j\], folded in column order, per lane. Four rows
-/// advance together (four independent add chains hide the add latency); each row's sum
-/// keeps the reference's order, so the result is the same bit for bit.
+/// out\[i\] = c\[i\] + Σ_j m\[i·n + j\] z\[j\], folded in column order, per lane, where z is
+/// the concatenation of `parts` (read in place: no stacked copy). Four rows advance together
+/// (four independent add chains hide the add latency); each row's sum keeps the reference's
+/// order, so the result is the same bit for bit.
+#[inline(always)]
+fn affine_parts<T: Real, const L: usize>(
+    m: &[V<T, L>],
+    parts: &[&[V<T, L>]],
+    c: Option<&[V<T, L>]>,
+    out: &mut [V<T, L>],
+) {
+    let n: usize = parts.iter().map(|p| p.len()).sum();
+    let init = |i: usize| c.map_or([T::ZERO; L], |c| c[i]);
+    let rows = out.len();
+    let mut i = 0;
+    while i + 4 <= rows {
+        let mut acc = [init(i), init(i + 1), init(i + 2), init(i + 3)];
+        let mut off = 0;
+        for part in parts {
+            let rows_m: [&[V<T, L>]; 4] =
+                std::array::from_fn(|r| &m[(i + r) * n + off..(i + r) * n + off + part.len()]);
+            for (j, zj) in part.iter().enumerate() {
+                for (a, mr) in acc.iter_mut().zip(&rows_m) {
+                    let mij = &mr[j];
+                    for l in 0..L {
+                        a[l] = a[l] + mij[l] * zj[l];
+                    }
+                }
+            }
+            off += part.len();
+        }
+        out[i..i + 4].copy_from_slice(&acc);
+        i += 4;
+    }
+    for (i, o) in out.iter_mut().enumerate().skip(i) {
+        let mut acc = init(i);
+        let mut off = 0;
+        for part in parts {
+            let row = &m[i * n + off..i * n + off + part.len()];
+            for (mij, zj) in row.iter().zip(part.iter()) {
+                for l in 0..L {
+                    acc[l] = acc[l] + mij[l] * zj[l];
+                }
+            }
+            off += part.len();
+        }
+        *o = acc;
+    }
+}
+
+/// [`affine_parts`] of one vector.
 #[inline(always)]
 fn affine_lanes<T: Real, const L: usize>(
     m: &[V<T, L>],
@@ -217,34 +275,7 @@ fn affine_lanes<T: Real, const L: usize>(
     c: Option<&[V<T, L>]>,
     out: &mut [V<T, L>],
 ) {
-    let n = z.len();
-    let init = |i: usize| c.map_or([T::ZERO; L], |c| c[i]);
-    let rows = out.len();
-    let mut i = 0;
-    while i + 4 <= rows {
-        let mut acc = [init(i), init(i + 1), init(i + 2), init(i + 3)];
-        for j in 0..n {
-            let zj = &z[j];
-            for (r, a) in acc.iter_mut().enumerate() {
-                let mij = &m[(i + r) * n + j];
-                for l in 0..L {
-                    a[l] = a[l] + mij[l] * zj[l];
-                }
-            }
-        }
-        out[i..i + 4].copy_from_slice(&acc);
-        i += 4;
-    }
-    for (i, o) in out.iter_mut().enumerate().skip(i) {
-        let mut acc = init(i);
-        for j in 0..n {
-            let (mij, zj) = (&m[i * n + j], &z[j]);
-            for l in 0..L {
-                acc[l] = acc[l] + mij[l] * zj[l];
-            }
-        }
-        *o = acc;
-    }
+    affine_parts(m, &[z], c, out);
 }
 
 /// The kernel: runs the job's lanes for the whole window.
@@ -256,7 +287,6 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let ld0 = job.loops[0];
     let (nx, nu, nw, ny, na) = (ld0.nx, ld0.nu, ld0.nw, ld0.ny, ld0.na);
     let nz = nx + nu + nw;
-    let nth = 2 * nx + nw + nu;
     let dt = set.dt_s;
     let steps = set.steps;
     let delay = set.delay_steps;
@@ -342,7 +372,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         job.scenarios.iter().map(|s| s.final_reference(nx).iter().copied().collect()).collect();
 
     // Loop state.
-    let mut theta: Vec<V<T, L>> = vec![[T::ZERO; L]; nth];
+    let mut u_new: Vec<V<T, L>> = vec![[T::ZERO; L]; nu];
     let mut u_hold: Vec<V<T, L>> = vec![[T::ZERO; L]; nu];
     let mut a_cmd: Vec<V<T, L>> = vec![[T::ZERO; L]; na];
     let mut a: Vec<V<T, L>> = trim.clone();
@@ -353,8 +383,6 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let mut u_plant: Vec<V<T, L>> = vec![[T::ZERO; L]; nu];
     let mut y: Vec<V<T, L>> = vec![[T::ZERO; L]; ny];
     let mut x_next: Vec<V<T, L>> = vec![[T::ZERO; L]; nx];
-    let mut z: Vec<V<T, L>> = vec![[T::ZERO; L]; nz];
-    let mut ze: Vec<V<T, L>> = vec![[T::ZERO; L]; if kalman.is_some() { nz } else { 0 }];
     let mut innov: Vec<V<T, L>> = vec![[T::ZERO; L]; nm];
     let mut pred: Vec<V<T, L>> = vec![[T::ZERO; L]; nm];
     let mut xe_pred: Vec<V<T, L>> = vec![[T::ZERO; L]; if kalman.is_some() { nx } else { 0 }];
@@ -368,6 +396,21 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let (io, co, ao) =
         (plan.signals.input_offset(), plan.signals.cmd_offset(), plan.signals.actuator_offset());
     let n_act_sig = plan.signals.actuators;
+    // The signals something reads (a metric, or every one when recording), and where each
+    // comes from; the others are never written.
+    let read = |i: usize| job.record.is_some() || plan.metrics.iter().any(|m| m.signal == i);
+    let mut sig_src: Vec<(usize, SigSrc)> = Vec::new();
+    sig_src.extend((0..ny).map(|j| (j, SigSrc::Output(j))));
+    sig_src.extend((0..nu).map(|j| (io + j, SigSrc::Input(j))));
+    sig_src.extend((0..nu).map(|j| (co + j, SigSrc::Command(j))));
+    if n_act_sig > 0 {
+        sig_src.extend((0..na).map(|j| (ao + j, SigSrc::Actuator(j))));
+        sig_src.extend((0..na).map(|j| (ao + na + j, SigSrc::ActuatorCommand(j))));
+    }
+    sig_src.retain(|&(i, _)| read(i));
+    let need_extremes = n_act_sig > 0 && (0..4).any(|e| read(plan.signals.extremes_offset() + e));
+    let ex = plan.signals.excess_index();
+    let need_excess = read(ex);
 
     // Metrics.
     let y_ref: Vec<V<T, L>> = (0..ny)
@@ -537,17 +580,14 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         }
         let tick = k % period == 0;
         if tick {
-            let est = if kalman.is_some() { &xe } else { &x };
-            theta[..nx].copy_from_slice(est);
-            theta[nx..2 * nx].copy_from_slice(&x_ref);
-            theta[2 * nx..2 * nx + nw].copy_from_slice(&w);
-            theta[2 * nx + nw..].copy_from_slice(&u_hold);
             if zero_law {
                 for u in u_hold.iter_mut() {
                     *u = [T::ZERO; L];
                 }
             } else {
-                affine_lanes(&k_law, &theta, Some(&k0), &mut u_hold);
+                let est = if kalman.is_some() { &xe } else { &x };
+                affine_parts(&k_law, &[est, &x_ref, &w, &u_hold], Some(&k0), &mut u_new);
+                std::mem::swap(&mut u_hold, &mut u_new);
             }
         }
         affine_lanes(&alloc, &u_hold, Some(&alloc_trim), &mut a_cmd);
@@ -598,33 +638,32 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             fifo[fifo_pos].copy_from_slice(&u_app);
             fifo_pos = (fifo_pos + 1) % delay;
         }
-        z[..nx].copy_from_slice(&x);
-        z[nx..nx + nu].copy_from_slice(&u_plant);
-        z[nx + nu..].copy_from_slice(&w);
-        affine_lanes(&m_y, &z, None, &mut y_sub);
+        affine_parts(&m_y, &[&x, &u_plant, &w], None, &mut y_sub);
         for (&i, v) in y_rows.iter().zip(&y_sub) {
             y[i] = *v;
         }
         if tick && kalman.is_some() {
-            ze[..nx].copy_from_slice(&xe);
-            ze[nx..nx + nu].copy_from_slice(&u_app);
-            ze[nx + nu..].copy_from_slice(&w);
-            affine_lanes(&ke_y, &ze, None, &mut pred);
+            let ze: [&[V<T, L>]; 3] = [&xe, &u_app, &w];
+            affine_parts(&ke_y, &ze, None, &mut pred);
             for (r, &oi) in measured.iter().enumerate() {
                 for l in 0..L {
                     innov[r][l] = y[oi][l] - pred[r][l];
                 }
             }
-            affine_lanes(&ke_x, &ze, None, &mut xe_pred);
+            affine_parts(&ke_x, &ze, None, &mut xe_pred);
             affine_lanes(&ke_l, &innov, Some(&xe_pred), &mut xe);
         }
         // Signal vector.
-        sig[..ny].copy_from_slice(&y);
-        sig[io..io + nu].copy_from_slice(&u_plant);
-        sig[co..co + nu].copy_from_slice(&u_hold);
-        if n_act_sig > 0 {
-            sig[ao..ao + na].copy_from_slice(&a);
-            sig[ao + na..ao + 2 * na].copy_from_slice(&a_cmd);
+        for &(i, src) in &sig_src {
+            sig[i] = match src {
+                SigSrc::Output(j) => y[j],
+                SigSrc::Input(j) => u_plant[j],
+                SigSrc::Command(j) => u_hold[j],
+                SigSrc::Actuator(j) => a[j],
+                SigSrc::ActuatorCommand(j) => a_cmd[j],
+            };
+        }
+        if need_extremes {
             let eo = plan.signals.extremes_offset();
             for l in 0..L {
                 let (mut amax, mut amin, mut cmax, mut cmin) =
@@ -641,15 +680,16 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                 sig[eo + 3][l] = cmin;
             }
         }
-        let ex = plan.signals.excess_index();
-        let mut excess: V<T, L> = [T::ZERO; L];
-        for j in 0..na {
-            for l in 0..L {
-                excess[l] = sel_max(excess[l], design_lower[j][l] - a_cmd[j][l]);
-                excess[l] = sel_max(excess[l], a_cmd[j][l] - design_upper[j][l]);
+        if need_excess {
+            let mut excess: V<T, L> = [T::ZERO; L];
+            for j in 0..na {
+                for l in 0..L {
+                    excess[l] = sel_max(excess[l], design_lower[j][l] - a_cmd[j][l]);
+                    excess[l] = sel_max(excess[l], a_cmd[j][l] - design_upper[j][l]);
+                }
             }
+            sig[ex] = excess;
         }
-        sig[ex] = excess;
         // Metrics (the reference's `Acc::push`, per lane): each metric updates only the
         // accumulators its kind reads, with selects rather than branches so every lane loop
         // is one vector operation.
@@ -759,7 +799,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             }
             r.push(k, t, &row0);
         }
-        affine_lanes(&m_x, &z, None, &mut x_next);
+        affine_parts(&m_x, &[&x, &u_plant, &w], None, &mut x_next);
         std::mem::swap(&mut x, &mut x_next);
     }
 
