@@ -350,3 +350,37 @@ plot = ["y", "u"]
     let peak = run["peak_memory_bytes"].as_u64().expect("peak memory measured");
     assert!(peak < 1 << 30, "peak memory {peak} bytes");
 }
+
+/// `bench loop` on a study with a QP law beside its Affine one: one line per backend for the
+/// Affine controller only, the scalar reference first, and the rate counts that controller's
+/// sample-steps alone (a rate over every controller of the plan once inflated it 2–4×).
+#[test]
+fn bench_loop_rates_count_only_the_simulated_controller() {
+    let study = Path::new(env!("CARGO_MANIFEST_DIR")).join("studies/minimal.toml");
+    let out = squall(&[
+        "bench",
+        "loop",
+        study.to_str().expect("utf-8 path"),
+        "--backend",
+        "cpu",
+        "--samples",
+        "16",
+        "--repeats",
+        "1",
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let lines: Vec<serde_json::Value> = String::from_utf8_lossy(&out.stdout)
+        .lines()
+        .map(|l| serde_json::from_str(l).expect("a JSON line"))
+        .collect();
+    let backends: Vec<&str> = lines.iter().map(|l| l["backend"].as_str().expect("name")).collect();
+    assert_eq!(backends, ["cpu-scalar", "cpu-batched-f64", "cpu-batched-f32"]);
+    for l in &lines {
+        assert_eq!(l["bench"], "loop/minimal/lqr", "the MPC is a QP law: not benched here");
+        let samples = l["samples"].as_f64().expect("samples");
+        let steps = l["steps"].as_f64().expect("steps");
+        let done =
+            l["sample_steps_per_s"].as_f64().expect("rate") * l["seconds"].as_f64().expect("s");
+        assert!((done / (samples * steps) - 1.0).abs() < 1e-9, "{l}: {done} sample-steps");
+    }
+}

@@ -67,7 +67,9 @@ pub fn bench_loop(
                 b.simulate(&plan, &[c], &NoProgress)?;
                 best = best.min(t.elapsed().as_secs_f64());
             }
-            let rate = plan.sample_steps() as f64 / best;
+            // One controller simulated: its samples × steps (not `plan.sample_steps()`, which
+            // counts every controller of the plan).
+            let rate = plan.samples() as f64 * plan.settings.steps as f64 / best;
             let reference = *reference_rate.get_or_insert(rate);
             lines.push(serde_json::json!({
                 "bench": format!("loop/{}/{}", study.name, set.name),
