@@ -118,6 +118,19 @@ impl Scenario {
             .map_or(0.0, |g| g.start_s + 2.0 * g.gust.gradient_m / g.airspeed_m_s);
         steps.max(gust)
     }
+    /// The steps at which the 1-cos gust can be non-zero (outside them `at_time` is exactly
+    /// 0): from one step before it enters to one step after its tail leaves, within
+    /// `0..steps`; every step when its times are not finite; `None` without a gust.
+    pub fn gust_steps(&self, dt: f64, steps: usize) -> Option<std::ops::Range<usize>> {
+        let g = self.gust.as_ref()?;
+        let end = g.start_s + 2.0 * g.gust.gradient_m / g.airspeed_m_s;
+        if !(g.start_s.is_finite() && end.is_finite()) {
+            return Some(0..steps);
+        }
+        let first = ((g.start_s / dt).floor() - 1.0).max(0.0).min(steps as f64);
+        let last = ((end / dt).ceil() + 1.0).max(0.0).min(steps as f64);
+        Some(first as usize..(last as usize).max(first as usize))
+    }
     /// Whether the excitation never ends (turbulence): such loops never settle, and only the
     /// divergence tests of the verdict apply.
     pub fn persistent(&self) -> bool {

@@ -299,8 +299,9 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let reference_inputs = ld0.reference_inputs.clone();
 
     // Per-lane data.
-    let m_x: Vec<V<T, L>> = interleave(&job.loops, |d| &d.m_x);
-    // Outputs: only the rows something reads (a metric, the estimator, the recording).
+    // [x_next; y] = [A | B | Bw; C | D | Dw] [x; u; w] in one product (both read the same
+    // vector; more rows per pass), with only the output rows something reads (a metric, the
+    // estimator, the recording).
     let m_y_all: Vec<V<T, L>> = interleave(&job.loops, |d| &d.m_y);
     let y_rows: Vec<usize> = (0..ny)
         .filter(|&i| {
@@ -309,9 +310,9 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                 || plan.metrics.iter().any(|m| m.signal == i)
         })
         .collect();
-    let m_y: Vec<V<T, L>> =
-        y_rows.iter().flat_map(|&i| m_y_all[i * nz..(i + 1) * nz].iter().copied()).collect();
-    let mut y_sub: Vec<V<T, L>> = vec![[T::ZERO; L]; y_rows.len()];
+    let mut m_xy: Vec<V<T, L>> = interleave(&job.loops, |d| &d.m_x);
+    m_xy.extend(y_rows.iter().flat_map(|&i| m_y_all[i * nz..(i + 1) * nz].iter().copied()));
+    let mut xy: Vec<V<T, L>> = vec![[T::ZERO; L]; nx + y_rows.len()];
     const EMPTY: &[f64] = &[];
     let k_law: Vec<V<T, L>> = interleave(&job.loops, |d| match &d.law {
         LoopLaw::Affine { k, .. } => &k[..],
@@ -382,7 +383,6 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let mut fifo_pos = 0usize;
     let mut u_plant: Vec<V<T, L>> = vec![[T::ZERO; L]; nu];
     let mut y: Vec<V<T, L>> = vec![[T::ZERO; L]; ny];
-    let mut x_next: Vec<V<T, L>> = vec![[T::ZERO; L]; nx];
     let mut innov: Vec<V<T, L>> = vec![[T::ZERO; L]; nm];
     let mut pred: Vec<V<T, L>> = vec![[T::ZERO; L]; nm];
     let mut xe_pred: Vec<V<T, L>> = vec![[T::ZERO; L]; if kalman.is_some() { nx } else { 0 }];
@@ -490,24 +490,48 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let mut row0 = vec![0.0f64; nsig];
     let mut count = 0u64;
 
+    // Per-lane work that most steps skip: the earliest pending reference step of any lane,
+    // the steps where some lane's gust can be non-zero (outside them it is exactly 0, as `w`
+    // is reset), whether any lane has turbulence, whether any lane has stopped.
+    let pending = |steps_of: &[Steps]| {
+        steps_of
+            .iter()
+            .filter_map(|st| st.list.get(st.next).map(|s| s.0))
+            .fold(f64::INFINITY, f64::min)
+    };
+    let mut next_ref_s = pending(&steps_of);
+    let gust_range = job
+        .scenarios
+        .iter()
+        .filter_map(|s| s.gust_steps(dt, steps))
+        .filter(|r| !r.is_empty())
+        .reduce(|a, b| a.start.min(b.start)..a.end.max(b.end));
+    let any_turbulence = turb.iter().any(Option::is_some);
+    let mut any_stopped = false;
+
     for k in 0..steps {
         let t = k as f64 * dt;
         // References: each lane applies its steps due by t, in time order.
-        for (l, st) in steps_of.iter_mut().enumerate() {
-            while st.next < st.list.len() && t + 1e-12 >= st.list[st.next].0 {
-                let (_, i, v) = st.list[st.next];
-                x_ref[i][l] = T::of(v);
-                st.next += 1;
+        if t + 1e-12 >= next_ref_s {
+            for (l, st) in steps_of.iter_mut().enumerate() {
+                while st.next < st.list.len() && t + 1e-12 >= st.list[st.next].0 {
+                    let (_, i, v) = st.list[st.next];
+                    x_ref[i][l] = T::of(v);
+                    st.next += 1;
+                }
             }
+            next_ref_s = pending(&steps_of);
         }
         // Disturbances: the gust, the reference channels, then turbulence (f64 per lane).
         for wc in w.iter_mut() {
             *wc = [T::ZERO; L];
         }
-        for (l, s) in job.scenarios.iter().enumerate() {
-            if let Some(g) = &s.gust {
-                let v = g.gust.at_time(t, g.airspeed_m_s, g.start_s);
-                w[g.channel][l] = T::of(0.0 + v);
+        if gust_range.as_ref().is_some_and(|r| r.contains(&k)) {
+            for (l, s) in job.scenarios.iter().enumerate() {
+                if let Some(g) = &s.gust {
+                    let v = g.gust.at_time(t, g.airspeed_m_s, g.start_s);
+                    w[g.channel][l] = T::of(0.0 + v);
+                }
             }
         }
         for &(state, ch) in &reference_inputs {
@@ -515,11 +539,13 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                 w[ch][l] = w[ch][l] + x_ref[state][l];
             }
         }
-        for l in 0..L {
-            if let (Some(tb), Some(st)) = (turb[l], turb_state[l].as_mut()) {
-                let out = tb.filter.c[0] * st[0] + tb.filter.c[1] * st[1];
-                w[tb.channel][l] = T::of(w[tb.channel][l].f64() + out);
-                tb.filter.step(st, tb.eta(k + 1));
+        if any_turbulence {
+            for l in 0..L {
+                if let (Some(tb), Some(st)) = (turb[l], turb_state[l].as_mut()) {
+                    let out = tb.filter.c[0] * st[0] + tb.filter.c[1] * st[1];
+                    w[tb.channel][l] = T::of(w[tb.channel][l].f64() + out);
+                    tb.filter.step(st, tb.eta(k + 1));
+                }
             }
         }
         // Divergence of the state the step starts from: the tests as lane masks, the
@@ -544,7 +570,17 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                 beyond[l] |= !(err <= scale_limit[l]);
             }
         }
+        // Any lane to look at (a stop, or its scale fixed this step)? Most steps none.
+        let mut act = false;
         for l in 0..L {
+            let fix = scaling[l] && k == scale_until[l];
+            let stop = !finite[l] || norm[l] > bound || (!scaling[l] && beyond[l]);
+            act |= alive[l] && (fix || stop);
+        }
+        for l in 0..L {
+            if !act {
+                break;
+            }
             if !alive[l] {
                 continue;
             }
@@ -565,16 +601,19 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             if let Some((r, sig_i)) = reason {
                 stopped[l] = Some((r, t, sig_i));
                 alive[l] = false;
+                any_stopped = true;
             }
         }
-        if !alive.iter().any(|&a| a) {
-            break;
-        }
-        // A stopped lane is frozen at zero so it cannot poison its neighbours' speed.
-        for l in 0..L {
-            if !alive[l] {
-                for v in x.iter_mut().chain(xe.iter_mut()).chain(u_hold.iter_mut()) {
-                    v[l] = T::ZERO;
+        if any_stopped {
+            if !alive.iter().any(|&a| a) {
+                break;
+            }
+            // A stopped lane is frozen at zero so it cannot poison its neighbours' speed.
+            for l in 0..L {
+                if !alive[l] {
+                    for v in x.iter_mut().chain(xe.iter_mut()).chain(u_hold.iter_mut()) {
+                        v[l] = T::ZERO;
+                    }
                 }
             }
         }
@@ -638,8 +677,8 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             fifo[fifo_pos].copy_from_slice(&u_app);
             fifo_pos = (fifo_pos + 1) % delay;
         }
-        affine_parts(&m_y, &[&x, &u_plant, &w], None, &mut y_sub);
-        for (&i, v) in y_rows.iter().zip(&y_sub) {
+        affine_parts(&m_xy, &[&x, &u_plant, &w], None, &mut xy);
+        for (&i, v) in y_rows.iter().zip(&xy[nx..]) {
             y[i] = *v;
         }
         if tick && kalman.is_some() {
@@ -799,8 +838,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             }
             r.push(k, t, &row0);
         }
-        affine_parts(&m_x, &[&x, &u_plant, &w], None, &mut x_next);
-        std::mem::swap(&mut x, &mut x_next);
+        x.copy_from_slice(&xy[..nx]);
     }
 
     // Per lane: the totals, turned into status and metrics as every backend does.

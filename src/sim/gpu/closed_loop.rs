@@ -365,22 +365,13 @@ pub fn reference_step_index(time_s: f64, dt: f64, steps: usize) -> u32 {
     u32::try_from(k).unwrap_or(NONE)
 }
 
-/// The steps where `scenario`'s gust can be non-zero: (first step, samples `0.0 + at_time`).
+/// The steps where `scenario`'s gust can be non-zero ([`Scenario::gust_steps`]): (first
+/// step, samples `0.0 + at_time`).
 pub fn gust_samples(scenario: &Scenario, dt: f64, steps: usize) -> Option<(usize, Vec<f64>)> {
     let g = scenario.gust.as_ref()?;
-    let end = g.start_s + 2.0 * g.gust.gradient_m / g.airspeed_m_s;
-    if !(g.start_s.is_finite() && end.is_finite()) {
-        return None;
-    }
-    let first = ((g.start_s / dt).floor() - 1.0).max(0.0);
-    let last = ((end / dt).ceil() + 1.0).min(steps as f64);
-    if first >= last {
-        return Some((0, Vec::new()));
-    }
-    let (first, last) = (first as usize, last as usize);
-    let v = (first..last)
-        .map(|k| 0.0 + g.gust.at_time(k as f64 * dt, g.airspeed_m_s, g.start_s))
-        .collect();
+    let range = scenario.gust_steps(dt, steps)?;
+    let first = range.start;
+    let v = range.map(|k| 0.0 + g.gust.at_time(k as f64 * dt, g.airspeed_m_s, g.start_s)).collect();
     Some((first, v))
 }
 
