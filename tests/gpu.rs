@@ -530,6 +530,29 @@ list = ["peak:y"]
         backend.supports(&plan, 0),
         Err(Unsupported::StateDimension { states: n, limit: MAX_STATES })
     );
+    // A run on the GPU sends that controller to the batched CPU kernels (not the scalar
+    // reference), naming the limit, and gives the CPU's outcome.
+    drop(backend);
+    let study = std::sync::Arc::new(study);
+    let on = |backend| {
+        let opts = squall::run::RunOptions {
+            backend,
+            precision: Some(Precision::F32),
+            ..Default::default()
+        };
+        squall::run::run(study.clone(), &opts, &squall::run::Quiet).expect("run")
+    };
+    let gpu = on(squall::sim::BackendChoice::Gpu);
+    let cpu = on(squall::sim::BackendChoice::Cpu);
+    assert_eq!(gpu.routes[0].backend, "cpu-batched-f32");
+    let why = gpu.routes[0].unsupported.clone().expect("a refusal");
+    assert!(why.contains(&n.to_string()) && why.contains(&MAX_STATES.to_string()), "{why}");
+    assert_eq!(format!("{:?}", gpu.outcomes.runs[0]), format!("{:?}", cpu.outcomes.runs[0]));
+    let backend = GpuBackend::new(
+        common::gpu_or_skip("gpu_backend_refuses").expect("the adapter again"),
+        Precision::F32,
+    )
+    .expect("backend");
     // The minimal study's MPC is a QP law: the CPU's.
     let minimal = repeated_plan("minimal.toml", 1);
     let mpc = minimal.controllers.iter().position(|c| c.name == "mpc").expect("mpc");

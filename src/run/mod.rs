@@ -11,7 +11,7 @@ use std::time::Instant;
 
 use crate::control::{self, Controller, ControllerSpec, EstimatorSpec, LawSpec};
 use crate::sampling::{self, Design};
-use crate::sim::cpu::CpuBackend;
+use crate::sim::cpu::{BatchedBackend, CpuBackend};
 use crate::sim::{
     Backend, BackendChoice, MetricKind, MetricSpec, Outcomes, Plan, Precision, Progress,
     SampleOutcome, SampleStatus, Trajectory, stability,
@@ -429,6 +429,14 @@ pub fn run(
     let opened = crate::sim::open_backend(opts.backend, opts.precision)?;
     let main: &dyn Backend = opened.backend.as_ref();
     let reference = CpuBackend::default();
+    let batched = BatchedBackend { precision: main.precision() };
+    // Where a controller goes: the chosen backend when it can run it; after a device backend
+    // (a GPU) the batched CPU kernels at its precision; last the scalar reference (QP laws).
+    let chain: Vec<&dyn Backend> = if main.adapter().is_some() {
+        vec![main, &batched, &reference]
+    } else {
+        vec![main, &reference]
+    };
     let mut timings = Vec::new();
     let seed = opts.seed.unwrap_or(study.seed);
     let size = plan_size(&study, opts);
@@ -458,22 +466,24 @@ pub fn run(
 
     // Simulate.
     let t1 = Instant::now();
-    // Each controller to the chosen backend when it can run it, else to the CPU reference.
+    // Each controller to the first backend of the chain that can run it; the route keeps
+    // the chosen backend's refusal.
+    let choice: Vec<usize> = (0..plan.controllers.len())
+        .map(|c| chain.iter().position(|b| b.supports(&plan, c).is_ok()).unwrap_or(chain.len() - 1))
+        .collect();
     let routes: Vec<Route> = (0..plan.controllers.len())
-        .map(|c| match main.supports(&plan, c) {
-            Ok(()) => Route { backend: main.name(), unsupported: None },
-            Err(u) => Route { backend: reference.name(), unsupported: Some(u.to_string()) },
+        .map(|c| Route {
+            backend: chain[choice[c]].name(),
+            unsupported: main.supports(&plan, c).err().map(|u| u.to_string()),
         })
         .collect();
-    let on_main: Vec<usize> =
-        (0..routes.len()).filter(|&c| routes[c].unsupported.is_none()).collect();
-    let on_ref: Vec<usize> =
-        (0..routes.len()).filter(|&c| routes[c].unsupported.is_some()).collect();
-    let groups = usize::from(!on_main.is_empty()) + usize::from(!on_ref.is_empty());
-    let p = progress.stage("simulate", (plan.samples() * groups) as u64);
+    let groups: Vec<Vec<usize>> =
+        (0..chain.len()).map(|b| (0..choice.len()).filter(|&c| choice[c] == b).collect()).collect();
+    let busy = groups.iter().filter(|g| !g.is_empty()).count();
+    let p = progress.stage("simulate", (plan.samples() * busy) as u64);
     let mut runs: Vec<Vec<SampleOutcome>> = vec![Vec::new(); routes.len()];
     let mut solve_times = vec![crate::sim::SolveTimes::new(); routes.len()];
-    for (backend, which) in [(main, &on_main), (&reference as &dyn Backend, &on_ref)] {
+    for (backend, which) in chain.iter().zip(&groups) {
         if which.is_empty() {
             continue;
         }
@@ -485,9 +495,7 @@ pub fn run(
     }
     let mut outcomes = Outcomes { runs, solve_times };
     drop(p);
-    let backend_of = |c: usize| -> &dyn Backend {
-        if routes[c].unsupported.is_none() { main } else { &reference }
-    };
+    let backend_of = |c: usize| -> &dyn Backend { chain[choice[c]] };
     timings.push(("simulate".into(), t1.elapsed().as_secs_f64()));
 
     // Reductions versus the same sample's open loop.
