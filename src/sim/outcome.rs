@@ -69,10 +69,41 @@ pub struct LaneTotals {
     pub mixer: bool,
 }
 
+impl MetricTotals {
+    /// Overshoot past the final reference (a step), or the largest error either way (no
+    /// step); max(v, 0) as the kernels select it (NaN and −0 pass through).
+    pub fn overshoot(&self) -> f64 {
+        let pos = |v: f64| if 0.0 > v { 0.0 } else { v };
+        if self.stepped {
+            if self.reference > self.first { pos(self.err_max) } else { pos(-self.err_min) }
+        } else {
+            let (a, b) = (self.err_max.abs(), self.err_min.abs());
+            if b > a { b } else { a }
+        }
+    }
+
+    /// Settling time after `steps` steps of `dt`: 0 when never outside the band, NaN when
+    /// still outside it at the last step.
+    pub fn settling_time(&self, steps: u64, dt: f64) -> f64 {
+        match self.last_out {
+            -1 => 0.0,
+            last if last as u64 + 1 >= steps => f64::NAN,
+            last => (last + 1) as f64 * dt,
+        }
+    }
+}
+
 impl LaneTotals {
-    /// Status, evidence and metric values (QP counters zero: Affine laws only).
+    /// Status, evidence and metric values of an `Affine` or `Zero` loop (QP counters zero).
     pub fn outcome(&self, plan: &Plan) -> SampleOutcome {
-        let linear = !self.limited && self.rho.is_finite();
+        self.outcome_with(plan, None)
+    }
+
+    /// The same, for any law: `qp` holds a `Qp` law's solver counters (such a loop is never
+    /// judged by ρ, and a solver failure is its status).
+    pub fn outcome_with(&self, plan: &Plan, qp: Option<QpCounters>) -> SampleOutcome {
+        let linear = !self.limited && qp.is_none() && self.rho.is_finite();
+        let failures = qp.as_ref().map_or(0, |q| q.failures);
         let stop = self.stopped;
         let (status, evidence) = match stop {
             _ if linear && self.rho >= 1.0 => (
@@ -84,6 +115,9 @@ impl LaneTotals {
                 Evidence { stopped_s: Some(at), signal, ..Evidence::of(reason) },
             ),
             None if linear => (SampleStatus::Stable, Evidence::of(Reason::SpectralRadius)),
+            None if failures > 0 => {
+                (SampleStatus::SolverFailed, Evidence::of(Reason::SolverFailure))
+            }
             None if self.persistent => (SampleStatus::Bounded, Evidence::of(Reason::Bounded)),
             None => judge_tail(&self.tracks, &plan.settings.verdict),
         };
@@ -117,22 +151,8 @@ impl LaneTotals {
                     MetricKind::Max => acc.max,
                     MetricKind::Min => acc.min,
                     MetricKind::PeakTime => acc.peak_t,
-                    MetricKind::Overshoot => {
-                        let (r, f) = (acc.reference, acc.first);
-                        // max(v, 0) as the kernels select it (NaN and −0 pass through).
-                        let pos = |v: f64| if 0.0 > v { 0.0 } else { v };
-                        if acc.stepped {
-                            if r > f { pos(acc.err_max) } else { pos(-acc.err_min) }
-                        } else {
-                            let (a, b) = (acc.err_max.abs(), acc.err_min.abs());
-                            if b > a { b } else { a }
-                        }
-                    }
-                    MetricKind::SettlingTime => match acc.last_out {
-                        -1 => 0.0,
-                        last if last as u64 + 1 >= count => f64::NAN,
-                        last => (last + 1) as f64 * dt,
-                    },
+                    MetricKind::Overshoot => acc.overshoot(),
+                    MetricKind::SettlingTime => acc.settling_time(count, dt),
                     MetricKind::SaturationFraction => fraction(&self.saturated, self.any_saturated),
                     MetricKind::LimitFraction => fraction(&self.at_limit, self.any_at_limit),
                     MetricKind::Exceedance => acc.exceed as f64 / n,
@@ -146,7 +166,7 @@ impl LaneTotals {
             spectral_radius: self.rho,
             limited: self.limited,
             metrics,
-            qp: QpCounters::default(),
+            qp: qp.unwrap_or_default(),
         }
     }
 }

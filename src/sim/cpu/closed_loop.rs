@@ -21,14 +21,12 @@
 use nalgebra::DVector;
 
 use super::super::loop_data::{LoopData, LoopLaw};
+use super::super::outcome::{LaneTotals, MetricTotals};
 use super::super::plan::{Plan, Scenario};
 use super::super::qp::QpSolver;
-use super::super::signal::{LimiterChannel, MetricKind};
 use super::super::trajectory::{Recorder, Trajectory};
-use super::super::verdict::{
-    Evidence, Reason, ScaleWatch, Segments, Track, VerdictSettings, judge_tail,
-};
-use super::super::{QpCounters, SampleOutcome, SampleStatus, SolveTimes};
+use super::super::verdict::{Reason, ScaleWatch, Segments, Track, VerdictSettings};
+use super::super::{QpCounters, SampleOutcome, SolveTimes};
 
 /// Per-metric accumulator, O(1): settling time is exact without a history (see
 /// [`Acc::push`]).
@@ -112,23 +110,21 @@ impl Acc {
         }
     }
 
-    fn overshoot(&self) -> f64 {
-        if self.stepped {
-            if self.reference > self.first {
-                max_sel(self.err_max, 0.0)
-            } else {
-                max_sel(-self.err_min, 0.0)
-            }
-        } else {
-            max_sel(self.err_max.abs(), self.err_min.abs())
-        }
-    }
-
-    fn settling_time(&self, dt: f64) -> f64 {
-        match self.last_out {
-            None => 0.0,
-            Some(last) if last + 1 >= self.count => f64::NAN,
-            Some(last) => (last + 1) as f64 * dt,
+    /// The accumulators as every backend hands them to `sim::outcome`.
+    fn totals(&self, exceed: u64) -> MetricTotals {
+        MetricTotals {
+            peak: self.peak,
+            peak_t: self.peak_t,
+            sum_sq: self.sum_sq,
+            max: self.max,
+            min: self.min,
+            first: self.first,
+            reference: self.reference,
+            err_max: self.err_max,
+            err_min: self.err_min,
+            stepped: self.stepped,
+            last_out: self.last_out.map_or(-1, |k| k as i64),
+            exceed,
         }
     }
 }
@@ -428,65 +424,22 @@ pub fn run(
         std::mem::swap(&mut x, &mut x_next);
     }
 
-    let linear = !limited && !ld.is_qp() && rho.is_finite();
-    let (status, evidence) = match stopped {
-        _ if linear && rho >= 1.0 => (
-            SampleStatus::Unstable,
-            Evidence { stopped_s: stopped.map(|s| s.1), ..Evidence::of(Reason::SpectralRadius) },
-        ),
-        Some((reason, at)) => (
-            SampleStatus::Diverged,
-            Evidence { stopped_s: Some(at), signal: stopped_signal, ..Evidence::of(reason) },
-        ),
-        None if linear => (SampleStatus::Stable, Evidence::of(Reason::SpectralRadius)),
-        None if qp_counters.failures > 0 => {
-            (SampleStatus::SolverFailed, Evidence::of(Reason::SolverFailure))
-        }
-        None if scenario.persistent() => (SampleStatus::Bounded, Evidence::of(Reason::Bounded)),
-        None => judge_tail(&tracks, vs),
+    // The one finalisation every backend shares (`sim::outcome`).
+    let totals = LaneTotals {
+        metrics: accs.iter().zip(&exceed_counts).map(|(acc, &e)| acc.totals(e)).collect(),
+        tracks,
+        saturated: sat_counts,
+        any_saturated: any_sat_steps,
+        at_limit: at_limit_counts,
+        any_at_limit: any_at_limit_steps,
+        limited,
+        stopped: stopped.map(|(reason, at)| (reason, at, stopped_signal)),
+        steps: accs.first().map_or(0, |a| a.count),
+        rho,
+        persistent: scenario.persistent(),
+        mixer: ld.mixer,
     };
-
-    let complete = stopped.is_none();
-    let metrics = plan
-        .metrics
-        .iter()
-        .zip(&accs)
-        .enumerate()
-        .map(|(mi, (m, acc))| {
-            if !complete || acc.count == 0 {
-                return f64::NAN;
-            }
-            let n = acc.count as f64;
-            let fraction = |counts: &[u64], any: u64| match plan.signals.limiter_channel(m.signal) {
-                Some(LimiterChannel::Actuator(j)) => counts[j] as f64 / n,
-                Some(LimiterChannel::Input(j)) => {
-                    if ld.mixer {
-                        any as f64 / n
-                    } else {
-                        counts[j] as f64 / n
-                    }
-                }
-                None => f64::NAN,
-            };
-            match m.kind {
-                MetricKind::Peak => acc.peak,
-                MetricKind::Rms => (acc.sum_sq / n).sqrt(),
-                MetricKind::Max => acc.max,
-                MetricKind::Min => acc.min,
-                MetricKind::PeakTime => acc.peak_t,
-                MetricKind::Overshoot => acc.overshoot(),
-                MetricKind::SettlingTime => acc.settling_time(dt),
-                MetricKind::SaturationFraction => fraction(&sat_counts, any_sat_steps),
-                MetricKind::LimitFraction => fraction(&at_limit_counts, any_at_limit_steps),
-                MetricKind::Exceedance => exceed_counts[mi] as f64 / n,
-                MetricKind::ReductionPeak | MetricKind::ReductionRms => f64::NAN,
-            }
-        })
-        .collect();
-    (
-        SampleOutcome { status, evidence, spectral_radius: rho, limited, metrics, qp: qp_counters },
-        recorder.map(Recorder::finish),
-    )
+    (totals.outcome_with(plan, ld.is_qp().then_some(qp_counters)), recorder.map(Recorder::finish))
 }
 
 #[cfg(test)]
@@ -535,7 +488,7 @@ mod tests {
             for (k, &s) in hist.iter().enumerate() {
                 acc.push(s, k as f64 * 0.01);
             }
-            let got = acc.settling_time(0.01);
+            let got = acc.totals(0).settling_time(acc.count, 0.01);
             let want = settling_by_definition(&hist, reference, 0.01);
             assert!(
                 got.to_bits() == want.to_bits() || (got - want).abs() < 1e-12,

@@ -44,6 +44,25 @@ pub struct Block {
     pub designs: Vec<Vec<Arc<Controller>>>,
 }
 
+impl Block {
+    /// An empty block starting at sample `start`, room for `len` samples.
+    pub fn empty(start: usize, len: usize) -> Self {
+        Block {
+            start,
+            scenarios: Vec::with_capacity(len),
+            loops: Vec::with_capacity(len),
+            designs: Vec::with_capacity(len),
+        }
+    }
+
+    /// Appends `next`, the block of the samples that follow.
+    pub fn append(&mut self, next: Block) {
+        self.scenarios.extend(next.scenarios);
+        self.loops.extend(next.loops);
+        self.designs.extend(next.designs);
+    }
+}
+
 /// Builds samples `range` of `plan` for `controllers`: each variant once, its loops compiled
 /// once per controller.
 pub fn build_block(
@@ -53,12 +72,7 @@ pub fn build_block(
 ) -> Result<Block, SimError> {
     type Built = (usize, Vec<Arc<LoopData>>, Vec<Arc<Controller>>);
     let mut cached: Option<Built> = None;
-    let mut block = Block {
-        start: range.start,
-        scenarios: Vec::with_capacity(range.len()),
-        loops: Vec::with_capacity(range.len()),
-        designs: Vec::with_capacity(range.len()),
-    };
+    let mut block = Block::empty(range.start, range.len());
     for s in range {
         let v = plan.source.variant_of(s);
         if cached.as_ref().is_none_or(|c| c.0 != v) {

@@ -108,16 +108,9 @@ impl GpuBackend {
             .into_par_iter()
             .map(|r| build_block(plan, controllers, r))
             .collect::<Result<_, _>>()?;
-        let mut block = Block {
-            start: range.start,
-            scenarios: Vec::with_capacity(range.len()),
-            loops: Vec::with_capacity(range.len()),
-            designs: Vec::with_capacity(range.len()),
-        };
+        let mut block = Block::empty(range.start, range.len());
         for p in parts {
-            block.scenarios.extend(p.scenarios);
-            block.loops.extend(p.loops);
-            block.designs.extend(p.designs);
+            block.append(p);
         }
         Ok(block)
     }

@@ -22,7 +22,7 @@ use bytemuck::Pod;
 
 use super::GpuError;
 use super::chunk::{self, ChunkLimits};
-use super::context::{Binding, GpuContext, GpuKernel, KernelSpec};
+use super::context::{Binding, GpuContext, GpuKernel};
 use super::layout::{ClosedLoopParams, StepWindow};
 use super::shader::{Kernel, MAX_STATES, WORKGROUP_SIZE};
 use crate::sim::cpu::batched::Real;
@@ -378,18 +378,7 @@ pub fn gust_samples(scenario: &Scenario, dt: f64, steps: usize) -> Option<(usize
 impl ClosedLoopKernel {
     /// Compiles `closed_loop` for `precision` (f64 needs `SHADER_F64`).
     pub fn new(ctx: &GpuContext, precision: Precision) -> Result<Self, GpuError> {
-        if precision == Precision::F64 && !ctx.supports_f64() {
-            return Err(GpuError::NoF64 { adapter: ctx.adapter().name.clone() });
-        }
-        let kernel = Kernel::ClosedLoop;
-        let source = kernel.module(precision);
-        let kernel = ctx.create_kernel(&KernelSpec {
-            label: kernel.label(),
-            source: &source,
-            entry_point: kernel.label(),
-            bindings: kernel.bindings(),
-        })?;
-        Ok(ClosedLoopKernel { precision, kernel })
+        Ok(ClosedLoopKernel { precision, kernel: Kernel::ClosedLoop.compile(ctx, precision)? })
     }
 
     /// The kernel's precision.
@@ -701,7 +690,7 @@ fn run<T: GpuReal>(
         .iter()
         .map(|s| {
             s.reference.len() as u64
-                + gust_samples(s, plan.settings.dt_s, steps).map_or(0, |g| g.1.len() as u64)
+                + s.gust_steps(plan.settings.dt_s, steps).map_or(0, |r| r.len() as u64)
         })
         .max()
         .unwrap_or(0);

@@ -20,7 +20,7 @@ use rayon::prelude::*;
 
 use super::GpuError;
 use super::chunk::{self, ChunkLimits};
-use super::context::{Binding, GpuBuffer, GpuContext, GpuKernel, KernelSpec};
+use super::context::{Binding, GpuBuffer, GpuContext, GpuKernel};
 use super::layout::{LtiParams, LtiShape, StepWindow};
 use super::shader::{Kernel, MAX_OUTPUTS, MAX_STATES, WORKGROUP_SIZE};
 use crate::bench::lti_flops_per_sample_step;
@@ -148,18 +148,7 @@ pub struct LtiKernel {
 impl LtiKernel {
     /// Compiles `lti_step` for `precision` (f64 needs `SHADER_F64` on the device).
     pub fn new(ctx: &GpuContext, precision: Precision) -> Result<Self, GpuError> {
-        if precision == Precision::F64 && !ctx.supports_f64() {
-            return Err(GpuError::NoF64 { adapter: ctx.adapter().name.clone() });
-        }
-        let kernel = Kernel::LtiStep;
-        let source = kernel.module(precision);
-        let kernel = ctx.create_kernel(&KernelSpec {
-            label: kernel.label(),
-            source: &source,
-            entry_point: kernel.label(),
-            bindings: kernel.bindings(),
-        })?;
-        Ok(LtiKernel { precision, kernel })
+        Ok(LtiKernel { precision, kernel: Kernel::LtiStep.compile(ctx, precision)? })
     }
 
     /// The kernel's precision.

@@ -6,7 +6,8 @@
 //! kernel, so each kernel has one source for both precisions.
 
 use crate::sim::Precision;
-use crate::sim::gpu::context::Binding;
+use crate::sim::gpu::GpuError;
+use crate::sim::gpu::context::{Binding, GpuContext, GpuKernel, KernelSpec};
 
 /// `shaders/common.wgsl`: shared constants, structs and helpers.
 pub const COMMON_WGSL: &str = include_str!("../../../shaders/common.wgsl");
@@ -40,6 +41,20 @@ pub enum Kernel {
 impl Kernel {
     /// Every kernel (the validation test walks them all).
     pub const ALL: [Kernel; 2] = [Kernel::LtiStep, Kernel::ClosedLoop];
+
+    /// Compiles this kernel for `precision` on `ctx` (f64 needs `SHADER_F64`).
+    pub fn compile(self, ctx: &GpuContext, precision: Precision) -> Result<GpuKernel, GpuError> {
+        if precision == Precision::F64 && !ctx.supports_f64() {
+            return Err(GpuError::NoF64 { adapter: ctx.adapter().name.clone() });
+        }
+        let source = self.module(precision);
+        ctx.create_kernel(&KernelSpec {
+            label: self.label(),
+            source: &source,
+            entry_point: self.label(),
+            bindings: self.bindings(),
+        })
+    }
 
     /// Label of its pipeline and name of its entry point.
     pub fn label(self) -> &'static str {
