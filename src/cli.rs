@@ -82,7 +82,7 @@ enum Command {
         /// Backend.
         #[arg(long, value_enum, default_value = "auto")]
         backend: BackendChoice,
-        /// Precision of the batched kernels (default f64 on the CPU).
+        /// Precision of the batched kernels (default f64 on the CPU, f32 on the GPU).
         #[arg(long, value_enum)]
         precision: Option<PrecisionChoice>,
         /// Override the number of samples.

@@ -76,6 +76,10 @@ fn minimal_study_runs_end_to_end_and_writes_every_output() {
     let report = std::fs::read_to_string(out_dir.join("report.md")).expect("report.md");
     assert!(report.contains(" peak:cmd:de [rad] |"), "metric headers carry units");
     assert!(
+        report.contains("- `mpc` ran on `cpu-scalar`: a QP law"),
+        "the report names a controller the chosen backend could not run"
+    );
+    assert!(
         design["controllers"][0]["closed_loop_eigenvalues"]
             .as_array()
             .is_some_and(|e| e.len() >= 5)

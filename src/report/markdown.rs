@@ -243,6 +243,14 @@ pub fn report(r: &Results) -> String {
         s.sim.dt_s,
         r.backend
     );
+    // Controllers the chosen backend could not run, and where they ran instead.
+    for (c, route) in r.routes.iter().enumerate().filter(|(_, rt)| rt.backend != r.backend) {
+        let why = route.unsupported.as_deref().unwrap_or("");
+        let _ = writeln!(o, "- `{}` ran on `{}`: {why}", r.plan.controllers[c].name, route.backend);
+    }
+    if r.routes.iter().any(|rt| rt.backend != r.backend) {
+        let _ = writeln!(o);
+    }
     if !s.nominal_plant.notes.is_empty() {
         let _ = writeln!(o, "## Model notes\n");
         for n in &s.nominal_plant.notes {
