@@ -109,7 +109,12 @@ impl LoopData {
         let law = match &controller.law {
             Law::Zero => LoopLaw::Zero,
             Law::Affine(l) => {
-                LoopLaw::Affine { k: row_major(&[&l.k]), k0: l.k0.iter().copied().collect() }
+                // A zero constant is stored as +0 (never −0): the batched kernels leave out terms
+                // that are ±0, which is exact only for folds that do not start from −0.
+                LoopLaw::Affine {
+                    k: row_major(&[&l.k]),
+                    k0: l.k0.iter().map(|&v| v + 0.0).collect(),
+                }
             }
             Law::Qp(q) => LoopLaw::Qp(Box::new(q.clone())),
         };

@@ -46,6 +46,8 @@ pub trait Real:
 {
     /// 0.
     const ZERO: Self;
+    /// The largest finite value.
+    const MAX: Self;
     /// From f64 (rounded).
     fn of(v: f64) -> Self;
     /// To f64.
@@ -60,6 +62,7 @@ pub trait Real:
 
 impl Real for f64 {
     const ZERO: Self = 0.0;
+    const MAX: Self = f64::MAX;
     #[inline(always)]
     fn of(v: f64) -> Self {
         v
@@ -84,6 +87,7 @@ impl Real for f64 {
 
 impl Real for f32 {
     const ZERO: Self = 0.0;
+    const MAX: Self = f32::MAX;
     #[inline(always)]
     fn of(v: f64) -> Self {
         v as f32
@@ -278,6 +282,76 @@ fn affine_lanes<T: Real, const L: usize>(
     affine_parts(m, &[z], c, out);
 }
 
+/// The terms of a product `c + M z` that can be nonzero, per row in column order, as
+/// (entry of M, part of z, index in the part). A term is left out only where its product is
+/// ±0 in every lane: M's entry is 0 in every lane and the vector element is known finite
+/// (`finite[part]`), or the whole part is known to be 0 this step (`zero[part]`; M is
+/// finite). Leaving out ±0 terms keeps the fold bit for bit: it starts from +0 or from a
+/// constant that is not −0 (`LoopData` stores +0 for a zero constant), adding ±0 to a nonzero
+/// sum leaves it unchanged, and a fold from +0 never reaches −0 (x + (−x) is +0), so the
+/// partial sums of the full and the shortened folds agree at every term both contain.
+struct Terms {
+    rows: Vec<Vec<(u32, u16, u16)>>,
+}
+
+impl Terms {
+    fn new<T: Real, const L: usize>(
+        m: &[V<T, L>],
+        lens: &[usize],
+        finite: &[bool],
+        zero: &[bool],
+    ) -> Self {
+        let n: usize = lens.iter().sum();
+        let rows = m.len().checked_div(n).unwrap_or(0);
+        let rows = (0..rows)
+            .map(|i| {
+                let mut row = Vec::new();
+                let mut col = 0;
+                for (p, &len) in lens.iter().enumerate() {
+                    for j in 0..len {
+                        let e = i * n + col + j;
+                        #[allow(clippy::float_cmp, reason = "an exact zero entry")]
+                        let all_zero = m[e].iter().all(|v| v.f64() == 0.0);
+                        if !(zero[p] || (finite[p] && all_zero)) {
+                            row.push((e as u32, p as u16, j as u16));
+                        }
+                    }
+                    col += len;
+                }
+                row
+            })
+            .collect();
+        Terms { rows }
+    }
+
+    /// Number of terms (for tests and the flop count).
+    #[cfg(test)]
+    fn len(&self) -> usize {
+        self.rows.iter().map(Vec::len).sum()
+    }
+}
+
+/// out\[i\] = c\[i\] + Σ m\[e\] z\[p\]\[j\] over the row's [`Terms`], per lane.
+#[inline(always)]
+fn affine_terms<T: Real, const L: usize>(
+    terms: &Terms,
+    m: &[V<T, L>],
+    parts: &[&[V<T, L>]],
+    c: Option<&[V<T, L>]>,
+    out: &mut [V<T, L>],
+) {
+    for (i, (row, o)) in terms.rows.iter().zip(out.iter_mut()).enumerate() {
+        let mut acc = c.map_or([T::ZERO; L], |c| c[i]);
+        for &(e, p, j) in row {
+            let (mij, zj) = (&m[e as usize], &parts[p as usize][j as usize]);
+            for l in 0..L {
+                acc[l] = acc[l] + mij[l] * zj[l];
+            }
+        }
+        *o = acc;
+    }
+}
+
 /// The kernel: runs the job's lanes for the whole window.
 #[inline(always)]
 fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
@@ -322,6 +396,17 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         LoopLaw::Affine { k0, .. } => &k0[..],
         _ => EMPTY,
     });
+    // The terms of the plant and law products that can be nonzero, with and without w (w is
+    // exactly 0 on steps without gust, turbulence or reference inputs).
+    let kalman_free = kalman.is_none();
+    let plant_parts = [nx, nu, nw];
+    let plant_finite = [true, false, true];
+    let plant_terms = Terms::new(&m_xy, &plant_parts, &plant_finite, &[false, false, false]);
+    let plant_terms_quiet = Terms::new(&m_xy, &plant_parts, &plant_finite, &[false, false, true]);
+    let law_parts = [nx, nx, nw, nu];
+    let law_finite = [kalman_free, true, true, false];
+    let law_terms = Terms::new(&k_law, &law_parts, &law_finite, &[false; 4]);
+    let law_terms_quiet = Terms::new(&k_law, &law_parts, &law_finite, &[false, false, true, false]);
     let ke_x: Vec<V<T, L>> =
         interleave(&job.loops, |d| d.kalman.as_ref().map_or(EMPTY, |k| &k.m_x[..]));
     let ke_y: Vec<V<T, L>> =
@@ -336,11 +421,16 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let upper: Vec<V<T, L>> = interleave(&job.loops, |d| &d.upper);
     let back: Vec<V<T, L>> = interleave(&job.loops, |d| &d.back);
     let trim: Vec<V<T, L>> = interleave(&job.loops, |d| &d.trim);
-    // Rate step and limit tolerance in f64 as the reference forms them, then rounded.
-    let rate_step: Vec<V<T, L>> =
-        (0..na).map(|j| std::array::from_fn(|l| T::of(job.loops[l].rate_per_s[j] * dt))).collect();
-    let rate_finite: Vec<V<bool, L>> = (0..na)
-        .map(|j| std::array::from_fn(|l| (job.loops[l].rate_per_s[j] * dt).is_finite()))
+    // Rate step and limit tolerance in f64 as the reference forms them, then rounded. Without
+    // a rate limit the step is +∞: the clamp to [a − ∞, a + ∞] changes nothing, as the
+    // reference's skipped clamp (no branch in the lane loop).
+    let rate_step: Vec<V<T, L>> = (0..na)
+        .map(|j| {
+            std::array::from_fn(|l| {
+                let step = job.loops[l].rate_per_s[j] * dt;
+                T::of(if step.is_finite() { step } else { f64::INFINITY })
+            })
+        })
         .collect();
     let tols: Vec<Vec<f64>> = job
         .loops
@@ -484,6 +574,9 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let mut scale_limit: V<T, L> = [T::of(f64::INFINITY); L];
     let factor = T::of(vs.divergence_factor);
     let bound = T::of(vs.divergence_bound);
+    let bound_ok = if bound < T::MAX { bound } else { T::MAX };
+    let scale_first = scale_until.iter().copied().min().unwrap_or(0);
+    let scale_last = scale_until.iter().copied().max().unwrap_or(0);
     let mut stopped: Vec<Option<(Reason, f64, Option<usize>)>> = vec![None; L];
     let mut alive: V<bool, L> = [true; L];
     let mut recorder = job.record.map(|n| Recorder::new(nsig, n.min(steps)));
@@ -526,7 +619,9 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         for wc in w.iter_mut() {
             *wc = [T::ZERO; L];
         }
-        if gust_range.as_ref().is_some_and(|r| r.contains(&k)) {
+        let gust_now = gust_range.as_ref().is_some_and(|r| r.contains(&k));
+        let quiet = !gust_now && !any_turbulence && reference_inputs.is_empty();
+        if gust_now {
             for (l, s) in job.scenarios.iter().enumerate() {
                 if let Some(g) = &s.gust {
                     let v = g.gust.at_time(t, g.airspeed_m_s, g.start_s);
@@ -549,33 +644,43 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             }
         }
         // Divergence of the state the step starts from: the tests as lane masks, the
-        // (rare) stop itself per lane.
-        let mut norm: V<T, L> = [T::ZERO; L];
-        let mut finite: V<bool, L> = [true; L];
+        // (rare) stop itself per lane. `bad`: some |x_i| not ≤ min(bound, MAX), i.e. a
+        // non-finite state or one beyond the bound; the scale test runs only while some lane
+        // is past its scaling window, the scale itself is measured only while some lane is
+        // in it.
+        let mut bad: V<bool, L> = [false; L];
         for xi in &x {
             for l in 0..L {
-                finite[l] &= xi[l].is_finite();
-                norm[l] = sel_max(norm[l], xi[l].abs());
+                bad[l] |= !(xi[l].abs() <= bound_ok);
             }
         }
-        let mut beyond: V<bool, L> = [false; L];
         let mut scaling: V<bool, L> = [false; L];
         for l in 0..L {
             scaling[l] = k <= scale_until[l];
         }
-        for i in 0..nx {
-            for l in 0..L {
-                let err = (x[i][l] - x_ref[i][l]).abs();
-                sigma[l] = if scaling[l] { sel_max(sigma[l], err) } else { sigma[l] };
-                beyond[l] |= !(err <= scale_limit[l]);
+        if k <= scale_last {
+            for i in 0..nx {
+                for l in 0..L {
+                    let err = (x[i][l] - x_ref[i][l]).abs();
+                    sigma[l] = if scaling[l] { sel_max(sigma[l], err) } else { sigma[l] };
+                }
+            }
+        }
+        let mut beyond: V<bool, L> = [false; L];
+        if k > scale_first {
+            for i in 0..nx {
+                for l in 0..L {
+                    let err = (x[i][l] - x_ref[i][l]).abs();
+                    beyond[l] |= !(err <= scale_limit[l]);
+                }
             }
         }
         // Any lane to look at (a stop, or its scale fixed this step)? Most steps none.
         let mut act = false;
         for l in 0..L {
-            let fix = scaling[l] && k == scale_until[l];
-            let stop = !finite[l] || norm[l] > bound || (!scaling[l] && beyond[l]);
-            act |= alive[l] && (fix || stop);
+            let fix = scaling[l] & (k == scale_until[l]);
+            let stop = bad[l] | (!scaling[l] & beyond[l]);
+            act |= alive[l] & (fix | stop);
         }
         for l in 0..L {
             if !act {
@@ -587,9 +692,11 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             if scaling[l] && k == scale_until[l] {
                 scale_limit[l] = factor * sel_max(sigma[l], T::of(f64::MIN_POSITIVE));
             }
-            let reason = if !finite[l] {
+            let finite = x.iter().all(|xi| xi[l].is_finite());
+            let norm = x.iter().fold(T::ZERO, |m, xi| sel_max(m, xi[l].abs()));
+            let reason = if !finite {
                 Some((Reason::NonFinite, None))
-            } else if norm[l] > bound {
+            } else if norm > bound {
                 Some((Reason::BeyondBound, None))
             } else if !scaling[l] && beyond[l] {
                 (0..nx)
@@ -625,7 +732,8 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                 }
             } else {
                 let est = if kalman.is_some() { &xe } else { &x };
-                affine_parts(&k_law, &[est, &x_ref, &w, &u_hold], Some(&k0), &mut u_new);
+                let terms = if quiet { &law_terms_quiet } else { &law_terms };
+                affine_terms(terms, &k_law, &[est, &x_ref, &w, &u_hold], Some(&k0), &mut u_new);
                 std::mem::swap(&mut u_hold, &mut u_new);
             }
         }
@@ -635,11 +743,9 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         for j in 0..na {
             for l in 0..L {
                 let mut v = a_cmd[j][l];
-                if rate_finite[j][l] {
-                    let (lo, hi) = (a[j][l] - rate_step[j][l], a[j][l] + rate_step[j][l]);
-                    v = if v < lo { lo } else { v };
-                    v = if v > hi { hi } else { v };
-                }
+                let (lo, hi) = (a[j][l] - rate_step[j][l], a[j][l] + rate_step[j][l]);
+                v = if v < lo { lo } else { v };
+                v = if v > hi { hi } else { v };
                 v = if v < lower[j][l] { lower[j][l] } else { v };
                 v = if v > upper[j][l] { upper[j][l] } else { v };
                 #[allow(
@@ -649,7 +755,8 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                 let c = v != a_cmd[j][l];
                 sat[j][l] += u64::from(c);
                 any[l] |= c;
-                let at = v >= upper[j][l] - limit_tol[j][l] || v <= lower[j][l] + limit_tol[j][l];
+                let at =
+                    (v >= upper[j][l] - limit_tol[j][l]) | (v <= lower[j][l] + limit_tol[j][l]);
                 at_lim[j][l] += u64::from(at);
                 any_at_now[l] |= at;
                 a[j][l] = v;
@@ -677,7 +784,8 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             fifo[fifo_pos].copy_from_slice(&u_app);
             fifo_pos = (fifo_pos + 1) % delay;
         }
-        affine_parts(&m_xy, &[&x, &u_plant, &w], None, &mut xy);
+        let terms = if quiet { &plant_terms_quiet } else { &plant_terms };
+        affine_terms(terms, &m_xy, &[&x, &u_plant, &w], None, &mut xy);
         for (&i, v) in y_rows.iter().zip(&xy[nx..]) {
             y[i] = *v;
         }
@@ -785,7 +893,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             }
             if let Some((lo, hi)) = limits[mi] {
                 for l in 0..L {
-                    acc.exceed[l] += u64::from(s[l] < lo || s[l] > hi);
+                    acc.exceed[l] += u64::from((s[l] < lo) | (s[l] > hi));
                 }
             }
         }
@@ -978,5 +1086,80 @@ pub fn run_samples<'a>(
         run_group::<LANES_F32>(isa, &f32_lanes::kernels(), plan, loops, scenarios, record)
     } else {
         run_group::<LANES_F64>(isa, &f64_lanes::kernels(), plan, loops, scenarios, record)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A small deterministic generator (xorshift) for test data.
+    fn values(seed: u64, n: usize) -> Vec<f64> {
+        let mut s = seed;
+        (0..n)
+            .map(|_| {
+                s ^= s << 13;
+                s ^= s >> 7;
+                s ^= s << 17;
+                (s >> 11) as f64 / (1u64 << 53) as f64 * 2.0 - 1.0
+            })
+            .collect()
+    }
+
+    #[test]
+    fn terms_leave_out_only_entries_zero_in_every_lane_of_finite_parts() {
+        // 2 rows, parts of 2 and 1 columns; lanes 0 and 1.
+        let m: Vec<V<f64, 2>> = vec![
+            [0.0, 0.0], // row 0, part 0: zero in both lanes → out (part finite)
+            [0.0, 1.0], // zero in one lane only → kept
+            [0.0, 0.0], // part 1: zero but not known finite → kept
+            [2.0, 3.0],
+            [-0.0, 0.0], // row 1, part 0: ±0 in both → out
+            [4.0, 0.0],
+        ];
+        let t = Terms::new(&m, &[2, 1], &[true, false], &[false, false]);
+        assert_eq!(t.rows, vec![vec![(1, 0, 1), (2, 1, 0)], vec![(3, 0, 0), (5, 1, 0)]]);
+        // A part known to be zero this step is left out whatever its entries.
+        let quiet = Terms::new(&m, &[2, 1], &[true, false], &[false, true]);
+        assert_eq!(quiet.len(), 2);
+    }
+
+    #[test]
+    fn shortened_products_equal_the_full_fold_bit_for_bit() {
+        // Sparse rows, vectors with ±0, constants with +0: the shortened fold equals the
+        // full one (the reference's) in every bit, signs of zero included.
+        for seed in 1..200u64 {
+            let v = values(seed, 200);
+            let (rows, n1, n2) = (5, 4, 3);
+            let n = n1 + n2;
+            let m: Vec<V<f64, 4>> = (0..rows * n)
+                .map(|e| {
+                    let zero_col = (e % n) % 3 == 0 || v[e] < -0.3;
+                    std::array::from_fn(|l| if zero_col { 0.0 } else { v[(e + 31 * l) % 200] })
+                })
+                .collect();
+            let z1: Vec<V<f64, 4>> = (0..n1)
+                .map(|j| {
+                    std::array::from_fn(|l| if (j + l) % 3 == 0 { -0.0 } else { v[60 + j + 7 * l] })
+                })
+                .collect();
+            let z2: Vec<V<f64, 4>> = (0..n2)
+                .map(|j| {
+                    std::array::from_fn(|l| if seed % 2 == 0 { 0.0 } else { v[90 + j + 5 * l] })
+                })
+                .collect();
+            let c: Vec<V<f64, 4>> = (0..rows)
+                .map(|i| std::array::from_fn(|l| if i % 2 == 0 { 0.0 } else { v[120 + i + l] }))
+                .collect();
+            let mut full = vec![[0.0; 4]; rows];
+            affine_parts(&m, &[&z1, &z2], Some(&c), &mut full);
+            let z2_zero = seed % 2 == 0;
+            let terms = Terms::new(&m, &[n1, n2], &[true, true], &[false, z2_zero]);
+            let mut short = vec![[0.0; 4]; rows];
+            affine_terms(&terms, &m, &[&z1, &z2], Some(&c), &mut short);
+            for (a, b) in full.iter().flatten().zip(short.iter().flatten()) {
+                assert_eq!(a.to_bits(), b.to_bits(), "seed {seed}: {a} vs {b}");
+            }
+        }
     }
 }
