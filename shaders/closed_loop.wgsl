@@ -6,7 +6,8 @@
 // One step k of a live lane, in the order of `run_lanes`:
 //   1. reference steps due at k (the host turned each step's time into the first step index
 //      with t + 1e-12 >= time_s, so the device compares integers);
-//   2. w = 0; the 1-cos gust sample of step k (host-precomputed in f64, rounded to `real`);
+//   2. w = 0; the 1-cos gust of step k on every channel (host-precomputed in f64 station by
+//      station, rounded to `real`);
 //      the reference-driven channels; Dryden turbulence (output c·s added, then the filter
 //      state advanced with the Philox normals of counter k + 1);
 //   3. the divergence stop on the state the step starts from (non-finite, beyond the bound,
@@ -129,7 +130,7 @@ struct ClosedLoopParams {
     i_refcount: u32,
     i_refw: u32,
     i_refr: u32,
-    i_gch: u32,
+    i_gust: u32,
     i_gbegin: u32,
     i_glen: u32,
     i_groff: u32,
@@ -295,11 +296,13 @@ fn advance(k: u32) -> bool {
     for (var c = 0u; c < nw; c++) {
         ss(P.s_w + c, 0.0);
     }
-    let gch = ig(P.i_gch);
-    if (gch != NONE) {
+    if (ig(P.i_gust) != NONE) {
         let gb = ig(P.i_gbegin);
         if (k >= gb && k - gb < ig(P.i_glen)) {
-            ss(P.s_w + gch, reals[ig(P.i_groff) + k - gb]);
+            let base = ig(P.i_groff) + (k - gb) * nw;
+            for (var c = 0u; c < nw; c++) {
+                ss(P.s_w + c, reals[base + c]);
+            }
         }
     }
     for (var r = 0u; r < P.n_refin; r++) {

@@ -46,6 +46,7 @@ fn plan_for(
             plant: plant.model.discretise(dt).expect("zoh"),
             actuation: plant.actuation.clone(),
             reference_inputs: vec![],
+            field: Default::default(),
             designs: ctrls.clone(),
         }],
         scenarios: vec![Arc::new(Scenario {

@@ -482,6 +482,7 @@ fn exercise(model: &dyn ModelFamily, d: &DesignCase) -> Result<(), TestCaseError
                     plant: plant_d,
                     actuation: plant.actuation.clone(),
                     reference_inputs: plant.reference_inputs.clone(),
+                    field: Default::default(),
                     designs: vec![],
                 };
                 let _rho = squall::sim::stability::spectral_radius(&variant, &c, d.horizon % 2);

@@ -9,6 +9,7 @@ use nalgebra::DVector;
 
 use crate::control::{self, Controller, ControllerSpec};
 use crate::model::gust::{GustDesign, OneMinusCosine};
+use crate::sim::plan::FrozenField;
 use crate::sim::{
     ControllerSet, FixedSource, GustInput, MetricSpec, Plan, ReferenceStep, Sample, SampleSource,
     Scenario, SimError, TurbulenceInput, Variant,
@@ -49,9 +50,9 @@ pub fn scenario_instance(
                 })?,
             };
             Some(GustInput {
-                channel: g.channel,
+                channel: Some(g.channel),
                 gust: OneMinusCosine { gradient_m: h, amplitude_m_s: amplitude },
-                airspeed_m_s: g.airspeed_m_s,
+                airspeed_m_s: Some(g.airspeed_m_s),
                 start_s: g.start_s,
             })
         }
@@ -97,6 +98,7 @@ pub fn make_variant(
         plant: discrete,
         actuation: plant.actuation,
         reference_inputs: plant.reference_inputs,
+        field: FrozenField::default(),
         designs,
     })
 }

@@ -10,7 +10,7 @@
 //! θ = [x̂; x_ref; w; u_prev]; the Kalman predictor's `[Ai | Bi | Bwi]` on [x̂; u_app; w] and
 //! its measured rows of `[Ci | Di | Dwi]` on the same.
 
-use super::plan::Variant;
+use super::plan::{FrozenField, Variant};
 use super::stability;
 use crate::control::{Controller, Estimator, Law, QpLaw};
 
@@ -96,6 +96,8 @@ pub struct LoopData {
     pub trim: Vec<f64>,
     /// Disturbance channels driven by a state reference: (state, channel).
     pub reference_inputs: Vec<(usize, usize)>,
+    /// The variant's airspeed and gust stations (where a study's gust acts).
+    pub field: FrozenField,
     /// Spectral radius of the linear(ised) loop over one controller period (monodromy; the
     /// unconstrained law for QP laws, limiters ignored).
     pub rho: f64,
@@ -156,6 +158,7 @@ impl LoopData {
             back: row_major(&[&act.to_input]),
             trim: act.trim.iter().copied().collect(),
             reference_inputs: variant.reference_inputs.clone(),
+            field: variant.field.clone(),
             rho: stability::spectral_radius(variant, controller, delay_steps),
         }
     }

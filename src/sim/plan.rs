@@ -30,9 +30,35 @@ pub struct Variant {
     pub actuation: Actuation,
     /// Disturbance channels driven by state references: (state, disturbance).
     pub reference_inputs: Vec<(usize, usize)>,
+    /// How this variant meets a frozen gust field (its airspeed, its gust stations).
+    pub field: FrozenField,
     /// The design of each controller of the plan for this variant: the nominal ones, or
     /// designs on this variant's own internal model (`acts_on = "both"`).
     pub designs: Vec<Arc<Controller>>,
+}
+
+/// How a plant variant meets a frozen gust field: the true airspeed it penetrates the field
+/// at, and its gust stations — the disturbance channel of each aerodynamic station group and
+/// its distance (m) aft of the gust reference point (the alpha probe of `transport_gla`).
+/// Empty for plants without stations; a study's gust then names one channel.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct FrozenField {
+    /// True airspeed of the variant (m/s), when the model knows it.
+    pub airspeed_m_s: Option<f64>,
+    /// (disturbance channel, distance aft of the reference point in m), in channel order.
+    pub stations: Vec<(usize, f64)>,
+}
+
+/// Where a gust acts on one loop: a disturbance channel, the penetration speed and the time
+/// the gust front reaches that channel's station.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GustStation {
+    /// Disturbance channel.
+    pub channel: usize,
+    /// True airspeed (m/s).
+    pub airspeed_m_s: f64,
+    /// Time the gust front reaches the station (s).
+    pub start_s: f64,
 }
 
 /// A step in a state reference at `time_s`.
@@ -46,17 +72,55 @@ pub struct ReferenceStep {
     pub value: f64,
 }
 
-/// A discrete gust on one disturbance channel.
+/// A discrete gust in a frozen field: on one disturbance channel the study names, or on
+/// every gust station of the plant, each seeing it when the front reaches it.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GustInput {
-    /// Disturbance channel.
-    pub channel: usize,
+    /// Disturbance channel named by the study; `None`: the variant's gust stations.
+    pub channel: Option<usize>,
     /// The gust shape.
     pub gust: OneMinusCosine,
-    /// True airspeed used to penetrate the frozen field (m/s).
-    pub airspeed_m_s: f64,
-    /// Time the gust front reaches the aircraft (s).
+    /// True airspeed used to penetrate the frozen field (m/s); `None`: the variant's.
+    pub airspeed_m_s: Option<f64>,
+    /// Time the gust front reaches the reference point (s): the named channel, or the
+    /// station at distance 0.
     pub start_s: f64,
+}
+
+impl GustInput {
+    /// Where the gust acts on a variant with `field`, in station order. A station at x m aft
+    /// of the reference point sees the front at start + x / V. Without an airspeed from
+    /// the study or the variant (study validation prevents it) V is NaN and so is the gust.
+    pub fn stations(&self, field: &FrozenField) -> Vec<GustStation> {
+        let v = self.airspeed_m_s.or(field.airspeed_m_s).unwrap_or(f64::NAN);
+        match self.channel {
+            Some(channel) => vec![GustStation { channel, airspeed_m_s: v, start_s: self.start_s }],
+            None => field
+                .stations
+                .iter()
+                .map(|&(channel, x)| GustStation {
+                    channel,
+                    airspeed_m_s: v,
+                    start_s: self.start_s + x / v,
+                })
+                .collect(),
+        }
+    }
+
+    /// The time its tail leaves the last station (s).
+    pub fn end_s(&self, field: &FrozenField) -> f64 {
+        self.stations(field)
+            .iter()
+            .map(|s| s.start_s + 2.0 * self.gust.gradient_m / s.airspeed_m_s)
+            .fold(self.start_s, f64::max)
+    }
+
+    /// Adds the gust at time `t` to `w` (f64, per channel), station by station.
+    pub fn add_at(&self, stations: &[GustStation], t: f64, w: &mut [f64]) {
+        for s in stations {
+            w[s.channel] += self.gust.at_time(t, s.airspeed_m_s, s.start_s);
+        }
+    }
 }
 
 /// Dryden turbulence on one disturbance channel, one realisation per (seed, stream).
@@ -110,24 +174,27 @@ impl Scenario {
     /// When the scenario's last transient excitation is over (s): the last reference step,
     /// or the gust's tail leaving the aircraft; 0 for initial offsets alone. Turbulence is
     /// persistent ([`Scenario::persistent`]) and does not count here.
-    pub fn excitation_end_s(&self) -> f64 {
+    pub fn excitation_end_s(&self, field: &FrozenField) -> f64 {
         let steps = self.reference.iter().map(|s| s.time_s).fold(0.0, f64::max);
-        let gust = self
-            .gust
-            .as_ref()
-            .map_or(0.0, |g| g.start_s + 2.0 * g.gust.gradient_m / g.airspeed_m_s);
+        let gust = self.gust.as_ref().map_or(0.0, |g| g.end_s(field));
         steps.max(gust)
     }
     /// The steps at which the 1-cos gust can be non-zero (outside them `at_time` is exactly
     /// 0): from one step before it enters to one step after its tail leaves, within
     /// `0..steps`; every step when its times are not finite; `None` without a gust.
-    pub fn gust_steps(&self, dt: f64, steps: usize) -> Option<std::ops::Range<usize>> {
+    pub fn gust_steps(
+        &self,
+        field: &FrozenField,
+        dt: f64,
+        steps: usize,
+    ) -> Option<std::ops::Range<usize>> {
         let g = self.gust.as_ref()?;
-        let end = g.start_s + 2.0 * g.gust.gradient_m / g.airspeed_m_s;
-        if !(g.start_s.is_finite() && end.is_finite()) {
+        let start = g.stations(field).iter().map(|s| s.start_s).fold(g.start_s, f64::min);
+        let end = g.end_s(field);
+        if !(start.is_finite() && end.is_finite()) {
             return Some(0..steps);
         }
-        let first = ((g.start_s / dt).floor() - 1.0).max(0.0).min(steps as f64);
+        let first = ((start / dt).floor() - 1.0).max(0.0).min(steps as f64);
         let last = ((end / dt).ceil() + 1.0).max(0.0).min(steps as f64);
         Some(first as usize..(last as usize).max(first as usize))
     }
@@ -142,17 +209,19 @@ impl Scenario {
         self.x_ref_into(f64::INFINITY, &mut r);
         r
     }
-    /// Disturbance vector at time `t`: the gust plus the reference channels.
+    /// Disturbance vector at time `t`: the gust at its `stations` (see
+    /// [`GustInput::stations`]) plus the reference channels.
     pub fn w_into(
         &self,
         t: f64,
+        stations: &[GustStation],
         x_ref: &DVector<f64>,
         wiring: &[(usize, usize)],
         out: &mut DVector<f64>,
     ) {
         out.fill(0.0);
         if let Some(g) = &self.gust {
-            out[g.channel] += g.gust.at_time(t, g.airspeed_m_s, g.start_s);
+            g.add_at(stations, t, out.as_mut_slice());
         }
         for &(state, channel) in wiring {
             out[channel] += x_ref[state];

@@ -24,6 +24,7 @@ pub fn variant(plant: &Plant, dt: f64) -> Variant {
         plant: plant.model.discretise(dt).expect("zoh"),
         actuation: plant.actuation.clone(),
         reference_inputs: plant.reference_inputs.clone(),
+        field: Default::default(),
         designs: vec![],
     }
 }

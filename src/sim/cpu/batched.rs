@@ -27,7 +27,7 @@ use super::simd::{Isa, IsaKernels, run_isa};
 use crate::sim::SampleOutcome;
 use crate::sim::loop_data::{LoopData, LoopLaw};
 use crate::sim::outcome::{LaneTotals, MetricTotals};
-use crate::sim::plan::{Plan, Scenario, TurbulenceInput};
+use crate::sim::plan::{GustStation, Plan, Scenario, TurbulenceInput};
 use crate::sim::signal::MetricKind;
 use crate::sim::trajectory::{Recorder, Trajectory};
 use crate::sim::verdict::{Reason, Segments, Track};
@@ -560,7 +560,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         .collect();
     let window_s = vs.settle_window * steps as f64 * dt;
     let scale_until: V<usize, L> = std::array::from_fn(|l| {
-        (((job.scenarios[l].excitation_end_s() + window_s) / dt).ceil() as usize)
+        (((job.scenarios[l].excitation_end_s(&job.loops[l].field) + window_s) / dt).ceil() as usize)
             .min(steps.saturating_sub(1))
     });
     let mut sigma: V<T, L> = std::array::from_fn(|l| {
@@ -593,13 +593,18 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             .fold(f64::INFINITY, f64::min)
     };
     let mut next_ref_s = pending(&steps_of);
-    let gust_range = job
-        .scenarios
-        .iter()
-        .filter_map(|s| s.gust_steps(dt, steps))
+    let gust_range = (0..L)
+        .filter_map(|l| job.scenarios[l].gust_steps(&job.loops[l].field, dt, steps))
         .filter(|r| !r.is_empty())
         .reduce(|a, b| a.start.min(b.start)..a.end.max(b.end));
     let any_turbulence = turb.iter().any(Option::is_some);
+    // Per lane: where its gust acts (its variant's stations), and the gust in f64 per channel.
+    let stations: Vec<Vec<GustStation>> = (0..L)
+        .map(|l| {
+            job.scenarios[l].gust.as_ref().map_or(Vec::new(), |g| g.stations(&job.loops[l].field))
+        })
+        .collect();
+    let mut gust_w = vec![0.0f64; nw];
     let mut any_stopped = false;
 
     for k in 0..steps {
@@ -624,8 +629,11 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         if gust_now {
             for (l, s) in job.scenarios.iter().enumerate() {
                 if let Some(g) = &s.gust {
-                    let v = g.gust.at_time(t, g.airspeed_m_s, g.start_s);
-                    w[g.channel][l] = T::of(0.0 + v);
+                    gust_w.fill(0.0);
+                    g.add_at(&stations[l], t, &mut gust_w);
+                    for (wc, &v) in w.iter_mut().zip(&gust_w) {
+                        wc[l] = T::of(v);
+                    }
                 }
             }
         }

@@ -254,7 +254,7 @@ pub fn run(
     let base = scenario.x0.iter().chain(scenario.reference.iter().map(|st| &st.value));
     let base = base.fold(0.0f64, |m, v| m.max(v.abs()));
     let window_s = vs.settle_window * set.steps as f64 * dt;
-    let scale_until = (((scenario.excitation_end_s() + window_s) / dt).ceil() as usize)
+    let scale_until = (((scenario.excitation_end_s(&ld.field) + window_s) / dt).ceil() as usize)
         .min(set.steps.saturating_sub(1));
     let mut watch = ScaleWatch::new(base, scale_until, vs.divergence_factor);
     let mut stopped: Option<(Reason, f64)> = None;
@@ -264,6 +264,7 @@ pub fn run(
         (plan.signals.input_offset(), plan.signals.cmd_offset(), plan.signals.actuator_offset());
     let n_act_sig = plan.signals.actuators;
 
+    let stations = scenario.gust.as_ref().map_or(Vec::new(), |g| g.stations(&ld.field));
     // Turbulence starts from its stationary distribution (no quiet-start transient).
     let mut turb_state =
         scenario.turbulence.as_ref().map(|tb| tb.filter.stationary_state(tb.eta(0)));
@@ -271,7 +272,7 @@ pub fn run(
     for k in 0..set.steps {
         let t = k as f64 * dt;
         scenario.x_ref_into(t, &mut x_ref);
-        scenario.w_into(t, &x_ref, &ld.reference_inputs, &mut w);
+        scenario.w_into(t, &stations, &x_ref, &ld.reference_inputs, &mut w);
         if let (Some(tb), Some(st)) = (&scenario.turbulence, turb_state.as_mut()) {
             w[tb.channel] += tb.filter.c[0] * st[0] + tb.filter.c[1] * st[1];
             tb.filter.step(st, tb.eta(k + 1));

@@ -219,7 +219,7 @@ impl ChunkLayout {
         p.i_refcount = i.take(1);
         p.i_refw = i.take(1);
         p.i_refr = i.take(1);
-        p.i_gch = i.take(1);
+        p.i_gust = i.take(1);
         p.i_gbegin = i.take(1);
         p.i_glen = i.take(1);
         p.i_groff = i.take(1);
@@ -365,13 +365,26 @@ pub fn reference_step_index(time_s: f64, dt: f64, steps: usize) -> u32 {
     u32::try_from(k).unwrap_or(NONE)
 }
 
-/// The steps where `scenario`'s gust can be non-zero ([`Scenario::gust_steps`]): (first
-/// step, samples `0.0 + at_time`).
-pub fn gust_samples(scenario: &Scenario, dt: f64, steps: usize) -> Option<(usize, Vec<f64>)> {
+/// The steps where `scenario`'s gust can be non-zero on a loop of `ld`'s variant
+/// ([`Scenario::gust_steps`]): (first step, per step the gust on each of the `ld.nw`
+/// channels, summed station by station from 0.0 in f64 as the CPU kernels do).
+pub fn gust_samples(
+    scenario: &Scenario,
+    ld: &LoopData,
+    dt: f64,
+    steps: usize,
+) -> Option<(usize, Vec<f64>)> {
     let g = scenario.gust.as_ref()?;
-    let range = scenario.gust_steps(dt, steps)?;
+    let range = scenario.gust_steps(&ld.field, dt, steps)?;
+    let stations = g.stations(&ld.field);
     let first = range.start;
-    let v = range.map(|k| 0.0 + g.gust.at_time(k as f64 * dt, g.airspeed_m_s, g.start_s)).collect();
+    let mut w = vec![0.0f64; ld.nw];
+    let mut v = Vec::with_capacity(range.len() * ld.nw);
+    for k in range {
+        w.fill(0.0);
+        g.add_at(&stations, k as f64 * dt, &mut w);
+        v.extend_from_slice(&w);
+    }
     Some((first, v))
 }
 
@@ -524,7 +537,9 @@ fn pack<T: GpuReal>(
     let mut state = vec![T::ZERO; ss * lanes];
     let mut istate = vec![0u32; is * lanes];
     let (inf, ninf) = (T::of(f64::INFINITY), T::of(f64::NEG_INFINITY));
-    let mut scen_pool: HashMap<*const Scenario, [u32; 7]> = HashMap::new();
+    // Keyed by scenario and, for a gust (whose timing depends on the variant's airspeed and
+    // stations), by loop.
+    let mut scen_pool: HashMap<(*const Scenario, *const LoopData), [u32; 7]> = HashMap::new();
     let mut max_refs = 0;
     let window_s = vs.settle_window * steps as f64 * dt;
     for (l, (&ld, &sc)) in loops.iter().zip(scenarios).enumerate() {
@@ -596,26 +611,26 @@ fn pack<T: GpuReal>(
             put(p.s_turb + 1, T::of(st[1]));
         }
         // Scenario pool: reference steps and gust samples, once per distinct scenario.
-        let sp = *scen_pool.entry(std::ptr::from_ref(sc)).or_insert_with(|| {
+        let pool_loop = if sc.gust.is_some() { std::ptr::from_ref(ld) } else { std::ptr::null() };
+        let sp = *scen_pool.entry((std::ptr::from_ref(sc), pool_loop)).or_insert_with(|| {
             let refw = words.len() as u32;
             let refr = reals.len() as u32;
             for st in &sc.reference {
                 words.extend([reference_step_index(st.time_s, dt, steps), st.state as u32]);
                 reals.push(T::of(st.value));
             }
-            let (gch, gbegin, glen, groff) = match gust_samples(sc, dt, steps) {
+            let (gust, gbegin, glen, groff) = match gust_samples(sc, ld, dt, steps) {
                 Some((first, v)) => {
                     let off = reals.len() as u32;
                     reals.extend(v.iter().map(|&x| T::of(x)));
-                    let ch = sc.gust.as_ref().map_or(NONE, |g| g.channel as u32);
-                    (ch, first as u32, v.len() as u32, off)
+                    (0, first as u32, (v.len() / ld.nw.max(1)) as u32, off)
                 }
                 None => (NONE, 0, 0, 0),
             };
-            [sc.reference.len() as u32, refw, refr, gch, gbegin, glen, groff]
+            [sc.reference.len() as u32, refw, refr, gust, gbegin, glen, groff]
         });
         max_refs = max_refs.max(sc.reference.len());
-        let scale_until = (((sc.excitation_end_s() + window_s) / dt).ceil() as usize)
+        let scale_until = (((sc.excitation_end_s(&ld.field) + window_s) / dt).ceil() as usize)
             .min(steps.saturating_sub(1));
         let (tch, seed, stream) =
             sc.turbulence.as_ref().map_or((NONE, 0, 0), |t| (t.channel as u32, t.seed, t.stream));
@@ -629,7 +644,7 @@ fn pack<T: GpuReal>(
         iput(p.i_refcount, sp[0]);
         iput(p.i_refw, sp[1]);
         iput(p.i_refr, sp[2]);
-        iput(p.i_gch, sp[3]);
+        iput(p.i_gust, sp[3]);
         iput(p.i_gbegin, sp[4]);
         iput(p.i_glen, sp[5]);
         iput(p.i_groff, sp[6]);
@@ -688,9 +703,10 @@ fn run<T: GpuReal>(
     // record and its scenario's pool entries.
     let pool_per_lane = scenarios
         .iter()
-        .map(|s| {
-            s.reference.len() as u64
-                + s.gust_steps(plan.settings.dt_s, steps).map_or(0, |r| r.len() as u64)
+        .zip(loops)
+        .map(|(s, ld)| {
+            let gust = s.gust_steps(&ld.field, plan.settings.dt_s, steps);
+            s.reference.len() as u64 + gust.map_or(0, |r| (r.len() * ld.nw) as u64)
         })
         .max()
         .unwrap_or(0);

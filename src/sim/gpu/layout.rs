@@ -228,8 +228,9 @@ pub struct ClosedLoopParams {
     pub i_refw: u32,
     /// First `istate` slot of `refr`.
     pub i_refr: u32,
-    /// First `istate` slot of `gch`.
-    pub i_gch: u32,
+    /// First `istate` slot of `gust`: 0 when the lane has a gust (its pool samples hold
+    /// every disturbance channel per step), `NONE` without.
+    pub i_gust: u32,
     /// First `istate` slot of `gbegin`.
     pub i_gbegin: u32,
     /// First `istate` slot of `glen`.
@@ -368,7 +369,7 @@ pub fn mirrors() -> Vec<MirrorLayout> {
             i_refcount,
             i_refw,
             i_refr,
-            i_gch,
+            i_gust,
             i_gbegin,
             i_glen,
             i_groff,
