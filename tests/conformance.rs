@@ -189,14 +189,16 @@ fn random_case(case: u64) -> Study {
     let shift = g.range(-0.6, 0.1);
     let a_entries: Vec<f64> = (0..nx * nx).map(|_| g.range(-1.0, 1.0)).collect();
     let a = matrix(nx, nx, &mut |i, j| a_entries[i * nx + j] + if i == j { shift } else { 0.0 });
-    let b_entries: Vec<f64> = (0..nx * (nu + 1)).map(|_| g.range(-1.0, 1.0)).collect();
-    let b = matrix(nx, nu + 1, &mut |i, j| b_entries[i * (nu + 1) + j]);
+    // Two disturbance inputs: `w`, and `w2` at a gust station 25 m aft of `w`'s.
+    let nb = nu + 2;
+    let b_entries: Vec<f64> = (0..nx * nb).map(|_| g.range(-1.0, 1.0)).collect();
+    let b = matrix(nx, nb, &mut |i, j| b_entries[i * nb + j]);
     let c = matrix(ny, nx, &mut |i, j| if i == j { 1.0 } else { 0.0 });
-    let d = matrix(ny, nu + 1, &mut |_, _| 0.0);
+    let d = matrix(ny, nb, &mut |_, _| 0.0);
     let states: Vec<String> = (0..nx).map(|i| format!("\"x{i}\"")).collect();
     let outputs: Vec<String> = (0..ny).map(|i| format!("\"y{i}\"")).collect();
     let inputs: Vec<String> =
-        (0..nu).map(|i| format!("\"u{i}\"")).chain(["\"w\"".to_string()]).collect();
+        (0..nu).map(|i| format!("\"u{i}\"")).chain(["\"w\"".into(), "\"w2\"".into()]).collect();
     let mut limits = String::new();
     let mut rates = String::new();
     for i in 0..nu {
@@ -208,7 +210,8 @@ fn random_case(case: u64) -> Study {
     }
     let model = format!(
         r#"{{"continuous": true, "A": {a}, "B": {b}, "C": {c}, "D": {d},
-  "states": [{}], "inputs": [{}], "outputs": [{}], "disturbance_inputs": ["w"],
+  "states": [{}], "inputs": [{}], "outputs": [{}], "disturbance_inputs": ["w", "w2"],
+  "gust_stations": {{"w": 0.0, "w2": 25.0}}, "airspeed_m_s": 80.0,
   "input_limits": {{{limits}}}, "rate_limits": {{{rates}}}}}"#,
         states.join(", "),
         inputs.join(", "),
@@ -218,9 +221,11 @@ fn random_case(case: u64) -> Study {
     let period = g.int(1, 3) as f64 * dt;
     let delay = g.int(0, 2);
     let step = g.range(-2.0, 2.0);
-    let scenario = match g.int(0, 2) {
+    let scenario = match g.int(0, 3) {
         0 => format!("[[scenario]]\nname = \"step\"\nreference = {{ x0 = {step:e} }}\n"),
         1 => "[[scenario]]\nname = \"gust\"\n[scenario.gust]\nchannel = \"w\"\ngradient_m = 30.0\naltitude_m = 3000.0\nairspeed_m_s = 100.0\nstart_s = 0.5\n".to_string(),
+        // A frozen field: the gust on both stations at the model's airspeed.
+        3 => "[[scenario]]\nname = \"field\"\n[scenario.gust]\ngradient_m = 20.0\naltitude_m = 3000.0\nstart_s = 0.5\n".to_string(),
         _ => "[[scenario]]\nname = \"dryden\"\n[scenario.turbulence]\nchannel = \"w\"\nsigma_m_s = 1.0\nlength_m = 300.0\nairspeed_m_s = 100.0\n".to_string(),
     };
     let q: Vec<String> = (0..nx).map(|_| format!("{:e}", g.range(0.1, 10.0))).collect();

@@ -356,7 +356,15 @@ mod tests {
         model.validate().expect("test plant");
         let actuation = Actuation::direct(&model.inputs);
         let units = crate::model::Units::unknown(&model, &actuation);
-        Plant { model, actuation, reference_inputs: vec![], notes: vec![], units }
+        Plant {
+            model,
+            actuation,
+            reference_inputs: vec![],
+            notes: vec![],
+            units,
+            gust_stations: vec![],
+            airspeed_m_s: None,
+        }
     }
 
     fn lqr(period_steps: usize, nx: usize, nu: usize) -> ControllerSpec {

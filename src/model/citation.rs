@@ -117,6 +117,8 @@ impl ModelFamily for Citation {
                 &["m/s"],
                 &["m/s", "m/s", "rad/s", "rad", "m", "rad", "rad"],
             ),
+            gust_stations: vec![],
+            airspeed_m_s: Some(U0),
         })
     }
 }

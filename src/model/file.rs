@@ -16,6 +16,14 @@
 //! both a state and an output gets the one unit), SI with angles in rad; a name not listed
 //! has no known unit (`""`), and a key that names nothing is an error.
 //!
+//! A flexible aircraft in a frozen gust field may give `"gust_stations": {"wg_wing": 7.0,
+//! "wg_tail": 17.25}` — per disturbance input, its station's distance (m) aft of the gust
+//! reference point — and `"airspeed_m_s"`, its true airspeed; a study's gust that names no
+//! channel then acts on every station, each seeing it distance / airspeed later. In a
+//! family every point gives the same stations (the distances are taken from the first
+//! point) and `airspeed_m_s` is interpolated like the matrices (it must be at every point
+//! or at none).
+//!
 //! NPZ (`numpy.savez`): the same single-model fields as arrays (see [`FileModel::from_npz`]).
 //!
 //! Family: `{"parameter": "mach", "models": [{"at": 0.3, ..single model..}, ..]}` with
@@ -68,6 +76,10 @@ struct ModelJson {
     at: Option<Num>,
     #[serde(default)]
     units: BTreeMap<String, String>,
+    #[serde(default)]
+    gust_stations: BTreeMap<String, Num>,
+    #[serde(default)]
+    airspeed_m_s: Option<Num>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -261,8 +273,40 @@ fn plant_from_json(m: &ModelJson, context: &str, source: Source) -> Result<Plant
         }
         actuation.rate_limit_per_s[i] = *rate;
     }
+    let mut gust_stations = Vec::new();
+    for (name, Num(x)) in &m.gust_stations {
+        let i = model.disturbances.iter().position(|d| d == name).ok_or_else(|| {
+            ModelError::Invalid(format!(
+                "{context}gust_stations names `{name}`, which is not a disturbance input {:?}",
+                model.disturbances
+            ))
+        })?;
+        check_number(&format!("{context}gust_stations.{name}"), *x, source)
+            .map_err(ModelError::Invalid)?;
+        gust_stations.push((i, *x));
+    }
+    gust_stations.sort_by_key(|s| s.0);
+    let airspeed_m_s = match m.airspeed_m_s {
+        None => None,
+        Some(Num(v)) => {
+            check_number(&format!("{context}airspeed_m_s"), v, source)
+                .map_err(ModelError::Invalid)?;
+            if !(v > 0.0) {
+                return Err(invalid(format!("airspeed_m_s must be positive, got {v}")));
+            }
+            Some(v)
+        }
+    };
     let units = super::Units::unknown(&model, &actuation);
-    let mut plant = Plant { model, actuation, reference_inputs: vec![], notes: vec![], units };
+    let mut plant = Plant {
+        model,
+        actuation,
+        reference_inputs: vec![],
+        notes: vec![],
+        units,
+        gust_stations,
+        airspeed_m_s,
+    };
     set_units(&mut plant, &m.units, context)?;
     Ok(plant)
 }
@@ -316,6 +360,8 @@ impl FileModel {
             rate_limits: BTreeMap::new(),
             at: None,
             units: BTreeMap::new(),
+            gust_stations: BTreeMap::new(),
+            airspeed_m_s: None,
         };
         let plant = plant_from_json(&json, "", Source::Npz).map_err(|e| err(e.to_string()))?;
         Ok(FileModel { name: name.into(), params: vec![], points: vec![(0.0, plant)] })
@@ -372,6 +418,13 @@ impl FileModel {
                         "models[{i}] has other names, sizes or dt than models[0]"
                     )));
                 }
+                if p0.gust_stations != plant.gust_stations
+                    || p0.airspeed_m_s.is_some() != plant.airspeed_m_s.is_some()
+                {
+                    return Err(file_err(format!(
+                        "models[{i}] has other gust_stations than models[0], or gives airspeed_m_s where models[0] does not (or the reverse)"
+                    )));
+                }
             }
             points.push((at, plant));
         }
@@ -426,6 +479,7 @@ impl ModelFamily for FileModel {
         plant.model.c = lerp(&m0.c, &m1.c, t);
         plant.model.d = lerp(&m0.d, &m1.d, t);
         plant.model.dw = lerp(&m0.dw, &m1.dw, t);
+        plant.airspeed_m_s = p0.airspeed_m_s.zip(p1.airspeed_m_s).map(|(a, b)| a + (b - a) * t);
         Ok(plant)
     }
 }
@@ -637,5 +691,21 @@ mod tests {
             many("u", 3000)
         );
         assert!(err("m.json", &text).contains("3000 inputs: at most 2000 are supported"));
+    }
+    #[test]
+    fn gust_stations_and_airspeed_are_read_by_disturbance_name() {
+        let text = r#"{"continuous": true, "A": [[-1]], "B": [[1, 1, 1]], "C": [[1]],
+            "states": ["x"], "inputs": ["u", "wg_a", "wg_b"], "outputs": ["y"],
+            "disturbance_inputs": ["wg_a", "wg_b"],
+            "gust_stations": {"wg_b": 12.5, "wg_a": 0.0}, "airspeed_m_s": 100.0}"#;
+        let m = FileModel::from_json("m.json", text).expect("parse");
+        let p = m.build(&[]).expect("build");
+        assert_eq!(p.gust_stations, vec![(0, 0.0), (1, 12.5)]);
+        assert_eq!(p.airspeed_m_s, Some(100.0));
+        let bad = text.replace(r#""wg_b": 12.5"#, r#""u": 12.5"#);
+        let e = err("m.json", &bad);
+        assert!(e.contains("gust_stations names `u`"), "{e}");
+        let e = err("m.json", &text.replace("100.0}", "-3.0}"));
+        assert!(e.contains("airspeed_m_s must be positive"), "{e}");
     }
 }

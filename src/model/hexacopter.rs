@@ -151,6 +151,8 @@ impl ModelFamily for Hexacopter {
             actuation,
             units,
             reference_inputs: vec![(0, 0), (2, 1), (4, 2), (6, 3)],
+            gust_stations: vec![],
+            airspeed_m_s: None,
             notes: vec![
                 "Linear hover model of Suicmez & Kutay (eq. 7–8); the integrators integrate the \
                  tracking error. Mixer of eq. (3) with arm d = 0.17 m (assumed); per-rotor thrust \

@@ -117,6 +117,13 @@ pub struct Plant {
     pub notes: Vec<String>,
     /// Units of the states, inputs, disturbances, outputs and actuators.
     pub units: Units,
+    /// Gust stations of a frozen gust field: (disturbance index, distance in m aft of the
+    /// gust reference point). A study's gust that names no channel acts on every station,
+    /// each seeing it distance / airspeed later. Empty for a plant without stations.
+    pub gust_stations: Vec<(usize, f64)>,
+    /// True airspeed (m/s) at which the plant penetrates a gust field, when the model
+    /// knows it (a study's gust may then leave `airspeed_m_s` out).
+    pub airspeed_m_s: Option<f64>,
 }
 
 impl Plant {

@@ -50,9 +50,9 @@ pub fn scenario_instance(
                 })?,
             };
             Some(GustInput {
-                channel: Some(g.channel),
+                channel: g.channel,
                 gust: OneMinusCosine { gradient_m: h, amplitude_m_s: amplitude },
-                airspeed_m_s: Some(g.airspeed_m_s),
+                airspeed_m_s: g.airspeed_m_s,
                 start_s: g.start_s,
             })
         }
@@ -93,12 +93,13 @@ pub fn make_variant(
 ) -> Result<Variant, crate::Error> {
     let plant = study.plant(&params)?;
     let discrete = plant.model.discretise(study.sim.dt_s)?;
+    let field = FrozenField::of(&plant);
     Ok(Variant {
         params,
         plant: discrete,
         actuation: plant.actuation,
         reference_inputs: plant.reference_inputs,
-        field: FrozenField::default(),
+        field,
         designs,
     })
 }

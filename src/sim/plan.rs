@@ -49,6 +49,13 @@ pub struct FrozenField {
     pub stations: Vec<(usize, f64)>,
 }
 
+impl FrozenField {
+    /// The field of a plant (its airspeed and gust stations).
+    pub fn of(plant: &crate::model::Plant) -> Self {
+        FrozenField { airspeed_m_s: plant.airspeed_m_s, stations: plant.gust_stations.clone() }
+    }
+}
+
 /// Where a gust acts on one loop: a disturbance channel, the penetration speed and the time
 /// the gust front reaches that channel's station.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -352,5 +359,53 @@ impl Plan {
     /// Total sample-steps.
     pub fn sample_steps(&self) -> u64 {
         self.runs() as u64 * self.settings.steps as u64
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn gust(channel: Option<usize>, airspeed: Option<f64>) -> GustInput {
+        GustInput {
+            channel,
+            gust: OneMinusCosine { gradient_m: 20.0, amplitude_m_s: 5.0 },
+            airspeed_m_s: airspeed,
+            start_s: 1.0,
+        }
+    }
+
+    #[test]
+    fn each_station_sees_the_frozen_gust_distance_over_airspeed_later() {
+        let field = FrozenField { airspeed_m_s: Some(100.0), stations: vec![(0, 0.0), (2, 25.0)] };
+        let g = gust(None, None);
+        let st = g.stations(&field);
+        assert_eq!(st.len(), 2);
+        assert_eq!(st[1].channel, 2);
+        assert!((st[1].start_s - 1.25).abs() < 1e-15 && (st[1].airspeed_m_s - 100.0).abs() < 1e-15);
+        // The tail (2H = 40 m) leaves the last station 0.4 s after the front reaches it.
+        assert!((g.end_s(&field) - 1.65).abs() < 1e-12);
+        // At any time, station 2 carries the gust the reference point had 0.25 s before.
+        let mut w = vec![0.0; 3];
+        for k in 0..200 {
+            let t = 1.0 + k as f64 * 0.004;
+            w.fill(0.0);
+            g.add_at(&st, t, &mut w);
+            let earlier = g.gust.at_time(t - 0.25, 100.0, 1.0);
+            assert!((w[2] - earlier).abs() < 1e-12, "t = {t}: {} vs {earlier}", w[2]);
+            assert_eq!(w[1].to_bits(), 0.0f64.to_bits());
+        }
+        // A study's airspeed wins over the variant's; a named channel ignores the stations.
+        let named = gust(Some(1), Some(50.0)).stations(&field);
+        assert_eq!(named, vec![GustStation { channel: 1, airspeed_m_s: 50.0, start_s: 1.0 }]);
+        // The gust window spans both stations.
+        let sc = Scenario {
+            name: "g".into(),
+            x0: DVector::zeros(1),
+            reference: vec![],
+            gust: Some(g),
+            turbulence: None,
+        };
+        assert_eq!(sc.gust_steps(&field, 0.01, 1000), Some(99..166));
     }
 }

@@ -210,8 +210,9 @@ pub struct StepSection {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct GustSection {
-    /// Disturbance channel name.
-    pub channel: String,
+    /// Disturbance channel name; omitted: every gust station of the model (a frozen field).
+    #[serde(default)]
+    pub channel: Option<String>,
     /// Gust gradient H (m), 9–107.
     pub gradient_m: f64,
     /// Design velocity U_ds (TAS, m/s); default from CS-25.341(a) at `altitude_m`.
@@ -220,8 +221,9 @@ pub struct GustSection {
     /// Altitude for the CS-25 amplitude (m).
     #[serde(default)]
     pub altitude_m: Option<f64>,
-    /// True airspeed (m/s).
-    pub airspeed_m_s: f64,
+    /// True airspeed (m/s); omitted: the model's (each plant variant's own).
+    #[serde(default)]
+    pub airspeed_m_s: Option<f64>,
     /// Time the gust starts (s).
     #[serde(default)]
     pub start_s: Option<f64>,

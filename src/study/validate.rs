@@ -56,16 +56,16 @@ pub struct Uncertain {
 /// A gust of a scenario.
 #[derive(Debug, Clone, PartialEq)]
 pub struct GustSpec {
-    /// Disturbance channel index.
-    pub channel: usize,
+    /// Disturbance channel index; `None`: the plant's gust stations.
+    pub channel: Option<usize>,
     /// Gradient H (m).
     pub gradient_m: f64,
     /// U_ds (TAS); None = CS-25 design value at `altitude_m`.
     pub amplitude_m_s: Option<f64>,
     /// Altitude for the design amplitude (m).
     pub altitude_m: f64,
-    /// True airspeed (m/s).
-    pub airspeed_m_s: f64,
+    /// True airspeed (m/s); `None`: each variant's own.
+    pub airspeed_m_s: Option<f64>,
     /// Start time (s).
     pub start_s: f64,
 }
@@ -527,24 +527,44 @@ pub fn validate(
             None => None,
             Some(g) => {
                 let gp = at(&[k("gust")]);
-                let channel =
-                    m.disturbances.iter().position(|d| d == &g.channel).ok_or_else(|| {
-                        ctx.err(
-                            &[&gp[..], &[k("channel")]].concat(),
+                let channel = match &g.channel {
+                    Some(name) => {
+                        Some(m.disturbances.iter().position(|d| d == name).ok_or_else(|| {
+                            ctx.err(
+                                &[&gp[..], &[k("channel")]].concat(),
+                                format!(
+                                    "`{name}` is not a disturbance input; the model has: {}",
+                                    m.disturbances.join(", ")
+                                ),
+                            )
+                        })?)
+                    }
+                    None if nominal_plant.gust_stations.is_empty() => {
+                        return Err(ctx.err(
+                            &gp,
                             format!(
-                                "`{}` is not a disturbance input; the model has: {}",
-                                g.channel,
+                                "the model has no gust stations: name the disturbance channel the gust acts on (`channel = \"…\"`, one of: {})",
                                 m.disturbances.join(", ")
                             ),
-                        )
-                    })?;
+                        ));
+                    }
+                    None => None,
+                };
+                if g.airspeed_m_s.is_none() && nominal_plant.airspeed_m_s.is_none() {
+                    return Err(ctx.err(
+                        &gp,
+                        "the model has no airspeed: give the gust's `airspeed_m_s` (true airspeed, m/s)",
+                    ));
+                }
                 if !(9.0..=107.0).contains(&g.gradient_m) {
                     return Err(ctx.err(
                         &[&gp[..], &[k("gradient_m")]].concat(),
                         format!("CS-25 gust gradients are 9–107 m, got {}", g.gradient_m),
                     ));
                 }
-                positive(&ctx, &[&gp[..], &[k("airspeed_m_s")]].concat(), g.airspeed_m_s)?;
+                if let Some(v) = g.airspeed_m_s {
+                    positive(&ctx, &[&gp[..], &[k("airspeed_m_s")]].concat(), v)?;
+                }
                 Some(GustSpec {
                     channel,
                     gradient_m: g.gradient_m,
@@ -596,7 +616,13 @@ pub fn validate(
                     Some(gr) => gr.iter().copied().fold(f64::NEG_INFINITY, f64::max),
                     None => u.distribution.bounds().1 * if u.relative { g.gradient_m } else { 1.0 },
                 });
-            let end = g.start_s + 2.0 * longest / g.airspeed_m_s;
+            // On the nominal plant: its airspeed and its farthest station.
+            let v = g.airspeed_m_s.or(nominal_plant.airspeed_m_s).unwrap_or(f64::NAN);
+            let farthest = match g.channel {
+                Some(_) => 0.0,
+                None => nominal_plant.gust_stations.iter().map(|s| s.1).fold(0.0, f64::max),
+            };
+            let end = g.start_s + (farthest + 2.0 * longest) / v;
             if !(end < judged_from) {
                 return Err(ctx.err(
                     &at(&[k("gust")]),
