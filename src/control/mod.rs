@@ -356,7 +356,14 @@ mod tests {
         model.validate().expect("test plant");
         let actuation = Actuation::direct(&model.inputs);
         let units = crate::model::Units::unknown(&model, &actuation);
-        Plant { model, actuation, reference_inputs: vec![], notes: vec![], units }
+        Plant {
+            model,
+            actuation,
+            reference_inputs: vec![],
+            gust_stations: vec![],
+            notes: vec![],
+            units,
+        }
     }
 
     fn lqr(period_steps: usize, nx: usize, nu: usize) -> ControllerSpec {

@@ -109,6 +109,7 @@ impl ModelFamily for Citation {
         Ok(Plant {
             model,
             actuation,
+            gust_stations: vec![],
             reference_inputs: vec![],
             notes: CITATION_NOTES.iter().map(|s| s.to_string()).collect(),
             units: Units::of(

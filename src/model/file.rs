@@ -262,7 +262,14 @@ fn plant_from_json(m: &ModelJson, context: &str, source: Source) -> Result<Plant
         actuation.rate_limit_per_s[i] = *rate;
     }
     let units = super::Units::unknown(&model, &actuation);
-    let mut plant = Plant { model, actuation, reference_inputs: vec![], notes: vec![], units };
+    let mut plant = Plant {
+        model,
+        actuation,
+        reference_inputs: vec![],
+        gust_stations: vec![],
+        notes: vec![],
+        units,
+    };
     set_units(&mut plant, &m.units, context)?;
     Ok(plant)
 }

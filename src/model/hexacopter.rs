@@ -150,6 +150,7 @@ impl ModelFamily for Hexacopter {
             model,
             actuation,
             units,
+            gust_stations: vec![],
             reference_inputs: vec![(0, 0), (2, 1), (4, 2), (6, 3)],
             notes: vec![
                 "Linear hover model of Suicmez & Kutay (eq. 7–8); the integrators integrate the \

@@ -10,9 +10,11 @@ mod json_tokens;
 pub mod npz;
 pub mod plant;
 pub mod state_space;
+pub mod transport_gla;
 
 pub use plant::{Actuation, ModelFamily, ParamInfo, Plant, Units};
 pub use state_space::{MAX_ENTRY, StateSpace};
+use transport_gla::Aero;
 
 /// Errors building or reading a model.
 #[derive(Debug, thiserror::Error)]
@@ -39,13 +41,18 @@ pub enum ModelError {
 }
 
 /// Names of the built-in models.
-pub const BUILTIN: &[&str] = &["citation", "hexacopter_linear"];
+pub const BUILTIN: &[&str] =
+    &["citation", "hexacopter_linear", "transport_gla", "transport_gla_quasi_steady"];
 
 /// Looks up a built-in model family by name.
 pub fn builtin(name: &str) -> Result<Box<dyn ModelFamily>, ModelError> {
     match name {
         "citation" => Ok(Box::new(citation::Citation::default())),
         "hexacopter_linear" => Ok(Box::new(hexacopter::Hexacopter::default())),
+        "transport_gla" => Ok(Box::new(transport_gla::TransportGla::new(Aero::Unsteady))),
+        "transport_gla_quasi_steady" => {
+            Ok(Box::new(transport_gla::TransportGla::new(Aero::QuasiSteady)))
+        }
         _ => Err(ModelError::Unknown { name: name.into(), known: BUILTIN.join(", ") }),
     }
 }

@@ -113,6 +113,13 @@ pub struct Plant {
     /// Disturbance channels driven by the reference of a state: (state index, disturbance
     /// index). Integrators of a tracking error (the hexacopter's ∫φ …) read the reference here.
     pub reference_inputs: Vec<(usize, usize)>,
+    /// Frozen-field gust stations: (disturbance index, distance in metres aft of the gust
+    /// reference point). A disturbance listed here is a vertical gust velocity that the station
+    /// meets `distance / V` seconds after the reference point does (V the true airspeed), so a
+    /// frozen gust field is fed to it as w_g(t − distance/V). The reference point is the gust
+    /// sensor (the transport's alpha probe, distance 0). Empty for models whose disturbances are
+    /// not stationed gusts (every model but `transport_gla`).
+    pub gust_stations: Vec<(usize, f64)>,
     /// Notes to print in every report (model provenance, flags on questionable data).
     pub notes: Vec<String>,
     /// Units of the states, inputs, disturbances, outputs and actuators.
