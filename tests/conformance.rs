@@ -133,6 +133,7 @@ fn shipped() -> Vec<Study> {
         "citation_altitude.toml",
         "hexacopter_rotor_limits.toml",
         "model_file_example.toml",
+        "gla_gust_family.toml",
     ]
     .iter()
     .map(|f| {
