@@ -26,7 +26,7 @@ fn lqr_spec(q: &[f64], r: f64, time: LqrTime) -> ControllerSpec {
         name: "lqr".into(),
         period_steps: 1,
         estimator: EstimatorSpec::FullState,
-        law: LawSpec::Lqr { time, q: diag(q), r: diag(&[r]) },
+        law: LawSpec::Lqr { time, q: diag(q), r: diag(&[r]), q_outputs: vec![] },
     }
 }
 
@@ -122,6 +122,7 @@ fn lqg_loop_spectrum_is_the_union_of_regulator_and_estimator_spectra() {
             time: LqrTime::Discrete,
             q: diag(&[1.0, 50.0, 10.0, 1.0, 1.0]),
             r: diag(&[1e4]),
+            q_outputs: vec![],
         },
     };
     let c = control::design(&spec, &p, dt).expect("design");
@@ -153,6 +154,7 @@ fn hexacopter_lqr_gain_matches_the_seed() {
             time: LqrTime::Continuous,
             q: diag(&q),
             r: diag(&[100.0, 1000.0, 1000.0, 1000.0]),
+            q_outputs: vec![],
         },
     };
     let k = control::design(&spec, &p, 0.01).expect("design").state_gain.expect("gain");

@@ -90,6 +90,7 @@ fn simulated_states_follow_the_monodromy_matrix() {
             time: LqrTime::Discrete,
             q: diag(&[1.0, 50.0, 10.0, 1.0, 1.0]),
             r: diag(&[1e4]),
+            q_outputs: vec![],
         },
     };
     let ctrl = control::design(&spec, &plant, dt).expect("design");
@@ -138,6 +139,7 @@ fn multirate_monodromy_matches_the_lifted_closed_form() {
             time: LqrTime::Discrete,
             q: diag(&[1.0, 50.0, 10.0, 1.0, 1.0]),
             r: diag(&[1e4]),
+            q_outputs: vec![],
         },
     };
     let ctrl = control::design(&spec, &plant, dt).expect("design");

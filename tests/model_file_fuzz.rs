@@ -439,9 +439,15 @@ fn spec_for(plant: &Plant, d: &DesignCase) -> ControllerSpec {
     };
     let (estimator, law) = match d.kind {
         0 => (EstimatorSpec::FullState, LawSpec::OpenLoop),
-        1 => (EstimatorSpec::FullState, LawSpec::Lqr { time: LqrTime::Continuous, q, r }),
-        2 => (EstimatorSpec::FullState, LawSpec::Lqr { time: LqrTime::Discrete, q, r }),
-        3 => (kalman(), LawSpec::Lqr { time: LqrTime::Discrete, q, r }),
+        1 => (
+            EstimatorSpec::FullState,
+            LawSpec::Lqr { time: LqrTime::Continuous, q, r, q_outputs: vec![] },
+        ),
+        2 => (
+            EstimatorSpec::FullState,
+            LawSpec::Lqr { time: LqrTime::Discrete, q, r, q_outputs: vec![] },
+        ),
+        3 => (kalman(), LawSpec::Lqr { time: LqrTime::Discrete, q, r, q_outputs: vec![] }),
         k => (
             if k == 4 { EstimatorSpec::FullState } else { kalman() },
             LawSpec::Mpc(MpcSettings {

@@ -17,6 +17,34 @@ pub use mpc::{AfterHorizon, MpcSettings, Terminal};
 use crate::linalg::LinalgError;
 use crate::model::{ModelError, Plant, StateSpace};
 
+/// The state weight q + Σ wᵢ cᵢᵀ cᵢ for output weights (i, wᵢ) on `model` (its C rows cᵢ), so
+/// that the cost weighs wᵢ yᵢ². Refused for an output with a direct feedthrough from the
+/// control inputs (its weight would need a cross term) and for a negative or non-finite
+/// weight.
+pub fn with_output_weights(
+    q: &DMatrix<f64>,
+    outputs: &[(usize, f64)],
+    model: &StateSpace,
+) -> Result<DMatrix<f64>, String> {
+    let mut total = q.clone();
+    for &(i, w) in outputs {
+        let name = &model.outputs[i];
+        if !(w.is_finite() && w >= 0.0) {
+            return Err(format!(
+                "the weight on output `{name}` must be finite and non-negative, got {w}"
+            ));
+        }
+        if model.d.row(i).iter().any(|&v| v != 0.0) {
+            return Err(format!(
+                "output `{name}` depends directly on the control inputs (a nonzero D row): an output weight on it needs a cross term, which the LQR does not take"
+            ));
+        }
+        let c = model.c.row(i);
+        total += c.transpose() * c * w;
+    }
+    Ok(total)
+}
+
 /// Errors designing a controller (exit code 2: the study asks for something impossible).
 #[derive(Debug, thiserror::Error)]
 pub enum DesignError {
@@ -68,6 +96,9 @@ pub enum LawSpec {
         q: DMatrix<f64>,
         /// Input weight.
         r: DMatrix<f64>,
+        /// Output weights (output index, weight), added to the state weight on the internal
+        /// model as Cᵢᵀ wᵢ Cᵢ: J weighs y_i² (outputs without feedthrough from the inputs).
+        q_outputs: Vec<(usize, f64)>,
     },
     /// Condensed MPC.
     Mpc(MpcSettings),
@@ -187,9 +218,10 @@ pub fn design(
     };
     let (kind, law, state_gain, qp_size) = match &spec.law {
         LawSpec::OpenLoop => ("open_loop", Law::Zero, None, None),
-        LawSpec::Lqr { time, q, r } => {
+        LawSpec::Lqr { time, q, r, q_outputs } => {
             check(q, nx, "Q")?;
             check(r, nu, "R")?;
+            let q = &with_output_weights(q, q_outputs, &internal.model).map_err(invalid)?;
             let cont = internal.model.dt_s.is_none().then_some(&internal.model);
             let k = lqr::lqr_gain(name, *time, cont, &discrete, q, r)?;
             let kind = if matches!(estimator, Estimator::FullState) { "lqr" } else { "lqg" };
@@ -376,6 +408,7 @@ mod tests {
                 time: LqrTime::Discrete,
                 q: DMatrix::identity(nx, nx),
                 r: DMatrix::identity(nu, nu),
+                q_outputs: vec![],
             },
         }
     }
@@ -422,6 +455,7 @@ mod tests {
             time: LqrTime::Discrete,
             q: matrix(&[&[f64::NAN]]),
             r: matrix(&[&[1.0]]),
+            q_outputs: vec![],
         };
         let e = design(&spec, &p, 0.01).expect_err("nan").to_string();
         assert!(e.contains("Q must be finite, symmetric positive semi-definite"), "{e}");
@@ -443,5 +477,36 @@ mod tests {
             e.contains("at dt = 0.02 s") && e.ends_with("reduce sample_time_s or check the model"),
             "{e}"
         );
+    }
+    #[test]
+    fn output_weights_are_state_weights_through_c_and_refuse_feedthrough() {
+        // y = C x with C mixing the states: a weight w on y1 is the state weight w c1ᵀc1.
+        let mut p = plant(&[-1.0, -2.0], matrix(&[&[1.0], &[0.5]]), DMatrix::zeros(2, 0), None);
+        p.model.c = matrix(&[&[1.0, 2.0], &[0.0, 1.0]]);
+        let law = |q: DMatrix<f64>, q_outputs: Vec<(usize, f64)>| {
+            let mut spec = lqr(1, 2, 1);
+            spec.law =
+                LawSpec::Lqr { time: LqrTime::Continuous, q, r: matrix(&[&[0.3]]), q_outputs };
+            design(&spec, &p, 0.01).expect("design").state_gain.expect("gain")
+        };
+        let by_output = law(DMatrix::identity(2, 2) * 0.1, vec![(0, 4.0)]);
+        let by_state =
+            law(DMatrix::identity(2, 2) * 0.1 + matrix(&[&[4.0, 8.0], &[8.0, 16.0]]), vec![]);
+        assert!(
+            (&by_output - &by_state).norm() <= 1e-12 * by_state.norm(),
+            "{by_output} vs {by_state}"
+        );
+        assert!(by_output.norm() > 0.0);
+        // An output with feedthrough from the input cannot be weighted without a cross term.
+        p.model.d = matrix(&[&[0.5], &[0.0]]);
+        let mut spec = lqr(1, 2, 1);
+        spec.law = LawSpec::Lqr {
+            time: LqrTime::Continuous,
+            q: DMatrix::zeros(2, 2),
+            r: matrix(&[&[0.3]]),
+            q_outputs: vec![(0, 1.0)],
+        };
+        let e = design(&spec, &p, 0.01).expect_err("feedthrough").to_string();
+        assert!(e.contains("output `y1` depends directly on the control inputs"), "{e}");
     }
 }

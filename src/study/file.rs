@@ -261,6 +261,14 @@ pub struct ControllerSection {
     /// Diagonal input weight.
     #[serde(default)]
     pub r: Option<Vec<f64>>,
+    /// LQR/LQG: weights on outputs (per output name), added to the state weight as
+    /// (weight / scale²) cᵢᵀcᵢ; `q` may then be left out (zero).
+    #[serde(default)]
+    pub q_outputs: Option<BTreeMap<String, f64>>,
+    /// Normalising magnitude per weighted output (default 1), e.g. its open-loop peak under
+    /// the worst gust.
+    #[serde(default)]
+    pub output_scales: Option<BTreeMap<String, f64>>,
     /// LQR weights: continuous | discrete (default continuous for lqr, discrete for lqg).
     #[serde(default)]
     pub time: Option<String>,

@@ -1234,8 +1234,10 @@ fn validate_controller(
         Ok(DMatrix::from_diagonal(&nalgebra::DVector::from_vec(v.clone())))
     };
     let only = |allowed: &[&str]| -> Result<(), crate::Error> {
-        let present: [(&str, bool); 13] = [
+        let present: [(&str, bool); 15] = [
             ("q", c.q.is_some()),
+            ("q_outputs", c.q_outputs.is_some()),
+            ("output_scales", c.output_scales.is_some()),
             ("r", c.r.is_some()),
             ("time", c.time.is_some()),
             ("prediction_horizon", c.prediction_horizon.is_some()),
@@ -1294,6 +1296,63 @@ fn validate_controller(
             }
         }
     };
+    // Output weights (lqr, lqg): (output, weight / scale²); `q` defaults to zero with them.
+    let q_outputs = || -> Result<Vec<(usize, f64)>, crate::Error> {
+        let Some(map) = &c.q_outputs else {
+            if c.output_scales.is_some() {
+                return Err(ctx.err(&at("output_scales"), "`output_scales` needs `q_outputs`"));
+            }
+            return Ok(Vec::new());
+        };
+        let scales = c.output_scales.clone().unwrap_or_default();
+        for name in scales.keys() {
+            if !map.contains_key(name) {
+                return Err(ctx.err(
+                    &[&at("output_scales")[..], &[k(name)]].concat(),
+                    format!("`{name}` has a scale but no weight in `q_outputs`"),
+                ));
+            }
+        }
+        map.iter()
+            .map(|(name, &w)| {
+                let key = [&at("q_outputs")[..], &[k(name)]].concat();
+                let i = plant.model.output_index(name).ok_or_else(|| {
+                    ctx.err(
+                        &key,
+                        format!(
+                            "`{name}` is not an output; outputs are: {}",
+                            plant.model.outputs.join(", ")
+                        ),
+                    )
+                })?;
+                if !(w.is_finite() && w >= 0.0) {
+                    return Err(
+                        ctx.err(&key, format!("weights must be non-negative and finite, got {w}"))
+                    );
+                }
+                let s = match scales.get(name) {
+                    None => 1.0,
+                    Some(&s) => positive(ctx, &[&at("output_scales")[..], &[k(name)]].concat(), s)?,
+                };
+                Ok((i, w / (s * s)))
+            })
+            .collect()
+    };
+    let state_weight = |outputs: &[(usize, f64)]| -> Result<DMatrix<f64>, crate::Error> {
+        if c.q.is_none() && !outputs.is_empty() {
+            return Ok(DMatrix::zeros(nx, nx));
+        }
+        diag("q", &c.q, nx)
+    };
+    let lqr = || -> Result<LawSpec, crate::Error> {
+        let q_outputs = q_outputs()?;
+        Ok(LawSpec::Lqr {
+            time: time()?,
+            q: state_weight(&q_outputs)?,
+            r: diag("r", &c.r, nu)?,
+            q_outputs,
+        })
+    };
     const KALMAN_KEYS: [&str; 4] = ["measured", "disturbance_noise", "state_noise", "sensor_noise"];
     let (estimator, law) = match c.kind.as_str() {
         "open_loop" => {
@@ -1301,24 +1360,20 @@ fn validate_controller(
             (EstimatorSpec::FullState, LawSpec::OpenLoop)
         }
         "lqr" => {
-            only(&["q", "r", "time"])?;
-            (
-                EstimatorSpec::FullState,
-                LawSpec::Lqr { time: time()?, q: diag("q", &c.q, nx)?, r: diag("r", &c.r, nu)? },
-            )
+            only(&["q", "r", "time", "q_outputs", "output_scales"])?;
+            (EstimatorSpec::FullState, lqr()?)
         }
         "lqg" => {
-            only(&[&["q", "r", "time"][..], &KALMAN_KEYS[..]].concat())?;
+            only(
+                &[&["q", "r", "time", "q_outputs", "output_scales"][..], &KALMAN_KEYS[..]].concat(),
+            )?;
             if c.measured.is_none() {
                 return Err(ctx.err(
                     &base,
                     "kind `lqg` needs `measured` (the outputs the Kalman predictor reads)",
                 ));
             }
-            (
-                kalman()?,
-                LawSpec::Lqr { time: time()?, q: diag("q", &c.q, nx)?, r: diag("r", &c.r, nu)? },
-            )
+            (kalman()?, lqr()?)
         }
         "mpc" => {
             only(
