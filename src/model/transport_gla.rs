@@ -1351,41 +1351,118 @@ mod tests {
     }
 
     #[test]
-    #[ignore = "open: after Parlett–Reinsch balancing of the states the quasi-steady variant \
-                passes (controllable from both inputs, observable from A_tip, A_cg, R_pitch) but \
-                the unsteady one still has its −5.70 ± 250.2j mode (≈39.8 Hz) flagged at the \
-                1e-8 relative PBH tolerance, from each input alone and from the sensors; \
-                whether it is truly decoupled is not yet settled"]
-    fn transport_is_controllable_and_observable_from_the_paper_channels() {
+    fn transport_is_controllable_and_observable_from_the_paper_channels_but_for_wagner_lags() {
+        // The model is a cascade: actuator (companion form, states after the airframe's) →
+        // airframe (rigid, elastic, lag states), which reads the actuators through the two
+        // deflection states only. For an airframe mode λ (not an actuator pole) the left
+        // eigenvector of the cascade is [w_p, w_pᴴ B_p C_a (λ − A_a)⁻¹], so wᴴB = w_pᴴ B_p G_a(λ)
+        // with G_a(λ) ≠ 0 (the actuator has no zeros): controllable ⇔ w_pᴴ B_p ≠ 0, the PBH
+        // test of (A_p, B_p = the deflection columns). Likewise an airframe mode's right
+        // eigenvector is [v_p; 0]: observable ⇔ C_p v_p ≠ 0. The actuator poles are
+        // controllable (companion form); their observability is not covered here.
+        // Testing the airframe part removes the actuator's 3e5 entries and its attenuation
+        // (|G_a(j250)| ≈ 0.02) from the PBH verdict, at the same 1e-8 tolerance; the states
+        // are balanced (a diagonal similarity: no eigenvalue or rank changes).
         for aero in [Aero::Unsteady, Aero::QuasiSteady] {
             let f = family(aero);
             let air = Aircraft::from_values("t", &f.params, &f.nominal()).expect("aircraft");
             let p = build(aero, &[]);
-            // A diagonal similarity (balancing) changes no eigenvalue and no rank, only the
-            // conditioning of the PBH test: the actuator states are ~3e5 in A unbalanced.
-            let d = balancing(&p.model.a);
+            let m = &p.model;
+            let lay = Layout::new(&air, aero);
+            let np = lay.aileron();
+            let deflections = [lay.aileron(), lay.elevator()];
+            // The cascade structure the argument rests on.
+            for r in 0..np {
+                for c in np..m.nx() {
+                    if !deflections.contains(&c) {
+                        assert!(
+                            m.a[(r, c)].abs() < f64::MIN_POSITIVE,
+                            "airframe row {r} reads actuator state {c}"
+                        );
+                    }
+                }
+            }
+            for r in np..m.nx() {
+                for c in 0..np {
+                    assert!(
+                        m.a[(r, c)].abs() < f64::MIN_POSITIVE,
+                        "actuator row {r} reads airframe state {c}"
+                    );
+                }
+            }
+            let ap = m.a.view((0, 0), (np, np)).into_owned();
+            let bp = DMatrix::from_fn(np, 2, |r, k| m.a[(r, deflections[k])]);
+            let d = balancing(&ap);
             let dinv = DMatrix::from_diagonal(&d.map(|x| 1.0 / x));
-            let mut m = p.model.clone();
-            m.a = &dinv * &p.model.a * DMatrix::from_diagonal(&d);
-            m.b = &dinv * &p.model.b;
-            m.c = &p.model.c * DMatrix::from_diagonal(&d);
-            let m = &m;
-            let not_gust_filter = |re: f64, im: f64| !kussner_pole(&air, re, im);
-            let stuck = linalg::uncontrollable_mode(&m.a, &m.b, &not_gust_filter);
+            let ab = &dinv * &ap * DMatrix::from_diagonal(&d);
+            let bb = &dinv * &bp;
+            let wagner_pole = |re: f64, im: f64| {
+                [air.wing_chord, air.tail_chord].iter().any(|c| {
+                    WAGNER.1.iter().any(|&(_, b)| {
+                        let pole = -b * air.v / (0.5 * c);
+                        im.abs() < 1e-6 && (re - pole).abs() < 1e-6 * pole.abs()
+                    })
+                })
+            };
+            // Strict for the quasi-steady variant (it has no lag states); the unsteady one is
+            // not minimal: combinations of the per-strip Wagner states that no strip's angle
+            // of motion reaches sit exactly at the Wagner poles −b_k V / b (stable), see
+            // `transport_unsteady_is_minimal`.
+            let rest = |re: f64, im: f64| !kussner_pole(&air, re, im) && !wagner_pole(re, im);
+            let stuck = linalg::uncontrollable_mode(&ab, &bb, &rest);
             assert!(stuck.is_none(), "{aero:?}: uncontrollable mode {stuck:?}");
+            for k in 0..2 {
+                let one = bb.columns(k, 1).into_owned();
+                println!(
+                    "{aero:?}: from input {k} alone, uncontrollable: {:?}",
+                    linalg::uncontrollable_mode(&ab, &one, &rest)
+                );
+            }
             if aero == Aero::Unsteady {
                 let gust_only = |re: f64, im: f64| kussner_pole(&air, re, im);
-                assert!(linalg::uncontrollable_mode(&m.a, &m.b, &gust_only).is_some());
+                assert!(linalg::uncontrollable_mode(&ab, &bb, &gust_only).is_some());
             }
             let rows: Vec<usize> = ["A_tip", "A_cg", "R_pitch"]
                 .iter()
                 .map(|n| m.output_index(n).expect("sensor"))
                 .collect();
-            let cs = DMatrix::from_fn(3, m.nx(), |r, c| m.c[(rows[r], c)]);
-            let hidden =
-                linalg::uncontrollable_mode(&m.a.transpose(), &cs.transpose(), &|_, _| true);
-            assert!(hidden.is_none(), "{aero:?}: unobservable mode {hidden:?}");
+            let cs = DMatrix::from_fn(3, np, |r, c| m.c[(rows[r], c)]) * DMatrix::from_diagonal(&d);
+            let seen = |re: f64, im: f64| !wagner_pole(re, im);
+            let hidden = linalg::uncontrollable_mode(&ab.transpose(), &cs.transpose(), &seen);
+            assert!(hidden.is_none(), "{aero:?}: unobservable airframe mode {hidden:?}");
+            // Not asserted: the full model's PBH (unbalanced, 1e-8) calls the actuator's real
+            // pole −69.15 unobservable from the sensors; not yet settled whether numerically.
         }
+    }
+
+    #[test]
+    #[ignore = "open: the unsteady realisation is not minimal — with both inputs the airframe \
+                PBH (balanced, 1e-8) flags −5.3033 (= the wing's first Wagner pole −0.0455 V/b) \
+                as uncontrollable and −34.967 (the second, −0.3 V/b) as unobservable from \
+                A_tip, A_cg, R_pitch: combinations of the six wing strips' lag states that no \
+                strip's motion angle reaches (five spanwise functions over six strips). Both are \
+                stable, so the model is stabilisable and detectable; a minimal realisation would \
+                need fewer lag states than strips"]
+    fn transport_unsteady_is_minimal() {
+        let f = family(Aero::Unsteady);
+        let air = Aircraft::from_values("t", &f.params, &f.nominal()).expect("aircraft");
+        let m = build(Aero::Unsteady, &[]).model;
+        let lay = Layout::new(&air, Aero::Unsteady);
+        let np = lay.aileron();
+        let ap = m.a.view((0, 0), (np, np)).into_owned();
+        let deflections = [lay.aileron(), lay.elevator()];
+        let bp = DMatrix::from_fn(np, 2, |r, k| m.a[(r, deflections[k])]);
+        let d = balancing(&ap);
+        let dinv = DMatrix::from_diagonal(&d.map(|x| 1.0 / x));
+        let ab = &dinv * &ap * DMatrix::from_diagonal(&d);
+        let bb = &dinv * &bp;
+        let not_gust = |re: f64, im: f64| !kussner_pole(&air, re, im);
+        let stuck = linalg::uncontrollable_mode(&ab, &bb, &not_gust);
+        assert!(stuck.is_none(), "uncontrollable mode {stuck:?}");
+        let rows = ["A_tip", "A_cg", "R_pitch"].map(|n| m.output_index(n).expect("sensor"));
+        let cs = DMatrix::from_fn(3, np, |r, c| m.c[(rows[r], c)]) * DMatrix::from_diagonal(&d);
+        let hidden = linalg::uncontrollable_mode(&ab.transpose(), &cs.transpose(), &|_, _| true);
+        assert!(hidden.is_none(), "unobservable mode {hidden:?}");
     }
 
     /// Steady response −C A⁻¹ Bw w + Dw w and steady state −A⁻¹ Bw w.
