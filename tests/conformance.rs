@@ -134,6 +134,7 @@ fn shipped() -> Vec<Study> {
         "hexacopter_rotor_limits.toml",
         "model_file_example.toml",
         "gla_gust_family.toml",
+        "gla_envelope.toml",
     ]
     .iter()
     .map(|f| {

@@ -58,3 +58,26 @@ pub fn samples(r: &Results) -> String {
     }
     out
 }
+
+/// Renders `envelope.csv`: one row per grid cell and controller — the axis values, ρ and
+/// whether the linear loop is stable (ρ < 1).
+pub fn envelope(e: &crate::run::envelope::EnvelopeResult) -> String {
+    let mut out = String::new();
+    let mut header: Vec<String> = e.axes.iter().map(|a| a.0.clone()).collect();
+    header.extend(["controller".into(), "spectral_radius".into(), "stable".into()]);
+    out.push_str(&header.join(","));
+    out.push('\n');
+    let cells = e.rho.first().map_or(0, Vec::len);
+    for (ci, name) in e.controllers.iter().enumerate() {
+        for cell_i in 0..cells {
+            let mut rest = cell_i;
+            for (_, values) in &e.axes {
+                let _ = write!(out, "{},", cell(values[rest % values.len()]));
+                rest /= values.len();
+            }
+            let rho = e.rho[ci][cell_i];
+            let _ = writeln!(out, "{name},{},{}", cell(rho), rho < 1.0);
+        }
+    }
+    out
+}

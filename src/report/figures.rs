@@ -4,7 +4,7 @@
 //! Monte Carlo.
 
 use super::markdown::with_unit;
-use super::svg::{Histogram, LinePlot, Series, small_multiples};
+use super::svg::{HeatMap, Histogram, LinePlot, Series, small_multiples};
 use crate::run::{ControllerResult, Results, WorstBy, WorstCase};
 use crate::sim::Trajectory;
 use crate::unit;
@@ -129,4 +129,43 @@ pub fn figures(r: &Results) -> Vec<(String, String)> {
         out.push((format!("figures/hist_{}.svg", slug(&m.name)), h.render()));
     }
     out
+}
+
+/// The envelope figures: per controller a heat map of ρ over two axes with the ρ = 1
+/// boundary, or for one axis a line plot of ρ with every controller and the line ρ = 1.
+pub fn envelope_figures(e: &crate::run::envelope::EnvelopeResult) -> Vec<(String, String)> {
+    let label = |name: &str| name.to_string();
+    match e.axes.as_slice() {
+        [(x, xs)] => {
+            let mut plot = LinePlot::new(
+                format!("Stability envelope over {x}"),
+                label(x),
+                "spectral radius ρ per controller period",
+            );
+            for (name, rho) in e.controllers.iter().zip(&e.rho) {
+                plot.series.push(Series::new(name.clone(), xs.clone(), rho.clone()));
+            }
+            plot.hlines = vec![(1.0, "ρ = 1".into())];
+            vec![("figures/envelope.svg".into(), plot.render())]
+        }
+        [(x, xs), (y, ys)] => e
+            .controllers
+            .iter()
+            .zip(&e.rho)
+            .map(|(name, rho)| {
+                let map = HeatMap {
+                    title: format!("{name}: spectral radius ρ (blue < 1 ≤ red)"),
+                    x_label: label(x),
+                    y_label: label(y),
+                    x: xs.clone(),
+                    y: ys.clone(),
+                    values: rho.clone(),
+                    level: 1.0,
+                    level_label: "ρ = 1".into(),
+                };
+                (format!("figures/envelope_{}.svg", slug(name)), map.render())
+            })
+            .collect(),
+        _ => Vec::new(),
+    }
 }

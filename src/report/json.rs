@@ -172,6 +172,7 @@ pub fn summary(r: &Results) -> Value {
         "claims": r.claims.iter().map(|c| check_value(c, r)).collect::<Vec<_>>(),
         "criteria": r.criteria.iter().map(|c| check_value(c, r)).collect::<Vec<_>>(),
         "criteria_met": r.criteria_met(),
+        "envelope": r.envelope.as_ref().map(envelope_value),
     })
 }
 
@@ -277,6 +278,42 @@ pub fn fnv1a64(bytes: &[u8]) -> String {
         h = h.wrapping_mul(0x0000_0100_0000_01b3);
     }
     format!("{h:016x}")
+}
+
+/// The envelope in `summary.json`: axes, per controller the stable-cell count and ρ range,
+/// and the bisection boundary (the cells themselves are in `envelope.csv`).
+fn envelope_value(e: &crate::run::envelope::EnvelopeResult) -> Value {
+    let controllers: Vec<Value> = e
+        .controllers
+        .iter()
+        .enumerate()
+        .map(|(ci, name)| {
+            let rho = &e.rho[ci];
+            let finite = rho.iter().copied().filter(|v| v.is_finite());
+            let mut v = json!({
+                "name": name,
+                "cells": rho.len(),
+                "stable_cells": rho.iter().filter(|&&x| x < 1.0).count(),
+                "rho_min": num(finite.clone().fold(f64::INFINITY, f64::min)),
+                "rho_max": num(finite.fold(f64::NEG_INFINITY, f64::max)),
+            });
+            if let Some(b) = &e.boundary {
+                let c = &b.found[ci];
+                v["boundary"] = json!({
+                    "value": c.value().map_or(Value::Null, num),
+                    "bracket": c.bracket.map(|(a, z)| json!([num(a.min(z)), num(a.max(z))])),
+                    "rho_lo": num(c.rho_lo), "rho_hi": num(c.rho_hi),
+                    "evaluations": c.evaluations,
+                });
+            }
+            v
+        })
+        .collect();
+    json!({
+        "axes": e.axes.iter().map(|(n, v)| json!({"parameter": n, "lo": num(v[0]), "hi": num(v[v.len() - 1]), "points": v.len()})).collect::<Vec<_>>(),
+        "boundary": e.boundary.as_ref().map(|b| json!({"parameter": b.parameter, "lo": num(b.lo), "hi": num(b.hi), "tolerance": num(b.tolerance)})),
+        "controllers": controllers,
+    })
 }
 
 #[cfg(test)]

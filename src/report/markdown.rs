@@ -435,10 +435,81 @@ pub fn report(r: &Results) -> String {
         o.push('\n');
     }
     worst_section(&mut o, r);
+    if let Some(e) = &r.envelope {
+        envelope_section(&mut o, e);
+    }
     let _ = writeln!(
         o,
         "Timings: {}.",
         r.timings.iter().map(|(n, t)| format!("{n} {t:.2} s")).collect::<Vec<_>>().join(", ")
     );
     o
+}
+
+/// The stability envelope: the grid, per controller the stable share of the cells and the ρ
+/// range, the figures, and the boundary found by bisection.
+fn envelope_section(o: &mut String, e: &crate::run::envelope::EnvelopeResult) {
+    let _ = writeln!(o, "## Stability envelope\n");
+    let grid: Vec<String> = e
+        .axes
+        .iter()
+        .map(|(n, v)| format!("`{n}` {} … {} ({} points)", fmt(v[0]), fmt(v[v.len() - 1]), v.len()))
+        .collect();
+    let _ = writeln!(
+        o,
+        "Exact spectral radius ρ of each linear loop (a QP controller's unconstrained law, limiters ignored) over {}; other parameters nominal, controllers keep their nominal designs. `envelope.csv` holds every cell.\n",
+        grid.join(" × ")
+    );
+    let _ = writeln!(o, "| controller | stable cells | ρ min | ρ max |\n|---|---|---|---|");
+    for (name, rho) in e.controllers.iter().zip(&e.rho) {
+        let stable = rho.iter().filter(|&&v| v < 1.0).count();
+        let (lo, hi) = rho
+            .iter()
+            .filter(|v| v.is_finite())
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+        let _ = writeln!(o, "| {name} | {stable} of {} | {} | {} |", rho.len(), fmt(lo), fmt(hi));
+    }
+    o.push('\n');
+    if e.axes.len() == 1 {
+        let _ = writeln!(o, "![envelope](figures/envelope.svg)\n");
+    } else {
+        for name in &e.controllers {
+            let _ = writeln!(o, "![{name}](figures/envelope_{}.svg)", super::figures::slug(name));
+        }
+        o.push('\n');
+    }
+    if let Some(b) = &e.boundary {
+        let _ = writeln!(
+            o,
+            "Boundary ρ = 1 along `{}` in [{}, {}] by bisection to {}:\n",
+            b.parameter,
+            fmt(b.lo),
+            fmt(b.hi),
+            fmt(b.tolerance)
+        );
+        let _ = writeln!(
+            o,
+            "| controller | ρ at {} | ρ at {} | boundary | bracket |\n|---|---|---|---|---|",
+            fmt(b.lo),
+            fmt(b.hi)
+        );
+        for (name, c) in e.controllers.iter().zip(&b.found) {
+            let (value, bracket) = match c.bracket {
+                Some((a, z)) => {
+                    (fmt(0.5 * (a + z)), format!("[{}, {}]", fmt(a.min(z)), fmt(a.max(z))))
+                }
+                None if c.rho_lo < 1.0 && c.rho_hi < 1.0 => {
+                    ("none: stable at both ends".into(), String::new())
+                }
+                None => ("none: unstable at both ends".into(), String::new()),
+            };
+            let _ = writeln!(
+                o,
+                "| {name} | {} | {} | {value} | {bracket} |",
+                fmt(c.rho_lo),
+                fmt(c.rho_hi)
+            );
+        }
+        o.push('\n');
+    }
 }

@@ -48,6 +48,12 @@ pub fn render_all(r: &Results) -> Vec<(String, Vec<u8>)> {
     for (path, svg) in figures::figures(r) {
         files.push((path, svg.into_bytes()));
     }
+    if let Some(e) = &r.envelope {
+        files.push(("envelope.csv".to_string(), csv::envelope(e).into_bytes()));
+        for (path, svg) in figures::envelope_figures(e) {
+            files.push((path, svg.into_bytes()));
+        }
+    }
     files
 }
 

@@ -189,6 +189,205 @@ impl LinePlot {
     }
 }
 
+/// A heat map of a value on a 2-D grid (an envelope: the spectral radius over two plant
+/// parameters), with the contour at `level` drawn (the stability boundary ρ = 1).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct HeatMap {
+    /// Title above the plot area.
+    pub title: String,
+    /// x-axis label, with unit.
+    pub x_label: String,
+    /// y-axis label, with unit.
+    pub y_label: String,
+    /// Grid points along x, ascending (cell centres).
+    pub x: Vec<f64>,
+    /// Grid points along y, ascending.
+    pub y: Vec<f64>,
+    /// Values, row-major: `values[iy * x.len() + ix]`.
+    pub values: Vec<f64>,
+    /// The contour level (drawn as a black line) and the white point of the colours: below
+    /// it blue, deeper with distance; at or above it red; non-finite cells grey.
+    pub level: f64,
+    /// Legend text of the contour.
+    pub level_label: String,
+}
+
+/// Stable side of a [`HeatMap`] (below the level).
+const BELOW_COLOUR: (f64, f64, f64) = (33.0, 102.0, 172.0);
+/// Unstable side of a [`HeatMap`] (at or above the level).
+const ABOVE_COLOUR: (f64, f64, f64) = (178.0, 24.0, 43.0);
+
+impl HeatMap {
+    /// The figure as a standalone SVG document. Cells extend half-way to their neighbours;
+    /// colour intensity is the distance from the level relative to the largest distance on
+    /// that side; the contour is traced by marching squares with linear interpolation
+    /// between grid points (a saddle square is split by its centre value).
+    pub fn render(&self) -> String {
+        let (nx, ny) = (self.x.len(), self.y.len());
+        let edges = |g: &[f64]| -> Vec<f64> {
+            let mut e = Vec::with_capacity(g.len() + 1);
+            let half = |i: usize| 0.5 * (g[i + 1] - g[i]);
+            let first = if g.len() > 1 { half(0) } else { 0.5 };
+            e.push(g[0] - first);
+            e.extend(g.windows(2).map(|w| 0.5 * (w[0] + w[1])));
+            let last = if g.len() > 1 { half(g.len() - 2) } else { 0.5 };
+            e.push(g[g.len() - 1] + last);
+            e
+        };
+        let empty = nx == 0 || ny == 0 || self.values.len() != nx * ny;
+        let (xe, ye) =
+            if empty { (vec![0.0, 1.0], vec![0.0, 1.0]) } else { (edges(&self.x), edges(&self.y)) };
+        let legend = vec![LegendEntry {
+            label: self.level_label.clone(),
+            colour: "#000000",
+            style: Swatch::Line,
+        }];
+        let spec = LayoutSpec {
+            title: &self.title,
+            y_label: &self.y_label,
+            legend: &legend,
+            caption_lines: 0,
+            x_range: (xe[0], xe[xe.len() - 1]),
+            y_range: (ye[0], ye[ye.len() - 1]),
+            integer_y: false,
+        };
+        // The cells cover the whole plot area: the legend goes outside.
+        let frame = Frame::layout(&spec, true);
+        let mut out = String::with_capacity(64 * 1024);
+        open_svg(&mut out, WIDTH_PX, HEIGHT_PX);
+        if !empty {
+            let (below, above) = self.values.iter().filter(|v| v.is_finite()).fold(
+                (0.0f64, 0.0f64),
+                |(b, a), &v| {
+                    if v < self.level {
+                        (b.max(self.level - v), a)
+                    } else {
+                        (b, a.max(v - self.level))
+                    }
+                },
+            );
+            for iy in 0..ny {
+                for ix in 0..nx {
+                    let v = self.values[iy * nx + ix];
+                    let fill = if !v.is_finite() {
+                        "#BDBDBD".to_string()
+                    } else {
+                        let (c, span) = if v < self.level {
+                            (BELOW_COLOUR, below)
+                        } else {
+                            (ABOVE_COLOUR, above)
+                        };
+                        let t = if span > 0.0 {
+                            ((v - self.level).abs() / span).clamp(0.0, 1.0)
+                        } else {
+                            1.0
+                        };
+                        // From a light tint at the level to the full colour, so that the
+                        // side of the boundary stays visible next to it.
+                        let t = 0.25 + 0.75 * t;
+                        let mix = |c: f64| (255.0 + (c - 255.0) * t).round() as u8;
+                        format!("#{:02X}{:02X}{:02X}", mix(c.0), mix(c.1), mix(c.2))
+                    };
+                    let (x0, x1) = (frame.sx(xe[ix]), frame.sx(xe[ix + 1]));
+                    let (y0, y1) = (frame.sy(ye[iy + 1]), frame.sy(ye[iy]));
+                    let _ = writeln!(
+                        out,
+                        r#"<rect x="{}" y="{}" width="{}" height="{}" fill="{fill}" shape-rendering="crispEdges"/>"#,
+                        num(x0),
+                        num(y0),
+                        num((x1 - x0) + 0.5),
+                        num((y1 - y0) + 0.5)
+                    );
+                }
+            }
+            let mut d = String::new();
+            for (a, b) in contour_segments(&self.x, &self.y, &self.values, self.level) {
+                let _ = write!(
+                    d,
+                    "M{} {}L{} {}",
+                    num(frame.sx(a.0)),
+                    num(frame.sy(a.1)),
+                    num(frame.sx(b.0)),
+                    num(frame.sy(b.1))
+                );
+            }
+            if !d.is_empty() {
+                let _ = writeln!(
+                    out,
+                    r##"<path d="{d}" stroke="#000000" stroke-width="{}" fill="none" stroke-linecap="round"/>"##,
+                    num(LINE_WIDTH_PX + 0.4)
+                );
+            }
+        }
+        frame.axes(&mut out, &self.title, &self.x_label, &self.y_label);
+        frame.legend(&mut out, &legend, None);
+        if empty {
+            frame.centre_note(&mut out, "no data");
+        }
+        out.push_str("</svg>\n");
+        out
+    }
+}
+
+/// Segments of the contour `values = level` on a grid (marching squares, linear
+/// interpolation along cell edges), in data coordinates. Squares with a non-finite corner
+/// are skipped.
+pub fn contour_segments(
+    x: &[f64],
+    y: &[f64],
+    values: &[f64],
+    level: f64,
+) -> Vec<((f64, f64), (f64, f64))> {
+    let (nx, ny) = (x.len(), y.len());
+    let mut out = Vec::new();
+    if values.len() != nx * ny {
+        return out;
+    }
+    let v = |ix: usize, iy: usize| values[iy * nx + ix];
+    for iy in 0..ny.saturating_sub(1) {
+        for ix in 0..nx.saturating_sub(1) {
+            // Corners counter-clockwise from bottom left.
+            let c = [
+                (x[ix], y[iy], v(ix, iy)),
+                (x[ix + 1], y[iy], v(ix + 1, iy)),
+                (x[ix + 1], y[iy + 1], v(ix + 1, iy + 1)),
+                (x[ix], y[iy + 1], v(ix, iy + 1)),
+            ];
+            if c.iter().any(|p| !p.2.is_finite()) {
+                continue;
+            }
+            // Crossing points on the four edges (edge k from corner k to k+1).
+            let cross: Vec<(usize, (f64, f64))> = (0..4)
+                .filter_map(|k| {
+                    let (a, b) = (c[k], c[(k + 1) % 4]);
+                    let (sa, sb) = (a.2 >= level, b.2 >= level);
+                    (sa != sb).then(|| {
+                        let t = (level - a.2) / (b.2 - a.2);
+                        (k, (a.0 + t * (b.0 - a.0), a.1 + t * (b.1 - a.1)))
+                    })
+                })
+                .collect();
+            match cross.len() {
+                2 => out.push((cross[0].1, cross[1].1)),
+                4 => {
+                    // Saddle: the centre value decides which corners connect.
+                    let centre = 0.25 * c.iter().map(|p| p.2).sum::<f64>();
+                    let corner0_high = c[0].2 >= level;
+                    if (centre >= level) == corner0_high {
+                        out.push((cross[0].1, cross[1].1));
+                        out.push((cross[2].1, cross[3].1));
+                    } else {
+                        out.push((cross[0].1, cross[3].1));
+                        out.push((cross[1].1, cross[2].1));
+                    }
+                }
+                _ => {}
+            }
+        }
+    }
+    out
+}
+
 /// Overlaid histograms of one metric, one group per controller (or variant).
 #[derive(Debug, Clone, PartialEq, Default)]
 pub struct Histogram {
@@ -1658,6 +1857,35 @@ mod tests {
         let mut spiky = vec![1.0; 64];
         spiky[0] = 0.0;
         assert_eq!(auto_bins(&spiky, 1.0), 7);
+    }
+
+    #[test]
+    fn contour_segments_lie_on_the_level_set_and_heat_maps_render() {
+        // v = x + y on a 5 × 4 grid: every contour point satisfies x + y = 1, and the
+        // contour crosses the grid from one side to the other.
+        let x: Vec<f64> = (0..5).map(|i| i as f64 * 0.25).collect();
+        let y: Vec<f64> = (0..4).map(|i| i as f64 / 3.0).collect();
+        let values: Vec<f64> = y.iter().flat_map(|&b| x.iter().map(move |&a| a + b)).collect();
+        let seg = contour_segments(&x, &y, &values, 1.0);
+        assert!(!seg.is_empty());
+        for (a, b) in &seg {
+            assert!((a.0 + a.1 - 1.0).abs() < 1e-12 && (b.0 + b.1 - 1.0).abs() < 1e-12);
+        }
+        // Constant below the level: no contour.
+        assert!(contour_segments(&x, &y, &[0.5; 20], 1.0).is_empty());
+        let map = HeatMap {
+            title: "t".into(),
+            x_label: "x".into(),
+            y_label: "y".into(),
+            x,
+            y,
+            values,
+            level: 1.0,
+            level_label: "ρ = 1".into(),
+        };
+        let svg = map.render();
+        assert!(svg.matches("<rect").count() >= 20);
+        assert!(!svg.contains("NaN") && svg.contains("stroke=\"#000000\""));
     }
 
     #[test]

@@ -3,6 +3,7 @@
 //! No files and no printing here; progress goes through [`Progress`].
 
 pub mod bench;
+pub mod envelope;
 pub mod memory;
 pub mod plan;
 
@@ -254,6 +255,8 @@ pub struct Results {
     pub criteria: Vec<CheckResult>,
     /// Wall time per stage (s).
     pub timings: Vec<(String, f64)>,
+    /// The stability envelope, when the study asks for one.
+    pub envelope: Option<envelope::EnvelopeResult>,
 }
 
 impl Results {
@@ -618,6 +621,14 @@ pub fn run(
     }
     timings.push(("statistics".into(), t2.elapsed().as_secs_f64()));
 
+    // The stability envelope (exact ρ per grid cell; no simulation).
+    let t3 = Instant::now();
+    let names: Vec<String> = specs.iter().map(|s| s.name.clone()).collect();
+    let envelope = envelope::envelope(&study, &names, &nominal_designs)?;
+    if envelope.is_some() {
+        timings.push(("envelope".into(), t3.elapsed().as_secs_f64()));
+    }
+
     let value = |q: &Quantity| -> f64 {
         let cr: &ControllerResult = &controllers[q.controller];
         match q.metric {
@@ -680,6 +691,7 @@ pub fn run(
         claims,
         criteria,
         timings,
+        envelope,
     })
 }
 

@@ -38,6 +38,9 @@ pub struct StudyFile {
     /// `[[criterion]]`: a pass/fail criterion (exit code 1 when it fails).
     #[serde(default)]
     pub criterion: Vec<CheckSection>,
+    /// `[envelope]`: a stability envelope over one or two plant parameters.
+    #[serde(default)]
+    pub envelope: Option<EnvelopeSection>,
 }
 
 /// `[study]`.
@@ -163,6 +166,39 @@ pub struct UncertaintySection {
     /// Grid points.
     #[serde(default)]
     pub points: Option<i64>,
+}
+
+/// `[envelope]`: per cell of a grid over one or two model parameters (the others nominal;
+/// controllers keep their nominal designs), the exact spectral radius of every linear loop;
+/// optionally the boundary ρ = 1 along one parameter by bisection.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct EnvelopeSection {
+    /// Model parameter names (one or two).
+    pub axes: Vec<String>,
+    /// Lower end per axis.
+    pub lo: Vec<f64>,
+    /// Upper end per axis.
+    pub hi: Vec<f64>,
+    /// Grid points per axis (2–201).
+    pub points: Vec<i64>,
+    /// `[envelope.boundary]`.
+    #[serde(default)]
+    pub boundary: Option<BoundarySection>,
+}
+
+/// `[envelope.boundary]`: where ρ crosses 1 along one model parameter (others nominal).
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct BoundarySection {
+    /// Model parameter name.
+    pub parameter: String,
+    /// Search interval.
+    pub lo: f64,
+    /// Search interval.
+    pub hi: f64,
+    /// Bisection stops when the bracket is this wide (absolute, in the parameter's units).
+    pub tolerance: f64,
 }
 
 /// `[[scenario]]`.

@@ -253,6 +253,28 @@ pub struct Study {
     pub failures_custom: bool,
     /// Worst-case figures show the whole window instead of ending at `plot_until_s`.
     pub worst_whole_window: bool,
+    /// The stability envelope asked for, if any.
+    pub envelope: Option<EnvelopeSpec>,
+}
+
+/// One axis of an envelope grid: a model parameter and its grid.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnvelopeAxis {
+    /// Parameter index in the model family.
+    pub param: usize,
+    /// Parameter name.
+    pub name: String,
+    /// Grid values, ascending.
+    pub values: Vec<f64>,
+}
+
+/// `[envelope]`, validated.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EnvelopeSpec {
+    /// One or two axes.
+    pub axes: Vec<EnvelopeAxis>,
+    /// Boundary search: (parameter index, name, lo, hi, tolerance).
+    pub boundary: Option<(usize, String, f64, f64, f64)>,
 }
 
 /// A study's override of one actuator's limits.
@@ -950,6 +972,10 @@ pub fn validate(
         .map(|(i, c)| check("criterion", i, c))
         .collect::<Result<Vec<_>, _>>()?;
 
+    let envelope = match &raw.envelope {
+        None => None,
+        Some(e) => Some(validate_envelope(&ctx, e, model.as_ref())?),
+    };
     Ok(Study {
         file: file.into(),
         name: st.name.clone(),
@@ -977,7 +1003,80 @@ pub fn validate(
         failures_custom: failures.is_some(),
         failures: failures.unwrap_or_else(|| SampleStatus::DEFAULT_FAILURES.to_vec()),
         worst_whole_window: msec.worst_whole_window.unwrap_or(false),
+        envelope,
     })
+}
+
+/// `[envelope]`: axes and boundary parameter are model parameters, ranges and counts sane.
+fn validate_envelope(
+    ctx: &Ctx,
+    e: &crate::study::file::EnvelopeSection,
+    model: &dyn ModelFamily,
+) -> Result<EnvelopeSpec, crate::Error> {
+    let at = |s: &str| [k("envelope"), k(s)];
+    let param = |key: &[Seg], name: &str| {
+        model.parameter_index(name).ok_or_else(|| {
+            let known: Vec<&str> = model.parameters().iter().map(|p| p.name.as_str()).collect();
+            ctx.err(
+                key,
+                format!(
+                    "model `{}` has no parameter `{name}`; parameters: {}",
+                    model.name(),
+                    known.join(", ")
+                ),
+            )
+        })
+    };
+    let n = e.axes.len();
+    if !(1..=2).contains(&n) {
+        return Err(ctx.err(&at("axes"), format!("an envelope has one or two axes, got {n}")));
+    }
+    for (key, len) in [("lo", e.lo.len()), ("hi", e.hi.len()), ("points", e.points.len())] {
+        if len != n {
+            return Err(ctx.err(&at(key), format!("needs {n} values (one per axis), got {len}")));
+        }
+    }
+    let mut axes: Vec<EnvelopeAxis> = Vec::new();
+    for (i, name) in e.axes.iter().enumerate() {
+        let key = |s: &str| [&at(s)[..], &[Seg::Index(i)]].concat();
+        let p = param(&key("axes"), name)?;
+        if axes.iter().any(|a| a.param == p) {
+            return Err(ctx.err(&key("axes"), format!("`{name}` is already an axis")));
+        }
+        let (lo, hi) = (e.lo[i], e.hi[i]);
+        if !(lo.is_finite() && hi.is_finite() && lo < hi) {
+            return Err(ctx.err(&key("lo"), format!("needs finite lo < hi, got {lo} and {hi}")));
+        }
+        let pts = e.points[i];
+        if !(2..=201).contains(&pts) {
+            return Err(
+                ctx.err(&key("points"), format!("2 to 201 grid points per axis, got {pts}"))
+            );
+        }
+        let m = pts as usize;
+        let values = (0..m).map(|j| lo + (hi - lo) * j as f64 / (m - 1) as f64).collect();
+        axes.push(EnvelopeAxis { param: p, name: name.clone(), values });
+    }
+    let boundary = match &e.boundary {
+        None => None,
+        Some(b) => {
+            let bat = |s: &str| [k("envelope"), k("boundary"), k(s)];
+            let p = param(&bat("parameter"), &b.parameter)?;
+            if !(b.lo.is_finite() && b.hi.is_finite() && b.lo < b.hi) {
+                return Err(
+                    ctx.err(&bat("lo"), format!("needs finite lo < hi, got {} and {}", b.lo, b.hi))
+                );
+            }
+            if !(b.tolerance > 0.0 && b.tolerance < b.hi - b.lo) {
+                return Err(ctx.err(
+                    &bat("tolerance"),
+                    format!("needs 0 < tolerance < hi − lo, got {}", b.tolerance),
+                ));
+            }
+            Some((p, b.parameter.clone(), b.lo, b.hi, b.tolerance))
+        }
+    };
+    Ok(EnvelopeSpec { axes, boundary })
 }
 
 /// `[verdict]`: the rule's knobs into `settings`; returns the failure set if the study gives
