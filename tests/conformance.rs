@@ -135,6 +135,7 @@ fn shipped() -> Vec<Study> {
         "model_file_example.toml",
         "gla_gust_family.toml",
         "gla_envelope.toml",
+        "gla_monte_carlo.toml",
     ]
     .iter()
     .map(|f| {

@@ -122,6 +122,81 @@ fn interleave<T: Real, const L: usize>(
     (0..n).map(|i| std::array::from_fn(|l| T::of(get(loops[l])[i]))).collect()
 }
 
+/// Matrix entries as the lane products read them: one value per lane, either stored per lane
+/// (`[V<T, L>]`, interleaved) or shared by every lane ([`Splat`], broadcast on read) — the
+/// law, estimator and allocation of a nominal design, and the plant of lanes on one variant,
+/// are the same in every lane, and a shared copy is L times less memory to stream per step.
+trait Entries<T: Real, const L: usize> {
+    /// Entry `e` in every lane.
+    fn entry(&self, e: usize) -> V<T, L>;
+    /// Number of entries.
+    fn count(&self) -> usize;
+}
+
+impl<T: Real, const L: usize> Entries<T, L> for [V<T, L>] {
+    #[inline(always)]
+    fn entry(&self, e: usize) -> V<T, L> {
+        self[e]
+    }
+    fn count(&self) -> usize {
+        self.len()
+    }
+}
+
+/// Entries shared by every lane.
+struct Splat<'a, T>(&'a [T]);
+
+impl<T: Real, const L: usize> Entries<T, L> for Splat<'_, T> {
+    #[inline(always)]
+    fn entry(&self, e: usize) -> V<T, L> {
+        [self.0[e]; L]
+    }
+    fn count(&self) -> usize {
+        self.0.len()
+    }
+}
+
+/// A matrix of the lanes' loops: shared when every lane's is the same bit for bit.
+enum Coefs<T: Real, const L: usize> {
+    Lanes(Vec<V<T, L>>),
+    Shared(Vec<T>),
+}
+
+impl<T: Real, const L: usize> Coefs<T, L> {
+    /// The matrix `get` of every lane's loop.
+    fn of(loops: &[&LoopData; L], get: impl Fn(&LoopData) -> Vec<f64>) -> Self {
+        let first = get(loops[0]);
+        let same = loops.iter().all(|d| {
+            std::ptr::eq(*d, loops[0])
+                || get(d).iter().zip(&first).all(|(a, b)| a.to_bits() == b.to_bits())
+        });
+        if same {
+            Coefs::Shared(first.iter().map(|&v| T::of(v)).collect())
+        } else {
+            let per: Vec<Vec<f64>> = loops.iter().map(|d| get(d)).collect();
+            Coefs::Lanes(
+                (0..first.len()).map(|i| std::array::from_fn(|l| T::of(per[l][i]))).collect(),
+            )
+        }
+    }
+}
+
+/// Calls `$f` with the matrix `$m` as per-lane or shared entries (one monomorphic call each).
+macro_rules! with_coefs {
+    ($m:expr, |$e:ident| $body:expr) => {
+        match $m {
+            Coefs::Lanes(v) => {
+                let $e = v.as_slice();
+                $body
+            }
+            Coefs::Shared(v) => {
+                let $e = &Splat(v.as_slice());
+                $body
+            }
+        }
+    };
+}
+
 /// The per-lane reference schedule: (time, state, value) in time order.
 struct Steps {
     list: Vec<(f64, usize, f64)>,
@@ -226,13 +301,14 @@ fn sel_min<T: Real>(a: T, b: T) -> T {
 /// (four independent add chains hide the add latency); each row's sum keeps the reference's
 /// order, so the result is the same bit for bit.
 #[inline(always)]
-fn affine_parts<T: Real, const L: usize>(
-    m: &[V<T, L>],
+fn affine_parts<T: Real, const L: usize, M: Entries<T, L> + ?Sized>(
+    m: &M,
     parts: &[&[V<T, L>]],
     c: Option<&[V<T, L>]>,
     out: &mut [V<T, L>],
 ) {
     let n: usize = parts.iter().map(|p| p.len()).sum();
+    debug_assert!(m.count() >= out.len() * n);
     let init = |i: usize| c.map_or([T::ZERO; L], |c| c[i]);
     let rows = out.len();
     let mut i = 0;
@@ -240,11 +316,9 @@ fn affine_parts<T: Real, const L: usize>(
         let mut acc = [init(i), init(i + 1), init(i + 2), init(i + 3)];
         let mut off = 0;
         for part in parts {
-            let rows_m: [&[V<T, L>]; 4] =
-                std::array::from_fn(|r| &m[(i + r) * n + off..(i + r) * n + off + part.len()]);
             for (j, zj) in part.iter().enumerate() {
-                for (a, mr) in acc.iter_mut().zip(&rows_m) {
-                    let mij = &mr[j];
+                for (r, a) in acc.iter_mut().enumerate() {
+                    let mij = m.entry((i + r) * n + off + j);
                     for l in 0..L {
                         a[l] = a[l] + mij[l] * zj[l];
                     }
@@ -259,8 +333,8 @@ fn affine_parts<T: Real, const L: usize>(
         let mut acc = init(i);
         let mut off = 0;
         for part in parts {
-            let row = &m[i * n + off..i * n + off + part.len()];
-            for (mij, zj) in row.iter().zip(part.iter()) {
+            for (j, zj) in part.iter().enumerate() {
+                let mij = m.entry(i * n + off + j);
                 for l in 0..L {
                     acc[l] = acc[l] + mij[l] * zj[l];
                 }
@@ -273,8 +347,8 @@ fn affine_parts<T: Real, const L: usize>(
 
 /// [`affine_parts`] of one vector.
 #[inline(always)]
-fn affine_lanes<T: Real, const L: usize>(
-    m: &[V<T, L>],
+fn affine_lanes<T: Real, const L: usize, M: Entries<T, L> + ?Sized>(
+    m: &M,
     z: &[V<T, L>],
     c: Option<&[V<T, L>]>,
     out: &mut [V<T, L>],
@@ -295,14 +369,14 @@ struct Terms {
 }
 
 impl Terms {
-    fn new<T: Real, const L: usize>(
-        m: &[V<T, L>],
+    fn new<T: Real, const L: usize, M: Entries<T, L> + ?Sized>(
+        m: &M,
         lens: &[usize],
         finite: &[bool],
         zero: &[bool],
     ) -> Self {
         let n: usize = lens.iter().sum();
-        let rows = m.len().checked_div(n).unwrap_or(0);
+        let rows = m.count().checked_div(n).unwrap_or(0);
         let rows = (0..rows)
             .map(|i| {
                 let mut row = Vec::new();
@@ -311,7 +385,7 @@ impl Terms {
                     for j in 0..len {
                         let e = i * n + col + j;
                         #[allow(clippy::float_cmp, reason = "an exact zero entry")]
-                        let all_zero = m[e].iter().all(|v| v.f64() == 0.0);
+                        let all_zero = m.entry(e).iter().all(|v| v.f64() == 0.0);
                         if !(zero[p] || (finite[p] && all_zero)) {
                             row.push((e as u32, p as u16, j as u16));
                         }
@@ -333,9 +407,9 @@ impl Terms {
 
 /// out\[i\] = c\[i\] + Σ m\[e\] z\[p\]\[j\] over the row's [`Terms`], per lane.
 #[inline(always)]
-fn affine_terms<T: Real, const L: usize>(
+fn affine_terms<T: Real, const L: usize, M: Entries<T, L> + ?Sized>(
     terms: &Terms,
-    m: &[V<T, L>],
+    m: &M,
     parts: &[&[V<T, L>]],
     c: Option<&[V<T, L>]>,
     out: &mut [V<T, L>],
@@ -343,7 +417,7 @@ fn affine_terms<T: Real, const L: usize>(
     for (i, (row, o)) in terms.rows.iter().zip(out.iter_mut()).enumerate() {
         let mut acc = c.map_or([T::ZERO; L], |c| c[i]);
         for &(e, p, j) in row {
-            let (mij, zj) = (&m[e as usize], &parts[p as usize][j as usize]);
+            let (mij, zj) = (m.entry(e as usize), &parts[p as usize][j as usize]);
             for l in 0..L {
                 acc[l] = acc[l] + mij[l] * zj[l];
             }
@@ -376,7 +450,6 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     // [x_next; y] = [A | B | Bw; C | D | Dw] [x; u; w] in one product (both read the same
     // vector; more rows per pass), with only the output rows something reads (a metric, the
     // estimator, the recording).
-    let m_y_all: Vec<V<T, L>> = interleave(&job.loops, |d| &d.m_y);
     let y_rows: Vec<usize> = (0..ny)
         .filter(|&i| {
             job.record.is_some()
@@ -384,13 +457,17 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                 || plan.metrics.iter().any(|m| m.signal == i)
         })
         .collect();
-    let mut m_xy: Vec<V<T, L>> = interleave(&job.loops, |d| &d.m_x);
-    m_xy.extend(y_rows.iter().flat_map(|&i| m_y_all[i * nz..(i + 1) * nz].iter().copied()));
+    // Shared by all lanes when they are on one variant (Coefs::of compares bit for bit).
+    let m_xy: Coefs<T, L> = Coefs::of(&job.loops, |d| {
+        let mut m = d.m_x.clone();
+        m.extend(y_rows.iter().flat_map(|&i| d.m_y[i * nz..(i + 1) * nz].iter().copied()));
+        m
+    });
     let mut xy: Vec<V<T, L>> = vec![[T::ZERO; L]; nx + y_rows.len()];
     const EMPTY: &[f64] = &[];
-    let k_law: Vec<V<T, L>> = interleave(&job.loops, |d| match &d.law {
-        LoopLaw::Affine { k, .. } => &k[..],
-        _ => EMPTY,
+    let k_law: Coefs<T, L> = Coefs::of(&job.loops, |d| match &d.law {
+        LoopLaw::Affine { k, .. } => k.clone(),
+        _ => Vec::new(),
     });
     let k0: Vec<V<T, L>> = interleave(&job.loops, |d| match &d.law {
         LoopLaw::Affine { k0, .. } => &k0[..],
@@ -401,25 +478,31 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let kalman_free = kalman.is_none();
     let plant_parts = [nx, nu, nw];
     let plant_finite = [true, false, true];
-    let plant_terms = Terms::new(&m_xy, &plant_parts, &plant_finite, &[false, false, false]);
-    let plant_terms_quiet = Terms::new(&m_xy, &plant_parts, &plant_finite, &[false, false, true]);
+    let (plant_terms, plant_terms_quiet) = with_coefs!(&m_xy, |m| (
+        Terms::new::<T, L, _>(m, &plant_parts, &plant_finite, &[false, false, false]),
+        Terms::new::<T, L, _>(m, &plant_parts, &plant_finite, &[false, false, true])
+    ));
     let law_parts = [nx, nx, nw, nu];
     let law_finite = [kalman_free, true, true, false];
-    let law_terms = Terms::new(&k_law, &law_parts, &law_finite, &[false; 4]);
-    let law_terms_quiet = Terms::new(&k_law, &law_parts, &law_finite, &[false, false, true, false]);
-    let ke_x: Vec<V<T, L>> =
-        interleave(&job.loops, |d| d.kalman.as_ref().map_or(EMPTY, |k| &k.m_x[..]));
-    let ke_y: Vec<V<T, L>> =
-        interleave(&job.loops, |d| d.kalman.as_ref().map_or(EMPTY, |k| &k.m_y[..]));
-    let ke_l: Vec<V<T, L>> =
-        interleave(&job.loops, |d| d.kalman.as_ref().map_or(EMPTY, |k| &k.l[..]));
-    let alloc: Vec<V<T, L>> = interleave(&job.loops, |d| &d.alloc);
+    let (law_terms, law_terms_quiet) = with_coefs!(&k_law, |m| (
+        Terms::new::<T, L, _>(m, &law_parts, &law_finite, &[false; 4]),
+        Terms::new::<T, L, _>(m, &law_parts, &law_finite, &[false, false, true, false])
+    ));
+    let kal = |get: fn(&super::super::loop_data::LoopKalman) -> &Vec<f64>| {
+        Coefs::<T, L>::of(&job.loops, move |d| {
+            d.kalman.as_ref().map_or(Vec::new(), |k| get(k).clone())
+        })
+    };
+    let ke_x = kal(|k| &k.m_x);
+    let ke_y = kal(|k| &k.m_y);
+    let ke_l = kal(|k| &k.l);
+    let alloc: Coefs<T, L> = Coefs::of(&job.loops, |d| d.alloc.clone());
     let alloc_trim: Vec<V<T, L>> = interleave(&job.loops, |d| &d.alloc_trim);
     let design_lower: Vec<V<T, L>> = interleave(&job.loops, |d| &d.design_lower);
     let design_upper: Vec<V<T, L>> = interleave(&job.loops, |d| &d.design_upper);
     let lower: Vec<V<T, L>> = interleave(&job.loops, |d| &d.lower);
     let upper: Vec<V<T, L>> = interleave(&job.loops, |d| &d.upper);
-    let back: Vec<V<T, L>> = interleave(&job.loops, |d| &d.back);
+    let back: Coefs<T, L> = Coefs::of(&job.loops, |d| d.back.clone());
     let trim: Vec<V<T, L>> = interleave(&job.loops, |d| &d.trim);
     // Rate step and limit tolerance in f64 as the reference forms them, then rounded. Without
     // a rate limit the step is +∞: the clamp to [a − ∞, a + ∞] changes nothing, as the
@@ -741,11 +824,12 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             } else {
                 let est = if kalman.is_some() { &xe } else { &x };
                 let terms = if quiet { &law_terms_quiet } else { &law_terms };
-                affine_terms(terms, &k_law, &[est, &x_ref, &w, &u_hold], Some(&k0), &mut u_new);
+                let z: [&[V<T, L>]; 4] = [est, &x_ref, &w, &u_hold];
+                with_coefs!(&k_law, |m| affine_terms(terms, m, &z, Some(&k0), &mut u_new));
                 std::mem::swap(&mut u_hold, &mut u_new);
             }
         }
-        affine_lanes(&alloc, &u_hold, Some(&alloc_trim), &mut a_cmd);
+        with_coefs!(&alloc, |m| affine_lanes(m, &u_hold, Some(&alloc_trim), &mut a_cmd));
         let mut any: V<bool, L> = [false; L];
         let mut any_at_now: V<bool, L> = [false; L];
         for j in 0..na {
@@ -781,7 +865,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                     a_dev[j][l] = a[j][l] - trim[j][l];
                 }
             }
-            affine_lanes(&back, &a_dev, None, &mut u_app);
+            with_coefs!(&back, |m| affine_lanes(m, &a_dev, None, &mut u_app));
         } else {
             u_app.copy_from_slice(&a);
         }
@@ -793,20 +877,21 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             fifo_pos = (fifo_pos + 1) % delay;
         }
         let terms = if quiet { &plant_terms_quiet } else { &plant_terms };
-        affine_terms(terms, &m_xy, &[&x, &u_plant, &w], None, &mut xy);
+        let z: [&[V<T, L>]; 3] = [&x, &u_plant, &w];
+        with_coefs!(&m_xy, |m| affine_terms(terms, m, &z, None, &mut xy));
         for (&i, v) in y_rows.iter().zip(&xy[nx..]) {
             y[i] = *v;
         }
         if tick && kalman.is_some() {
             let ze: [&[V<T, L>]; 3] = [&xe, &u_app, &w];
-            affine_parts(&ke_y, &ze, None, &mut pred);
+            with_coefs!(&ke_y, |m| affine_parts(m, &ze, None, &mut pred));
             for (r, &oi) in measured.iter().enumerate() {
                 for l in 0..L {
                     innov[r][l] = y[oi][l] - pred[r][l];
                 }
             }
-            affine_parts(&ke_x, &ze, None, &mut xe_pred);
-            affine_lanes(&ke_l, &innov, Some(&xe_pred), &mut xe);
+            with_coefs!(&ke_x, |m| affine_parts(m, &ze, None, &mut xe_pred));
+            with_coefs!(&ke_l, |m| affine_lanes(m, &innov, Some(&xe_pred), &mut xe));
         }
         // Signal vector.
         for &(i, src) in &sig_src {
@@ -1125,10 +1210,10 @@ mod tests {
             [-0.0, 0.0], // row 1, part 0: ±0 in both → out
             [4.0, 0.0],
         ];
-        let t = Terms::new(&m, &[2, 1], &[true, false], &[false, false]);
+        let t = Terms::new(&m[..], &[2, 1], &[true, false], &[false, false]);
         assert_eq!(t.rows, vec![vec![(1, 0, 1), (2, 1, 0)], vec![(3, 0, 0), (5, 1, 0)]]);
         // A part known to be zero this step is left out whatever its entries.
-        let quiet = Terms::new(&m, &[2, 1], &[true, false], &[false, true]);
+        let quiet = Terms::new(&m[..], &[2, 1], &[true, false], &[false, true]);
         assert_eq!(quiet.len(), 2);
     }
 
@@ -1160,11 +1245,11 @@ mod tests {
                 .map(|i| std::array::from_fn(|l| if i % 2 == 0 { 0.0 } else { v[120 + i + l] }))
                 .collect();
             let mut full = vec![[0.0; 4]; rows];
-            affine_parts(&m, &[&z1, &z2], Some(&c), &mut full);
+            affine_parts(&m[..], &[&z1, &z2], Some(&c), &mut full);
             let z2_zero = seed % 2 == 0;
-            let terms = Terms::new(&m, &[n1, n2], &[true, true], &[false, z2_zero]);
+            let terms = Terms::new(&m[..], &[n1, n2], &[true, true], &[false, z2_zero]);
             let mut short = vec![[0.0; 4]; rows];
-            affine_terms(&terms, &m, &[&z1, &z2], Some(&c), &mut short);
+            affine_terms(&terms, &m[..], &[&z1, &z2], Some(&c), &mut short);
             for (a, b) in full.iter().flatten().zip(short.iter().flatten()) {
                 assert_eq!(a.to_bits(), b.to_bits(), "seed {seed}: {a} vs {b}");
             }
