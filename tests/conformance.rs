@@ -136,6 +136,7 @@ fn shipped() -> Vec<Study> {
         "gla_gust_family.toml",
         "gla_envelope.toml",
         "gla_monte_carlo.toml",
+        "gla_nominal.toml",
     ]
     .iter()
     .map(|f| {

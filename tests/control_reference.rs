@@ -80,6 +80,7 @@ fn citation_unconstrained_mpc_gain_matches_explicit_prediction_matrices() {
         period_steps: 500,
         estimator: EstimatorSpec::FullState,
         law: LawSpec::Mpc(MpcSettings {
+            q_outputs: vec![],
             prediction_horizon: 30,
             control_horizon: 8,
             q: diag(&[10.0; 5]),

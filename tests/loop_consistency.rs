@@ -168,6 +168,7 @@ fn qp_law_with_inactive_constraints_reproduces_the_affine_law() {
         period_steps: 10,
         estimator: EstimatorSpec::FullState,
         law: LawSpec::Mpc(MpcSettings {
+            q_outputs: vec![],
             prediction_horizon: 20,
             control_horizon: 5,
             q: diag(&[1.0, 50.0, 10.0, 1.0, 1.0]),

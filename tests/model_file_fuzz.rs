@@ -451,6 +451,7 @@ fn spec_for(plant: &Plant, d: &DesignCase) -> ControllerSpec {
         k => (
             if k == 4 { EstimatorSpec::FullState } else { kalman() },
             LawSpec::Mpc(MpcSettings {
+                q_outputs: vec![],
                 prediction_horizon: d.horizon + 1,
                 control_horizon: d.horizon,
                 q,

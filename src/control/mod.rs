@@ -230,7 +230,9 @@ pub fn design(
         LawSpec::Mpc(m) => {
             check(&m.q, nx, "Q")?;
             check(&m.r, nu, "R")?;
-            let c = mpc::condense(name, &discrete, &internal.actuation, m)?;
+            let mut m = m.clone();
+            m.q = with_output_weights(&m.q, &m.q_outputs, &internal.model).map_err(invalid)?;
+            let c = mpc::condense(name, &discrete, &internal.actuation, &m)?;
             let size = Some((c.qp.h.nrows(), c.qp.g.nrows()));
             let law =
                 if c.has_constraints { Law::Qp(c.qp) } else { Law::Affine(c.qp.unconstrained) };

@@ -48,6 +48,10 @@ pub struct MpcSettings {
     pub control_horizon: usize,
     /// State weight (nx × nx).
     pub q: DMatrix<f64>,
+    /// Output weights (output index, weight), added to `q` on the internal model at design
+    /// time as Cᵢᵀ wᵢ Cᵢ (see [`crate::control::with_output_weights`]); the terminal cost and
+    /// the LQ tail use the same total state weight.
+    pub q_outputs: Vec<(usize, f64)>,
     /// Input weight (nu × nu).
     pub r: DMatrix<f64>,
     /// Terminal weight variant.
@@ -255,6 +259,7 @@ mod tests {
 
     fn settings(np: usize, nc: usize, terminal: Terminal, after: AfterHorizon) -> MpcSettings {
         MpcSettings {
+            q_outputs: vec![],
             prediction_horizon: np,
             control_horizon: nc,
             q: matrix(&[&[1.0]]),

@@ -1479,6 +1479,8 @@ fn validate_controller(
                 &[
                     &[
                         "q",
+                        "q_outputs",
+                        "output_scales",
                         "r",
                         "prediction_horizon",
                         "control_horizon",
@@ -1490,6 +1492,7 @@ fn validate_controller(
                 ]
                 .concat(),
             )?;
+            let q_outputs = q_outputs()?;
             let np = c
                 .prediction_horizon
                 .ok_or_else(|| ctx.err(&base, "kind `mpc` needs `prediction_horizon`"))?;
@@ -1533,7 +1536,8 @@ fn validate_controller(
                 LawSpec::Mpc(MpcSettings {
                     prediction_horizon: np as usize,
                     control_horizon: nc as usize,
-                    q: diag("q", &c.q, nx)?,
+                    q: state_weight(&q_outputs)?,
+                    q_outputs,
                     r: diag("r", &c.r, nu)?,
                     terminal,
                     after,
