@@ -55,8 +55,7 @@ fn bisection_boundary_lies_in_the_grid_cell_where_rho_crosses_one() {
 
 #[test]
 fn envelope_rho_is_the_spectral_radius_a_sample_reports() {
-    // A one-sample grid design over Mde at a cell value: the Monte Carlo sample's ρ (from
-    // samples.csv's source) equals the envelope's at that cell.
+    // A 3 × 2 envelope over (Mde, Mq); cell 4 is (−24, −1.1).
     let mut s = citation_with(
         "[envelope]\naxes = [\"Mde\", \"Mq\"]\nlo = [-28.0, -1.5]\nhi = [-20.0, -1.1]\npoints = [3, 2]\n",
     )
@@ -69,28 +68,20 @@ fn envelope_rho_is_the_spectral_radius_a_sample_reports() {
     let designs = run::design_nominal(&s).expect("designs");
     let names: Vec<String> = s.controllers.iter().map(|c| c.name.clone()).collect();
     let e = run::envelope::envelope(&s, &names, &designs[..names.len()]).expect("e").expect("e");
+    // The same study flown at that cell (nominal plant moved there; the controllers keep
+    // their designs on the unchanged internal model): its one Monte Carlo sample's ρ, which
+    // comes through the plan and the compiled loop, equals the envelope's cell.
     let mut moved = s.clone();
     moved.nominal[mde] = -24.0;
     moved.nominal[mq] = -1.1;
-    for (ci, d) in designs[..names.len()].iter().enumerate() {
-        let variant = run::plan::make_variant(&moved, moved.nominal.clone(), vec![d.clone()])
-            .expect("variant");
-        let rho = squall::sim::stability::spectral_radius(&variant, d, moved.sim.delay_steps);
-        assert_eq!(
-            e.rho[ci][4].to_bits(),
-            rho.to_bits(),
-            "{}: {} vs {rho}",
-            names[ci],
-            e.rho[ci][4]
-        );
+    moved.sim.steps = 10;
+    let opts = RunOptions { samples: Some(1), ..RunOptions::default() };
+    let r = run::run(std::sync::Arc::new(moved), &opts, &Quiet).expect("run");
+    for (ci, name) in names.iter().enumerate() {
+        let rho = r.outcomes.runs[ci][0].spectral_radius;
+        assert_eq!(e.rho[ci][4].to_bits(), rho.to_bits(), "{name}: {} vs {rho}", e.rho[ci][4]);
     }
-    // And a full run writes the envelope into the results.
-    let r = run::run(
-        std::sync::Arc::new(s),
-        &RunOptions { samples: Some(1), ..RunOptions::default() },
-        &Quiet,
-    )
-    .expect("run");
+    // And a run writes the envelope into the results.
     assert_eq!(r.envelope.as_ref().map(|e| e.rho[0].len()), Some(6));
 }
 

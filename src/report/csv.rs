@@ -70,10 +70,8 @@ pub fn envelope(e: &crate::run::envelope::EnvelopeResult) -> String {
     let cells = e.rho.first().map_or(0, Vec::len);
     for (ci, name) in e.controllers.iter().enumerate() {
         for cell_i in 0..cells {
-            let mut rest = cell_i;
-            for (_, values) in &e.axes {
-                let _ = write!(out, "{},", cell(values[rest % values.len()]));
-                rest /= values.len();
+            for v in e.cell_values(cell_i) {
+                let _ = write!(out, "{},", cell(v));
             }
             let rho = e.rho[ci][cell_i];
             let _ = writeln!(out, "{name},{},{}", cell(rho), rho < 1.0);

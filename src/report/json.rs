@@ -288,20 +288,19 @@ fn envelope_value(e: &crate::run::envelope::EnvelopeResult) -> Value {
         .iter()
         .enumerate()
         .map(|(ci, name)| {
-            let rho = &e.rho[ci];
-            let finite = rho.iter().copied().filter(|v| v.is_finite());
+            let (stable, (lo, hi)) = e.stable_and_range(ci);
             let mut v = json!({
                 "name": name,
-                "cells": rho.len(),
-                "stable_cells": rho.iter().filter(|&&x| x < 1.0).count(),
-                "rho_min": num(finite.clone().fold(f64::INFINITY, f64::min)),
-                "rho_max": num(finite.fold(f64::NEG_INFINITY, f64::max)),
+                "cells": e.rho[ci].len(),
+                "stable_cells": stable,
+                "rho_min": num(lo),
+                "rho_max": num(hi),
             });
             if let Some(b) = &e.boundary {
                 let c = &b.found[ci];
                 v["boundary"] = json!({
                     "value": c.value().map_or(Value::Null, num),
-                    "bracket": c.bracket.map(|(a, z)| json!([num(a.min(z)), num(a.max(z))])),
+                    "bracket": c.bracket.map(|(a, z)| json!([num(a), num(z)])),
                     "rho_lo": num(c.rho_lo), "rho_hi": num(c.rho_hi),
                     "evaluations": c.evaluations,
                 });

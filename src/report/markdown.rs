@@ -461,13 +461,10 @@ fn envelope_section(o: &mut String, e: &crate::run::envelope::EnvelopeResult) {
         grid.join(" × ")
     );
     let _ = writeln!(o, "| controller | stable cells | ρ min | ρ max |\n|---|---|---|---|");
-    for (name, rho) in e.controllers.iter().zip(&e.rho) {
-        let stable = rho.iter().filter(|&&v| v < 1.0).count();
-        let (lo, hi) = rho
-            .iter()
-            .filter(|v| v.is_finite())
-            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
-        let _ = writeln!(o, "| {name} | {stable} of {} | {} | {} |", rho.len(), fmt(lo), fmt(hi));
+    for (ci, name) in e.controllers.iter().enumerate() {
+        let (stable, (lo, hi)) = e.stable_and_range(ci);
+        let cells = e.rho[ci].len();
+        let _ = writeln!(o, "| {name} | {stable} of {cells} | {} | {} |", fmt(lo), fmt(hi));
     }
     o.push('\n');
     if e.axes.len() == 1 {
@@ -494,14 +491,12 @@ fn envelope_section(o: &mut String, e: &crate::run::envelope::EnvelopeResult) {
             fmt(b.hi)
         );
         for (name, c) in e.controllers.iter().zip(&b.found) {
-            let (value, bracket) = match c.bracket {
-                Some((a, z)) => {
-                    (fmt(0.5 * (a + z)), format!("[{}, {}]", fmt(a.min(z)), fmt(a.max(z))))
-                }
-                None if c.rho_lo < 1.0 && c.rho_hi < 1.0 => {
+            let (value, bracket) = match (c.value(), c.bracket) {
+                (Some(v), Some((a, z))) => (fmt(v), format!("[{}, {}]", fmt(a), fmt(z))),
+                _ if c.rho_lo < 1.0 && c.rho_hi < 1.0 => {
                     ("none: stable at both ends".into(), String::new())
                 }
-                None => ("none: unstable at both ends".into(), String::new()),
+                _ => ("none: unstable at both ends".into(), String::new()),
             };
             let _ = writeln!(
                 o,

@@ -51,10 +51,36 @@ pub struct Crossing {
     pub rho_lo: f64,
     /// ρ at the upper end.
     pub rho_hi: f64,
-    /// Final bracket [a, b] containing the crossing, a on the side of `lo`.
+    /// Final bracket [a, b] (a < b) containing the crossing, a on the side of `lo`.
     pub bracket: Option<(f64, f64)>,
     /// Spectral-radius evaluations made.
     pub evaluations: usize,
+}
+
+impl EnvelopeResult {
+    /// The axis values of cell `cell` (the first axis fastest).
+    pub fn cell_values(&self, cell: usize) -> Vec<f64> {
+        let mut rest = cell;
+        self.axes
+            .iter()
+            .map(|(_, values)| {
+                let v = values[rest % values.len()];
+                rest /= values.len();
+                v
+            })
+            .collect()
+    }
+
+    /// Controller `ci`'s stable cells (ρ < 1) and its finite ρ range.
+    pub fn stable_and_range(&self, ci: usize) -> (usize, (f64, f64)) {
+        let rho = &self.rho[ci];
+        let stable = rho.iter().filter(|&&v| v < 1.0).count();
+        let range = rho
+            .iter()
+            .filter(|v| v.is_finite())
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+        (stable, range)
+    }
 }
 
 impl Crossing {
@@ -64,18 +90,22 @@ impl Crossing {
     }
 }
 
-/// ρ of `design` on the plant at the study's nominal parameters with `set` applied.
+/// ρ of each of `designs` on the plant at the study's nominal parameters with `set` applied
+/// (the plant built once for all of them).
 fn rho_at(
     study: &Study,
-    design: &Arc<Controller>,
+    designs: &[Arc<Controller>],
     set: &[(usize, f64)],
-) -> Result<f64, crate::Error> {
+) -> Result<Vec<f64>, crate::Error> {
     let mut params = study.nominal.clone();
     for &(p, v) in set {
         params[p] = v;
     }
-    let variant = make_variant(study, params, vec![design.clone()])?;
-    Ok(stability::spectral_radius(&variant, design, study.sim.delay_steps))
+    let variant = make_variant(study, params, designs.to_vec())?;
+    Ok(designs
+        .iter()
+        .map(|d| stability::spectral_radius(&variant, d, study.sim.delay_steps))
+        .collect())
 }
 
 /// Computes the study's envelope for `designs` (nominal, one per controller of `names`);
@@ -99,16 +129,21 @@ pub fn envelope(
             })
             .collect()
     };
-    let rho = designs
-        .iter()
-        .map(|d| (0..cells).into_par_iter().map(|c| rho_at(study, d, &cell_set(c))).collect())
+    // Per cell all controllers (one plant build), then transposed to per controller.
+    let per_cell = (0..cells)
+        .into_par_iter()
+        .map(|c| rho_at(study, designs, &cell_set(c)))
         .collect::<Result<Vec<Vec<f64>>, _>>()?;
+    let rho = (0..designs.len()).map(|d| per_cell.iter().map(|r| r[d]).collect()).collect();
     let boundary = match &spec.boundary {
         None => None,
         Some((p, name, lo, hi, tol)) => {
             let found = designs
                 .par_iter()
-                .map(|d| bisect(|v| rho_at(study, d, &[(*p, v)]), *lo, *hi, *tol))
+                .map(|d| {
+                    let one = std::slice::from_ref(d);
+                    bisect(|v| Ok(rho_at(study, one, &[(*p, v)])?[0]), *lo, *hi, *tol)
+                })
                 .collect::<Result<Vec<_>, _>>()?;
             Some(BoundaryResult {
                 parameter: name.clone(),

@@ -114,6 +114,12 @@ impl GustInput {
         }
     }
 
+    /// Whether where and when the gust acts depends on the variant (its stations or its
+    /// airspeed) rather than on the study alone.
+    pub fn depends_on_variant(&self) -> bool {
+        self.channel.is_none() || self.airspeed_m_s.is_none()
+    }
+
     /// The time its tail leaves the last station (s).
     pub fn end_s(&self, field: &FrozenField) -> f64 {
         self.stations(field)

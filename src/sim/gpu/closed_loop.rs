@@ -29,7 +29,7 @@ use crate::sim::cpu::batched::Real;
 use crate::sim::cpu::closed_loop::{dot_from, limit_tolerances};
 use crate::sim::loop_data::{LoopData, LoopLaw};
 use crate::sim::outcome::{LaneTotals, MetricTotals};
-use crate::sim::plan::{Plan, Scenario};
+use crate::sim::plan::{GustInput, Plan, Scenario};
 use crate::sim::verdict::{Reason, Segments, Track};
 use crate::sim::{Precision, SampleOutcome};
 
@@ -537,7 +537,7 @@ fn pack<T: GpuReal>(
     let mut state = vec![T::ZERO; ss * lanes];
     let mut istate = vec![0u32; is * lanes];
     let (inf, ninf) = (T::of(f64::INFINITY), T::of(f64::NEG_INFINITY));
-    // Keyed by scenario and, for a gust (whose timing depends on the variant's airspeed and
+    // Keyed by scenario and, for a gust whose timing depends on the variant (its airspeed or
     // stations), by loop.
     let mut scen_pool: HashMap<(*const Scenario, *const LoopData), [u32; 7]> = HashMap::new();
     let mut max_refs = 0;
@@ -611,7 +611,8 @@ fn pack<T: GpuReal>(
             put(p.s_turb + 1, T::of(st[1]));
         }
         // Scenario pool: reference steps and gust samples, once per distinct scenario.
-        let pool_loop = if sc.gust.is_some() { std::ptr::from_ref(ld) } else { std::ptr::null() };
+        let per_loop = sc.gust.as_ref().is_some_and(GustInput::depends_on_variant);
+        let pool_loop = if per_loop { std::ptr::from_ref(ld) } else { std::ptr::null() };
         let sp = *scen_pool.entry((std::ptr::from_ref(sc), pool_loop)).or_insert_with(|| {
             let refw = words.len() as u32;
             let refr = reals.len() as u32;
