@@ -750,18 +750,18 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             scaling[l] = k <= scale_until[l];
         }
         if k <= scale_last {
-            for i in 0..nx {
+            for (xi, ri) in x.iter().zip(&x_ref) {
                 for l in 0..L {
-                    let err = (x[i][l] - x_ref[i][l]).abs();
+                    let err = (xi[l] - ri[l]).abs();
                     sigma[l] = if scaling[l] { sel_max(sigma[l], err) } else { sigma[l] };
                 }
             }
         }
         let mut beyond: V<bool, L> = [false; L];
         if k > scale_first {
-            for i in 0..nx {
+            for (xi, ri) in x.iter().zip(&x_ref) {
                 for l in 0..L {
-                    let err = (x[i][l] - x_ref[i][l]).abs();
+                    let err = (xi[l] - ri[l]).abs();
                     beyond[l] |= !(err <= scale_limit[l]);
                 }
             }
@@ -830,34 +830,39 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             }
         }
         with_coefs!(&alloc, |m| affine_lanes(m, &u_hold, Some(&alloc_trim), &mut a_cmd));
-        let mut any: V<bool, L> = [false; L];
-        let mut any_at_now: V<bool, L> = [false; L];
+        // The limiter, per actuator: every per-lane array borrowed once outside the lane loop
+        // (so no bounds check or reload inside it) and the flags kept as 0/1 counts of the
+        // counters' width, so the lane loop is one vector operation per line.
+        let mut any: V<u64, L> = [0; L];
+        let mut any_at_now: V<u64, L> = [0; L];
         for j in 0..na {
+            let (aj, cmd, step) = (&mut a[j], &a_cmd[j], &rate_step[j]);
+            let (lo_j, hi_j, tol) = (&lower[j], &upper[j], &limit_tol[j]);
+            let (sat_j, at_j) = (&mut sat[j], &mut at_lim[j]);
             for l in 0..L {
-                let mut v = a_cmd[j][l];
-                let (lo, hi) = (a[j][l] - rate_step[j][l], a[j][l] + rate_step[j][l]);
+                let mut v = cmd[l];
+                let (lo, hi) = (aj[l] - step[l], aj[l] + step[l]);
                 v = if v < lo { lo } else { v };
                 v = if v > hi { hi } else { v };
-                v = if v < lower[j][l] { lower[j][l] } else { v };
-                v = if v > upper[j][l] { upper[j][l] } else { v };
+                v = if v < lo_j[l] { lo_j[l] } else { v };
+                v = if v > hi_j[l] { hi_j[l] } else { v };
                 #[allow(
                     clippy::float_cmp,
                     reason = "detects whether the limiter changed the value"
                 )]
-                let c = v != a_cmd[j][l];
-                sat[j][l] += u64::from(c);
+                let c = u64::from(v != cmd[l]);
+                sat_j[l] += c;
                 any[l] |= c;
-                let at =
-                    (v >= upper[j][l] - limit_tol[j][l]) | (v <= lower[j][l] + limit_tol[j][l]);
-                at_lim[j][l] += u64::from(at);
+                let at = u64::from((v >= hi_j[l] - tol[l]) | (v <= lo_j[l] + tol[l]));
+                at_j[l] += at;
                 any_at_now[l] |= at;
-                a[j][l] = v;
+                aj[l] = v;
             }
         }
         for l in 0..L {
-            any_sat[l] += u64::from(any[l]);
-            limited[l] |= any[l] && alive[l];
-            any_at[l] += u64::from(any_at_now[l]);
+            any_sat[l] += any[l];
+            limited[l] |= any[l] != 0 && alive[l];
+            any_at[l] += any_at_now[l];
         }
         if mixer {
             for j in 0..na {
@@ -945,15 +950,21 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                     acc.first[l] = s[l];
                     let step = (acc.reference[l] - s[l]).abs();
                     acc.stepped[l] = step > rel * sel_max(acc.reference[l].abs(), one);
-                    acc.band_step[l] = two * (acc.reference[l] - acc.first[l]).abs();
+                    // −1 marks "no step": the band then follows the error peak.
+                    acc.band_step[l] = if acc.stepped[l] {
+                        two * (acc.reference[l] - acc.first[l]).abs()
+                    } else {
+                        T::of(-1.0)
+                    };
                 }
             }
             if need.peak {
+                let (peak, peak_t) = (&mut acc.peak, &mut acc.peak_t);
                 for l in 0..L {
                     let mag = s[l].abs();
-                    let gt = mag > acc.peak[l];
-                    acc.peak[l] = if gt { mag } else { acc.peak[l] };
-                    acc.peak_t[l] = if gt { t } else { acc.peak_t[l] };
+                    let gt = mag > peak[l];
+                    peak[l] = if gt { mag } else { peak[l] };
+                    peak_t[l] = if gt { t } else { peak_t[l] };
                 }
             }
             if need.sum_sq {
@@ -976,12 +987,14 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             }
             if need.settle {
                 let kk = k as i64;
+                let (reference, err_peak) = (&acc.reference, &mut acc.err_peak);
+                let (band_step, last_out) = (&acc.band_step, &mut acc.last_out);
                 for l in 0..L {
-                    let ae = (s[l] - acc.reference[l]).abs();
-                    acc.err_peak[l] = if ae > acc.err_peak[l] { ae } else { acc.err_peak[l] };
-                    let band =
-                        if acc.stepped[l] { acc.band_step[l] } else { two * acc.err_peak[l] };
-                    acc.last_out[l] = if ae > band { kk } else { acc.last_out[l] };
+                    let ae = (s[l] - reference[l]).abs();
+                    err_peak[l] = if ae > err_peak[l] { ae } else { err_peak[l] };
+                    // band_step is −1 for a signal that did not step (see k == 0).
+                    let band = if band_step[l] < T::ZERO { two * err_peak[l] } else { band_step[l] };
+                    last_out[l] = if ae > band { kk } else { last_out[l] };
                 }
             }
             if let Some((lo, hi)) = limits[mi] {
@@ -1016,19 +1029,12 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                         tr.err3[l] = sel_max(tr.err3[l], (v[l] - tr.reference[l]).abs());
                         let mid = half * (tr.lo2[l] + tr.hi2[l]);
                         let width = quarter * (tr.hi2[l] - tr.lo2[l]);
-                        let side = if v[l] > mid + width {
-                            1
-                        } else if v[l] < mid - width {
-                            -1
-                        } else {
-                            0
-                        };
-                        if side != 0 {
-                            if tr.side[l] != 0 && side != tr.side[l] {
-                                tr.crossings[l] += 1;
-                            }
-                            tr.side[l] = side;
-                        }
+                        // The side of the band v is on (0 inside it); a change of side is
+                        // one crossing. Selects, not branches.
+                        let side = i8::from(v[l] > mid + width) - i8::from(v[l] < mid - width);
+                        let old = tr.side[l];
+                        tr.crossings[l] += u32::from((side != 0) & (old != 0) & (side != old));
+                        tr.side[l] = if side != 0 { side } else { old };
                     }
                 }
             }
