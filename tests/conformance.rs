@@ -137,6 +137,7 @@ fn shipped() -> Vec<Study> {
         "gla_envelope.toml",
         "gla_monte_carlo.toml",
         "gla_nominal.toml",
+        "gla_modal_frequency.toml",
     ]
     .iter()
     .map(|f| {

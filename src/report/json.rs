@@ -170,6 +170,16 @@ pub fn summary(r: &Results) -> Value {
         "signals": signals,
         "controllers": controllers,
         "claims": r.claims.iter().map(|c| check_value(c, r)).collect::<Vec<_>>(),
+        "published": r.study.published.iter().map(|p| {
+            let ours = r.published_ours(p);
+            json!({
+                "table": p.table, "label": p.label, "controller": p.controller,
+                "scenario": r.study.scenarios[p.scenario].name,
+                "values": p.values.iter().zip(&ours).map(|(&(mi, seed), &v)| json!({
+                    "metric": r.metrics[mi].name, "seed": num(seed), "squall": num(v),
+                })).collect::<Vec<_>>(),
+            })
+        }).collect::<Vec<_>>(),
         "criteria": r.criteria.iter().map(|c| check_value(c, r)).collect::<Vec<_>>(),
         "criteria_met": r.criteria_met(),
         "envelope": r.envelope.as_ref().map(envelope_value),
@@ -216,6 +226,14 @@ pub fn design(r: &Results) -> Value {
             }
             if let Some((nv, nc)) = des.qp_size {
                 v["qp"] = json!({"variables": nv, "constraints": nc});
+            }
+            if let Some(over) = r.study.design_overrides.get(&c.name) {
+                let params = r.study.model.parameters();
+                v["internal_model"] = over
+                    .iter()
+                    .map(|&(i, val)| (params[i].name.clone(), num(val)))
+                    .collect::<serde_json::Map<_, _>>()
+                    .into();
             }
             v
         })

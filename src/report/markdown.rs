@@ -158,6 +158,60 @@ fn stability_section(o: &mut String, r: &Results) {
     );
 }
 
+/// The seed's tables (`[[published]]`), one per table title: a row per published controller,
+/// a column per metric, each cell "squall (seed)" from the controller's nominal run.
+fn published_section(o: &mut String, r: &Results) {
+    let rows = &r.study.published;
+    if rows.is_empty() {
+        return;
+    }
+    let _ = writeln!(
+        o,
+        "## Beside the seed's tables\n\nEach cell: squall's value (the nominal run, or the Monte Carlo sample at the row's parameters), then the seed's published value in brackets.\n"
+    );
+    let mut tables: Vec<&str> = Vec::new();
+    for p in rows {
+        if !tables.contains(&p.table.as_str()) {
+            tables.push(&p.table);
+        }
+    }
+    for t in tables {
+        let in_table: Vec<_> = rows.iter().filter(|p| p.table == t).collect();
+        let mut cols: Vec<usize> =
+            in_table.iter().flat_map(|p| p.values.iter().map(|v| v.0)).collect();
+        cols.sort_unstable();
+        cols.dedup();
+        let _ = writeln!(o, "{t}:\n");
+        let mut head = "| controller |".to_string();
+        let mut rule = "|---|".to_string();
+        for &mi in &cols {
+            let m = &r.metrics[mi];
+            let _ = write!(head, " {} |", unit::label(&m.name, &m.unit(&r.plan.signals)));
+            rule.push_str("---|");
+        }
+        let _ = writeln!(o, "{head}\n{rule}");
+        for p in in_table {
+            let ours = r.published_ours(p);
+            let label = if p.label == p.controller {
+                format!("`{}`", p.controller)
+            } else {
+                format!("{} (`{}`)", p.label, p.controller)
+            };
+            let _ = write!(o, "| {label} |");
+            for &mi in &cols {
+                match p.values.iter().position(|v| v.0 == mi) {
+                    Some(j) => {
+                        let _ = write!(o, " {} ({}) |", fmt(ours[j]), p.values[j].1);
+                    }
+                    None => o.push_str(" |"),
+                }
+            }
+            o.push('\n');
+        }
+        o.push('\n');
+    }
+}
+
 fn worst_section(o: &mut String, r: &Results) {
     if r.controllers.iter().all(|c| c.worst.is_empty()) {
         return;
@@ -251,6 +305,17 @@ pub fn report(r: &Results) -> String {
     if r.routes.iter().any(|rt| rt.backend != r.backend) {
         let _ = writeln!(o);
     }
+    // Controllers designed on another internal model than the study's.
+    for (name, over) in &s.design_overrides {
+        let _ = writeln!(
+            o,
+            "- `{name}` is designed on the internal model at {}",
+            s.override_text(over)
+        );
+    }
+    if !s.design_overrides.is_empty() {
+        let _ = writeln!(o);
+    }
     if !s.nominal_plant.notes.is_empty() {
         let _ = writeln!(o, "## Model notes\n");
         for n in &s.nominal_plant.notes {
@@ -259,6 +324,7 @@ pub fn report(r: &Results) -> String {
         o.push('\n');
     }
 
+    published_section(&mut o, r);
     if !r.claims.is_empty() {
         let _ = writeln!(o, "## The seed's claims and what squall measured\n");
         let _ = writeln!(

@@ -260,6 +260,32 @@ pub struct Results {
 }
 
 impl Results {
+    /// squall's values beside a published row: the row's metrics in its controller's
+    /// nominal run at the row's scenario, or, for a row with `parameters`, in the first Monte
+    /// Carlo sample of that scenario at those parameter values (to 1e-9 relative); NaN where
+    /// there is no such run or metric.
+    pub fn published_ours(&self, p: &crate::study::Published) -> Vec<f64> {
+        let Some(ci) = self.controllers.iter().position(|c| c.name == p.controller) else {
+            return vec![f64::NAN; p.values.len()];
+        };
+        let metrics: Option<&[f64]> = if p.parameters.is_empty() {
+            self.controllers[ci].nominal.get(p.scenario).map(|n| &n.outcome.metrics[..])
+        } else {
+            let scenario = &self.study.scenarios[p.scenario].name;
+            let close = |a: f64, b: f64| (a - b).abs() <= 1e-9 * a.abs().max(b.abs()).max(1.0);
+            (0..self.sample_params.len())
+                .find(|&s| {
+                    self.scenario_of(s) == scenario
+                        && p.parameters.iter().all(|&(ui, v)| close(self.sample_params[s][ui], v))
+                })
+                .map(|s| &self.outcomes.runs[ci][s].metrics[..])
+        };
+        p.values
+            .iter()
+            .map(|&(mi, _)| metrics.and_then(|m| m.get(mi).copied()).unwrap_or(f64::NAN))
+            .collect()
+    }
+
     /// The Monte Carlo scenario of sample `sample`.
     pub fn scenario_of(&self, sample: usize) -> &str {
         &self.mc_scenarios[sample % self.mc_scenarios.len()]

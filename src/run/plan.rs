@@ -75,14 +75,31 @@ pub fn scenario_instance(
     })
 }
 
-/// Designs every controller of `specs` on the study's plant at parameters `internal`.
+/// Designs every controller of `specs` on the study's plant at parameters `internal`, or, for
+/// a controller with its own internal-model parameters (`Study::design_overrides`), at
+/// `internal` with those set.
 pub fn design_all(
     specs: &[ControllerSpec],
     study: &Study,
     internal: &[f64],
 ) -> Result<Vec<Arc<Controller>>, crate::Error> {
     let plant = study.plant(internal)?;
-    specs.iter().map(|s| Ok(Arc::new(control::design(s, &plant, study.sim.dt_s)?))).collect()
+    specs
+        .iter()
+        .map(|s| {
+            let design = match study.design_overrides.get(&s.name) {
+                None => control::design(s, &plant, study.sim.dt_s)?,
+                Some(over) => {
+                    let mut params = internal.to_vec();
+                    for &(i, v) in over {
+                        params[i] = v;
+                    }
+                    control::design(s, &study.plant(&params)?, study.sim.dt_s)?
+                }
+            };
+            Ok(Arc::new(design))
+        })
+        .collect()
 }
 
 /// The plant variant at `params`, closed with `designs`.

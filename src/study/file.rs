@@ -41,6 +41,34 @@ pub struct StudyFile {
     /// `[envelope]`: a stability envelope over one or two plant parameters.
     #[serde(default)]
     pub envelope: Option<EnvelopeSection>,
+    /// `[[published]]`: a seed's published values, reported beside squall's.
+    #[serde(default)]
+    pub published: Vec<PublishedSection>,
+}
+
+/// `[[published]]`: one row of a seed's table — a controller's published values of some
+/// metrics — shown in report.md and summary.json beside the same metrics of the controller's
+/// nominal run. Rows with the same `table` form one table, in file order.
+#[derive(Debug, Clone, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PublishedSection {
+    /// The seed's table (its title, e.g. "Table 2 — no control delay").
+    pub table: String,
+    /// The controller whose nominal run is compared.
+    pub controller: String,
+    /// The nominal scenario (default the first).
+    #[serde(default)]
+    pub scenario: Option<String>,
+    /// The row's label in the seed (default the controller's name).
+    #[serde(default)]
+    pub label: Option<String>,
+    /// Metric name → the seed's value, in the metric's unit.
+    pub values: BTreeMap<String, f64>,
+    /// Compare with the Monte Carlo sample at these values of uncertain parameters (grid
+    /// points, say; a factor of the nominal value for a `relative` one) instead of the
+    /// nominal run.
+    #[serde(default)]
+    pub parameters: BTreeMap<String, f64>,
 }
 
 /// `[study]`.
@@ -335,6 +363,10 @@ pub struct ControllerSection {
     /// Kalman: sensor-noise variance.
     #[serde(default)]
     pub sensor_noise: Option<f64>,
+    /// Model parameters of this controller's internal (design) model, over the study's
+    /// `[plant.internal]` (a design at another flight point: `internal = { mach = 0.5 }`).
+    #[serde(default)]
+    pub internal: BTreeMap<String, f64>,
 }
 
 /// `[metrics]`.

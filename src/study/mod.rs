@@ -8,8 +8,8 @@ pub mod validate;
 use std::ops::Range;
 
 pub use validate::{
-    ActsOn, Check, CheckOp, GustSpec, Quantity, ScenarioSpec, Statistic, Study, Uncertain,
-    UncertainTarget,
+    ActsOn, Check, CheckOp, GustSpec, Published, Quantity, ScenarioSpec, Statistic, Study,
+    Uncertain, UncertainTarget,
 };
 
 /// Errors reading a study (exit code 2).

@@ -177,6 +177,24 @@ pub struct Quantity {
     pub statistic: Statistic,
 }
 
+/// One row of a seed's table: its values of some metrics for one controller's nominal run.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Published {
+    /// The table it belongs to.
+    pub table: String,
+    /// Controller name (a study controller, or `open_loop`).
+    pub controller: String,
+    /// The row's label in the seed.
+    pub label: String,
+    /// Nominal scenario index.
+    pub scenario: usize,
+    /// (metric index in `Study::metrics`, the seed's value), in metric order.
+    pub values: Vec<(usize, f64)>,
+    /// (index in `Study::uncertain`, value): compare with the Monte Carlo sample there;
+    /// empty: with the nominal run.
+    pub parameters: Vec<(usize, f64)>,
+}
+
 /// A claim or criterion: `quantity [/ denominator] op value`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Check {
@@ -221,6 +239,9 @@ pub struct Study {
     pub nominal: Vec<f64>,
     /// Internal-model parameter vector.
     pub internal: Vec<f64>,
+    /// Per controller (by name): the parameters (index, value) its internal model sets over
+    /// `internal` — a law designed at another flight point than the others. Absent for most.
+    pub design_overrides: BTreeMap<String, Vec<(usize, f64)>>,
     /// Nominal plant (with the study's limit and unit overrides).
     pub nominal_plant: Plant,
     /// Actuator limit overrides: (actuator, position limits, rate limit).
@@ -245,6 +266,8 @@ pub struct Study {
     pub sim: SimSettings,
     /// Seed claims.
     pub claims: Vec<Check>,
+    /// A seed's published values, beside squall's (`[[published]]`).
+    pub published: Vec<Published>,
     /// Pass/fail criteria.
     pub criteria: Vec<Check>,
     /// Statuses counted as failures in p_fail.
@@ -302,6 +325,15 @@ fn apply_limits(plant: &mut Plant, overrides: &[LimitOverride]) {
 }
 
 impl Study {
+    /// "mach = 0.5, …": a controller's internal-model parameters, for reports.
+    pub fn override_text(&self, over: &[(usize, f64)]) -> String {
+        let params = self.model.parameters();
+        over.iter()
+            .map(|&(i, v)| format!("{} = {v}", params[i].name))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+
     /// Builds the plant at `params` with the study's actuator limit overrides: the one way
     /// every stage (design, variants, nominal runs) obtains a plant.
     pub fn plant(&self, params: &[f64]) -> Result<Plant, crate::model::ModelError> {
@@ -675,9 +707,36 @@ pub fn validate(
         return Err(ctx.err(&[k("controller")], "at least one [[controller]] is needed"));
     }
     let mut controllers: Vec<ControllerSpec> = Vec::new();
+    let mut design_overrides: BTreeMap<String, Vec<(usize, f64)>> = BTreeMap::new();
     for (ci, c) in raw.controller.iter().enumerate() {
         let spec =
             validate_controller(&ctx, ci, c, nx, nu, dt_s, m.dt_s.is_none(), &nominal_plant)?;
+        if !c.internal.is_empty() {
+            let at = |name: &str| [k("controller"), Seg::Index(ci), k("internal"), k(name)];
+            let mut params = internal.clone();
+            let mut over = Vec::new();
+            for (name, &v) in &c.internal {
+                let i = model.parameter_index(name).ok_or_else(|| {
+                    ctx.err(
+                        &at(name),
+                        format!(
+                            "model `{}` has no parameter `{name}`; it has: {}",
+                            model.name(),
+                            param_names()
+                        ),
+                    )
+                })?;
+                if !v.is_finite() {
+                    return Err(ctx.err(&at(name), "must be finite"));
+                }
+                params[i] = v;
+                over.push((i, v));
+            }
+            model.build(&params).map_err(|e| {
+                ctx.err(&[k("controller"), Seg::Index(ci), k("internal")], e.to_string())
+            })?;
+            design_overrides.insert(spec.name.clone(), over);
+        }
         if controllers.iter().any(|x| x.name == spec.name) {
             return Err(ctx.err(
                 &[k("controller"), Seg::Index(ci), k("name")],
@@ -971,6 +1030,74 @@ pub fn validate(
         .enumerate()
         .map(|(i, c)| check("criterion", i, c))
         .collect::<Result<Vec<_>, _>>()?;
+    let published = raw
+        .published
+        .iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let base = [k("published"), Seg::Index(i)];
+            let at = |s: &str| [&base[..], &[k(s)]].concat();
+            let known = controllers.iter().any(|x| x.name == p.controller)
+                || (reductions && p.controller == "open_loop");
+            if !known {
+                return Err(ctx.err(&at("controller"), format!("no controller named `{}`", p.controller)));
+            }
+            let scenario = match &p.scenario {
+                None => 0,
+                Some(n) => scenarios
+                    .iter()
+                    .position(|x| &x.name == n)
+                    .ok_or_else(|| ctx.err(&at("scenario"), format!("no scenario named `{n}`")))?,
+            };
+            if p.values.is_empty() {
+                return Err(ctx.err(&at("values"), "give at least one metric's value"));
+            }
+            let mut values = p
+                .values
+                .iter()
+                .map(|(name, &v)| {
+                    let key = [&base[..], &[k("values"), k(name)]].concat();
+                    let mi = metrics.iter().position(|m| &m.name == name).ok_or_else(|| {
+                        ctx.err(&key, format!("`{name}` is not in [metrics] list"))
+                    })?;
+                    if !v.is_finite() {
+                        return Err(ctx.err(&key, "must be finite"));
+                    }
+                    Ok((mi, v))
+                })
+                .collect::<Result<Vec<_>, crate::Error>>()?;
+            values.sort_by_key(|&(mi, _)| mi);
+            let parameters = p
+                .parameters
+                .iter()
+                .map(|(name, &v)| {
+                    let key = [&base[..], &[k("parameters"), k(name)]].concat();
+                    let ui = uncertain.iter().position(|u| &u.name == name).ok_or_else(|| {
+                        ctx.err(&key, format!("`{name}` is not an uncertain parameter of the study"))
+                    })?;
+                    // Stated as the [uncertainty] entry states it (a factor when relative);
+                    // held as the sample holds it (the value).
+                    let u = &uncertain[ui];
+                    let v = match (u.relative, u.target) {
+                        (true, UncertainTarget::Param(pi)) => v * nominal[pi],
+                        _ => v,
+                    };
+                    Ok((ui, v))
+                })
+                .collect::<Result<Vec<_>, crate::Error>>()?;
+            if !parameters.is_empty() && !scenarios[scenario].monte_carlo {
+                return Err(ctx.err(&at("scenario"), "a row with `parameters` compares with a Monte Carlo sample: name a Monte Carlo scenario"));
+            }
+            Ok(Published {
+                parameters,
+                table: p.table.clone(),
+                controller: p.controller.clone(),
+                label: p.label.clone().unwrap_or_else(|| p.controller.clone()),
+                scenario,
+                values,
+            })
+        })
+        .collect::<Result<Vec<_>, crate::Error>>()?;
 
     let envelope = match &raw.envelope {
         None => None,
@@ -987,6 +1114,7 @@ pub fn validate(
         model,
         nominal,
         internal,
+        design_overrides,
         nominal_plant,
         limit_overrides,
         uncertain,
@@ -999,6 +1127,7 @@ pub fn validate(
         limits,
         sim,
         claims,
+        published,
         criteria,
         failures_custom: failures.is_some(),
         failures: failures.unwrap_or_else(|| SampleStatus::DEFAULT_FAILURES.to_vec()),

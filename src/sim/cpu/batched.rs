@@ -993,7 +993,8 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                     let ae = (s[l] - reference[l]).abs();
                     err_peak[l] = if ae > err_peak[l] { ae } else { err_peak[l] };
                     // band_step is −1 for a signal that did not step (see k == 0).
-                    let band = if band_step[l] < T::ZERO { two * err_peak[l] } else { band_step[l] };
+                    let band =
+                        if band_step[l] < T::ZERO { two * err_peak[l] } else { band_step[l] };
                     last_out[l] = if ae > band { kk } else { last_out[l] };
                 }
             }
