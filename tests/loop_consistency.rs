@@ -55,6 +55,7 @@ fn plan_for(
             reference: vec![],
             gust: None,
             turbulence: None,
+            sensor_noise: None,
         })],
         samples: vec![Sample { variant: 0, scenario: 0 }],
     };

@@ -12,7 +12,7 @@ use crate::model::gust::{GustDesign, OneMinusCosine};
 use crate::sim::plan::FrozenField;
 use crate::sim::{
     ControllerSet, FixedSource, GustInput, MetricSpec, Plan, ReferenceStep, Sample, SampleSource,
-    Scenario, SimError, TurbulenceInput, Variant,
+    Scenario, SensorNoise, SimError, TurbulenceInput, Variant,
 };
 use crate::study::{ActsOn, ScenarioSpec, Study, UncertainTarget};
 
@@ -69,6 +69,11 @@ pub fn scenario_instance(
         turbulence: spec.turbulence.map(|(filter, channel)| TurbulenceInput {
             channel,
             filter,
+            seed,
+            stream,
+        }),
+        sensor_noise: (!spec.sensor_noise.is_empty()).then(|| SensorNoise {
+            std: spec.sensor_noise.clone(),
             seed,
             stream,
         }),
@@ -130,7 +135,8 @@ pub struct StudySource {
     nominal: Vec<Arc<Controller>>,
     params: Arc<Vec<Vec<f64>>>,
     mc: Vec<ScenarioSpec>,
-    /// Built once when no sample changes them (no sampled gust gradient, no turbulence).
+    /// Built once when no sample changes them (no sampled gust gradient, turbulence or sensor
+    /// noise).
     shared: Vec<Option<Arc<Scenario>>>,
     seed: u64,
     plant_varies: bool,
@@ -157,7 +163,8 @@ impl StudySource {
         let shared = mc
             .iter()
             .map(|spec| {
-                if gust.is_some() || spec.turbulence.is_some() {
+                // Noise draws a new realisation per sample: never shared.
+                if gust.is_some() || spec.turbulence.is_some() || !spec.sensor_noise.is_empty() {
                     Ok(None)
                 } else {
                     scenario_instance(&study, spec, None, seed, 0).map(|s| Some(Arc::new(s)))
@@ -238,6 +245,9 @@ impl SampleSource for StudySource {
         scenario_instance(&self.study, &self.mc[j], gradient, self.seed, i as u64)
             .map(Arc::new)
             .map_err(|e| sample_error(sample, e))
+    }
+    fn sensor_noise(&self) -> bool {
+        self.mc.iter().any(|s| !s.sensor_noise.is_empty())
     }
 }
 

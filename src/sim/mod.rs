@@ -18,7 +18,7 @@ pub use backend::{BackendChoice, Opened, open_backend};
 pub use loop_data::LoopData;
 pub use plan::{
     ControllerSet, FixedSource, GustInput, Plan, ReferenceStep, Sample, SampleSource, Scenario,
-    SimSettings, TurbulenceInput, Variant,
+    SensorNoise, SimSettings, TurbulenceInput, Variant,
 };
 pub use signal::{MetricKind, MetricSpec, SignalSet};
 pub use trajectory::Trajectory;
@@ -217,6 +217,9 @@ pub enum Unsupported {
         /// The kernel's limit.
         limit: usize,
     },
+    /// Sensor noise is not drawn by the GPU kernel yet.
+    #[error("sensor noise is not in the GPU kernel yet")]
+    SensorNoise,
     /// f64 was asked for and the adapter has no SHADER_F64.
     #[error("adapter `{adapter}` has no f64 support")]
     NoF64 {

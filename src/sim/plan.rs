@@ -159,6 +159,44 @@ impl TurbulenceInput {
     }
 }
 
+/// White noise on the measurements the estimator reads (not on the outputs metrics see):
+/// output i reads y_i + std_i η, η a standard normal from the same counter-based generator
+/// as turbulence, keyed by the sample's seed and stream (tagged, so it is independent of the
+/// sample's turbulence) and by (step, output): reproducible for any thread count or backend.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SensorNoise {
+    /// Standard deviation per plant output (its unit; 0: that output is exact).
+    pub std: Vec<f64>,
+    /// Seed of the noise.
+    pub seed: u64,
+    /// The sample's stream (as turbulence's).
+    pub stream: u64,
+}
+
+impl SensorNoise {
+    /// XORed into the stream: sensor noise and turbulence of one sample are different draws
+    /// (streams are sample indices, or u64::MAX for nominal runs: no collision below 2⁵⁶).
+    pub const STREAM_TAG: u64 = 0x5345_4e53_0000_0000;
+
+    /// The noise on output `output` at step `k`: outputs pair up on one Philox block per
+    /// step (block index k·⌈ny/2⌉ + output/2, normal output mod 2).
+    pub fn at(&self, k: usize, output: usize) -> f64 {
+        let std = self.std[output];
+        if std == 0.0 {
+            return 0.0;
+        }
+        let pairs = self.std.len().div_ceil(2);
+        let eta =
+            normal_pair(self.seed, self.stream ^ Self::STREAM_TAG, (k * pairs + output / 2) as u64);
+        std * eta[output % 2]
+    }
+
+    /// Whether output `output` is noisy.
+    pub fn on(&self, output: usize) -> bool {
+        self.std[output] != 0.0
+    }
+}
+
 /// Exogenous inputs that do not change the plant matrices.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scenario {
@@ -172,6 +210,8 @@ pub struct Scenario {
     pub gust: Option<GustInput>,
     /// Optional turbulence (added by the step function, which owns the filter state).
     pub turbulence: Option<TurbulenceInput>,
+    /// Optional noise on the measured outputs.
+    pub sensor_noise: Option<SensorNoise>,
 }
 
 impl Scenario {
@@ -214,7 +254,7 @@ impl Scenario {
     /// Whether the excitation never ends (turbulence): such loops never settle, and only the
     /// divergence tests of the verdict apply.
     pub fn persistent(&self) -> bool {
-        self.turbulence.is_some()
+        self.turbulence.is_some() || self.sensor_noise.is_some()
     }
     /// The reference at the end of the window (for overshoot and settling).
     pub fn final_reference(&self, nx: usize) -> DVector<f64> {
@@ -271,6 +311,8 @@ pub trait SampleSource: Send + Sync {
     fn variant(&self, index: usize) -> Result<Variant, SimError>;
     /// The scenario of sample `sample`.
     fn scenario(&self, sample: usize) -> Result<Arc<Scenario>, SimError>;
+    /// Whether some sample's scenario has sensor noise.
+    fn sensor_noise(&self) -> bool;
 }
 
 /// A source from explicit lists.
@@ -296,6 +338,9 @@ impl SampleSource for FixedSource {
     }
     fn scenario(&self, sample: usize) -> Result<Arc<Scenario>, SimError> {
         Ok(self.scenarios[self.samples[sample].scenario].clone())
+    }
+    fn sensor_noise(&self) -> bool {
+        self.scenarios.iter().any(|s| s.sensor_noise.is_some())
     }
 }
 
@@ -411,6 +456,7 @@ mod tests {
             reference: vec![],
             gust: Some(g),
             turbulence: None,
+            sensor_noise: None,
         };
         assert_eq!(sc.gust_steps(&field, 0.01, 1000), Some(99..166));
     }

@@ -250,6 +250,10 @@ pub struct ScenarioSection {
     /// A discrete 1-cos gust.
     #[serde(default)]
     pub gust: Option<GustSection>,
+    /// White noise on measured outputs: output name → standard deviation (its unit), a new
+    /// realisation per sample; off by default.
+    #[serde(default)]
+    pub sensor_noise: BTreeMap<String, f64>,
     /// Continuous (Dryden) turbulence, a new realisation per sample.
     #[serde(default)]
     pub turbulence: Option<TurbulenceSection>,

@@ -83,6 +83,8 @@ pub struct ScenarioSpec {
     pub gust: Option<GustSpec>,
     /// Dryden turbulence (filter at the simulation step, channel).
     pub turbulence: Option<(DrydenVertical, usize)>,
+    /// Sensor-noise standard deviation per plant output (empty: none).
+    pub sensor_noise: Vec<f64>,
     /// Used by the Monte Carlo (otherwise nominal run only).
     pub monte_carlo: bool,
 }
@@ -686,8 +688,26 @@ pub fn validate(
                 ));
             }
         }
+        let mut sensor_noise = Vec::new();
+        if !s.sensor_noise.is_empty() {
+            sensor_noise = vec![0.0; m.outputs.len()];
+            for (name, &std) in &s.sensor_noise {
+                let key = at(&[k("sensor_noise"), k(name)]);
+                let i = m.outputs.iter().position(|o| o == name).ok_or_else(|| {
+                    ctx.err(
+                        &key,
+                        format!("`{name}` is not an output; outputs are: {}", m.outputs.join(", ")),
+                    )
+                })?;
+                if !(std.is_finite() && std >= 0.0) {
+                    return Err(ctx.err(&key, "a standard deviation: finite and ≥ 0"));
+                }
+                sensor_noise[i] = std;
+            }
+        }
         scenarios.push(ScenarioSpec {
             turbulence,
+            sensor_noise,
             name: s.name.clone(),
             steps: steps_v,
             initial,

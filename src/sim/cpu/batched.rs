@@ -681,6 +681,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         .filter(|r| !r.is_empty())
         .reduce(|a, b| a.start.min(b.start)..a.end.max(b.end));
     let any_turbulence = turb.iter().any(Option::is_some);
+    let any_noise = job.scenarios.iter().any(|s| s.sensor_noise.is_some());
     // Per lane: where its gust acts (its variant's stations), and the gust in f64 per channel.
     let stations: Vec<Vec<GustStation>> = (0..L)
         .map(|l| {
@@ -893,6 +894,15 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             for (r, &oi) in measured.iter().enumerate() {
                 for l in 0..L {
                     innov[r][l] = y[oi][l] - pred[r][l];
+                }
+                // Sensor noise, per lane in f64 as the reference adds it, then rounded.
+                if any_noise {
+                    for (l, s) in job.scenarios.iter().enumerate() {
+                        if let Some(n) = s.sensor_noise.as_ref().filter(|n| n.on(oi)) {
+                            let measured = T::of(y[oi][l].f64() + n.at(k, oi));
+                            innov[r][l] = measured - pred[r][l];
+                        }
+                    }
                 }
             }
             with_coefs!(&ke_x, |m| affine_parts(m, &ze, None, &mut xe_pred));

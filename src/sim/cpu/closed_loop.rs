@@ -374,7 +374,12 @@ pub fn run(
             ze[nx + nu..].copy_from_slice(w.as_slice());
             for (r, &oi) in kf.measured.iter().enumerate() {
                 let pred: f64 = dot_from(0.0, &kf.m_y[r * nz..(r + 1) * nz], &ze);
-                innov[r] = y[oi] - pred;
+                // The sensor reads the output with its noise (metrics see the true output).
+                let measured = match &scenario.sensor_noise {
+                    Some(n) if n.on(oi) => y[oi] + n.at(k, oi),
+                    _ => y[oi],
+                };
+                innov[r] = measured - pred;
             }
             let nm = innov.len();
             for i in 0..nx {

@@ -168,6 +168,9 @@ impl Backend for GpuBackend {
         if self.kernel.is_none() {
             return Err(Unsupported::NoF64 { adapter: self.ctx.adapter().name.clone() });
         }
+        if plan.source.sensor_noise() {
+            return Err(Unsupported::SensorNoise);
+        }
         // The state dimension is the plant's; every variant of a family has the same. A
         // variant that does not build is `simulate`'s error to report, not a refusal.
         if plan.samples() > 0
