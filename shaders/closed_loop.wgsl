@@ -112,6 +112,7 @@ struct ClosedLoopParams {
     s_mref: u32,
     s_tref: u32,
     s_tcoef: u32,
+    s_nstd: u32,
     // Integer slots (u32).
     i_alive: u32,
     i_reason: u32,
@@ -140,10 +141,13 @@ struct ClosedLoopParams {
     i_stream_lo: u32,
     i_stream_hi: u32,
     i_scale_until: u32,
-    // Pads the struct to 400 bytes, a multiple of 16.
+    i_noise: u32,
+    i_nseed_lo: u32,
+    i_nseed_hi: u32,
+    i_nstream_lo: u32,
+    i_nstream_hi: u32,
+    // Pads the struct to 416 bytes, a multiple of 16.
     _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
 }
 
 @group(0) @binding(0) var<uniform> P: ClosedLoopParams;
@@ -453,7 +457,23 @@ fn advance(k: u32) -> bool {
     if (tick && P.kalman != 0u) {
         for (var r = 0u; r < nm; r++) {
             let pred = dot4(0.0, P.o_key + r * nz, P.s_xe, nx, P.s_uapp, nu, P.s_w, nw, 0u, 0u);
-            ss(P.s_innov + r, sg(P.s_y + words[P.w_measured + r]) - pred);
+            let oi = words[P.w_measured + r];
+            var measured = sg(P.s_y + oi);
+            // Sensor noise (SensorNoise::at): outputs pair up on one Philox block per step.
+            let sd = sg(P.s_nstd + oi);
+            if (ig(P.i_noise) != NONE && sd != 0.0) {
+                let w4 = philox_block(
+                    vec2<u32>(ig(P.i_nseed_lo), ig(P.i_nseed_hi)),
+                    vec2<u32>(ig(P.i_nstream_lo), ig(P.i_nstream_hi)),
+                    vec2<u32>(k * ((ny + 1u) / 2u) + oi / 2u, 0u),
+                );
+                var e = normal_from_words(w4.x, w4.y);
+                if (oi % 2u == 1u) {
+                    e = normal_from_words(w4.z, w4.w);
+                }
+                measured = measured + sd * e;
+            }
+            ss(P.s_innov + r, measured - pred);
         }
         for (var i = 0u; i < nx; i++) {
             ss(P.s_v + i, dot4(0.0, P.o_kex + i * nz, P.s_xe, nx, P.s_uapp, nu, P.s_w, nw, 0u, 0u));

@@ -6,7 +6,7 @@
 //! The randomised loops are user model files (2–6 states, 1–2 inputs, a disturbance channel)
 //! closed by LQR or LQG (Kalman predictor on two measured outputs) at a random controller
 //! period, with position and rate limits, a transport delay and a reference step, a 1-cos gust
-//! or Dryden turbulence: everything an `Affine` law uses.
+//! or Dryden turbulence, with or without sensor noise: everything an `Affine` law uses.
 
 mod common;
 
@@ -235,10 +235,23 @@ fn random_case(case: u64) -> Study {
     };
     let q: Vec<String> = (0..nx).map(|_| format!("{:e}", g.range(0.1, 10.0))).collect();
     let r: Vec<String> = (0..nu).map(|_| format!("{:e}", g.range(0.05, 5.0))).collect();
-    let estimator = if g.next() < 0.5 {
+    let lqg = g.next() < 0.5;
+    let estimator = if lqg {
         "kind = \"lqg\"\nmeasured = [\"y0\", \"y1\"]\ndisturbance_noise = 1.0\nstate_noise = 1e-3\n"
     } else {
         "kind = \"lqr\"\n"
+    };
+    // Half the LQG cases read noisy sensors (drawn last: the other cases stay as they were).
+    let scenario = if lqg && g.next() < 0.5 {
+        let noise = format!(
+            "sensor_noise = {{ y0 = {:e}, y1 = {:e} }}\n",
+            g.range(0.01, 0.2),
+            g.range(0.01, 0.2)
+        );
+        let name_end = scenario.find("\"\n").expect("name line") + 2;
+        format!("{}{noise}{}", &scenario[..name_end], &scenario[name_end..])
+    } else {
+        scenario
     };
     let metrics = "\"peak:y0\", \"rms:y1\", \"max:cmd:u0\", \"min:u0\", \"overshoot:y0\", \"settling_time:y0\", \"peak_time:y1\", \"saturation_fraction:u0\"";
     let text = format!(
@@ -272,6 +285,8 @@ list = [{metrics}]
 fn conformance(choice: BackendChoice, precision: Precision, tol: &Tolerance, cases: u64) {
     let mut studies = shipped();
     studies.extend((0..cases).map(random_case));
+    let noisy = studies.iter().filter(|s| s.scenarios.iter().any(|c| !c.sensor_noise.is_empty()));
+    assert!(cases < 24 || noisy.count() >= 2, "fewer than two randomised loops with sensor noise");
     let mut total = 0;
     let mut bad = Vec::new();
     let mut worst: Vec<(String, f64)> = Vec::new();

@@ -2,8 +2,7 @@
 //! without it moves only through it, linearly: doubling σ doubles every signal of the same
 //! realisation; σ = 0 leaves it at rest; every sample draws its own realisation, every
 //! controller of a sample the same one; the batched kernels add it as the scalar reference
-//! does (bit for bit in f64); the GPU kernel, which does not draw it yet, hands the
-//! controller on with the reason.
+//! does (bit for bit in f64), and the GPU kernel draws the same noise on the device.
 
 mod common;
 
@@ -101,22 +100,25 @@ fn sensor_noise_drives_the_loop_linearly_per_sample_and_matches_the_reference() 
 }
 
 #[test]
-fn the_gpu_kernel_hands_sensor_noise_on_with_the_reason() {
-    if common::gpu_or_skip("the_gpu_kernel_hands_sensor_noise_on_with_the_reason").is_none() {
+fn the_gpu_kernel_draws_the_same_sensor_noise() {
+    let Some(ctx) = common::gpu_or_skip("the_gpu_kernel_draws_the_same_sensor_noise") else {
+        return;
+    };
+    if !ctx.adapter().f64 {
+        eprintln!("skipped: adapter without SHADER_F64");
         return;
     }
-    // In f64 (llvmpipe has SHADER_F64): handed on to the batched kernels at f64.
     let r = run_at(1.0, BackendChoice::Gpu);
     let reference = run_at(1.0, BackendChoice::CpuScalar);
     for (c, route) in r.routes.iter().enumerate() {
-        let why = route.unsupported.as_deref().unwrap_or("");
-        assert!(
-            why.contains("sensor noise"),
-            "{}: routed to {} ({why})",
-            r.controllers[c].name,
-            route.backend
-        );
-        assert!(route.backend.starts_with("cpu"), "{}", route.backend);
+        assert!(route.unsupported.is_none(), "{}: {:?}", r.controllers[c].name, route.unsupported);
+        for (a, b) in reference.outcomes.runs[c].iter().zip(&r.outcomes.runs[c]) {
+            assert_eq!(a.status, b.status);
+            for (va, vb) in a.metrics.iter().zip(&b.metrics) {
+                // GPU f64 agrees with the reference to 1e-12 of each metric (conformance);
+                // noise drawn at another counter would differ by O(1).
+                assert!((va - vb).abs() <= 1e-10 * va.abs(), "{va} vs GPU {vb}");
+            }
+        }
     }
-    assert_eq!(r.outcomes.runs[0][0].metrics, reference.outcomes.runs[0][0].metrics);
 }

@@ -217,9 +217,14 @@ pub enum Unsupported {
         /// The kernel's limit.
         limit: usize,
     },
-    /// Sensor noise is not drawn by the GPU kernel yet.
-    #[error("sensor noise is not in the GPU kernel yet")]
-    SensorNoise,
+    /// The kernel's 32-bit sensor-noise counters (step × ⌈outputs/2⌉) would wrap.
+    #[error("sensor noise over {steps} steps and {outputs} outputs needs counters beyond 2^32")]
+    SensorNoiseCounters {
+        /// Steps of the run.
+        steps: usize,
+        /// Plant outputs.
+        outputs: usize,
+    },
     /// f64 was asked for and the adapter has no SHADER_F64.
     #[error("adapter `{adapter}` has no f64 support")]
     NoF64 {

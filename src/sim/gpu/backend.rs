@@ -168,8 +168,11 @@ impl Backend for GpuBackend {
         if self.kernel.is_none() {
             return Err(Unsupported::NoF64 { adapter: self.ctx.adapter().name.clone() });
         }
-        if plan.source.sensor_noise() {
-            return Err(Unsupported::SensorNoise);
+        let (steps, outputs) = (plan.settings.steps, plan.signals.outputs);
+        if plan.source.sensor_noise()
+            && (steps as u64) * (outputs.div_ceil(2) as u64) > u64::from(u32::MAX)
+        {
+            return Err(Unsupported::SensorNoiseCounters { steps, outputs });
         }
         // The state dimension is the plant's; every variant of a family has the same. A
         // variant that does not build is `simulate`'s error to report, not a refusal.

@@ -199,6 +199,7 @@ impl ChunkLayout {
         p.s_sigma = s.take(1);
         p.s_scale = s.take(1);
         p.s_tcoef = s.take(10);
+        p.s_nstd = s.take(ny);
         // Integer state: totals first.
         let mut i = Slots::default();
         p.i_alive = i.take(1);
@@ -229,6 +230,11 @@ impl ChunkLayout {
         p.i_stream_lo = i.take(1);
         p.i_stream_hi = i.take(1);
         p.i_scale_until = i.take(1);
+        p.i_noise = i.take(1);
+        p.i_nseed_lo = i.take(1);
+        p.i_nseed_hi = i.take(1);
+        p.i_nstream_lo = i.take(1);
+        p.i_nstream_hi = i.take(1);
         Ok(ChunkLayout {
             params: p,
             state_slots: s.0 as usize,
@@ -249,10 +255,13 @@ impl ChunkLayout {
         let dot = |n: u64| n + 4;
         let rows = |r: u64, n: u64| (r + 1) + r * dot(n);
         let turbulence = 11 + 2 * 13;
+        // Sensor noise: per measured output one Philox block and up to two normals.
+        let noise = nm * (11 + 2 * 13);
         1 + (max_refs as u64 + 1)
             + (nw + 1)
             + (u64::from(p.n_refin) + 1)
             + turbulence
+            + noise
             + 2 * (nx + 1)
             + rows(nu, 2 * nx + nw + nu)
             + (nu + 1)
@@ -610,6 +619,11 @@ fn pack<T: GpuReal>(
             put(p.s_turb, T::of(st[0]));
             put(p.s_turb + 1, T::of(st[1]));
         }
+        if let Some(n) = &sc.sensor_noise {
+            for (i, &sd) in n.std.iter().enumerate() {
+                put(p.s_nstd + i as u32, T::of(sd));
+            }
+        }
         // Scenario pool: reference steps and gust samples, once per distinct scenario.
         let per_loop = sc.gust.as_ref().is_some_and(GustInput::depends_on_variant);
         let pool_loop = if per_loop { std::ptr::from_ref(ld) } else { std::ptr::null() };
@@ -655,6 +669,15 @@ fn pack<T: GpuReal>(
         iput(p.i_stream_lo, stream as u32);
         iput(p.i_stream_hi, (stream >> 32) as u32);
         iput(p.i_scale_until, u32::try_from(scale_until).unwrap_or(NONE));
+        let (noise, nseed, nstream) = sc
+            .sensor_noise
+            .as_ref()
+            .map_or((NONE, 0, 0), |n| (0, n.seed, n.stream ^ crate::sim::SensorNoise::STREAM_TAG));
+        iput(p.i_noise, noise);
+        iput(p.i_nseed_lo, nseed as u32);
+        iput(p.i_nseed_hi, (nseed >> 32) as u32);
+        iput(p.i_nstream_lo, nstream as u32);
+        iput(p.i_nstream_hi, (nstream >> 32) as u32);
     }
     if words.is_empty() {
         words.push(0);

@@ -194,6 +194,8 @@ pub struct ClosedLoopParams {
     pub s_tref: u32,
     /// First `state` slot of `tcoef`.
     pub s_tcoef: u32,
+    /// First `state` slot of `nstd`: the sensor-noise standard deviation per output.
+    pub s_nstd: u32,
     /// First `istate` slot of `alive`.
     pub i_alive: u32,
     /// First `istate` slot of `reason`.
@@ -249,12 +251,18 @@ pub struct ClosedLoopParams {
     pub i_stream_hi: u32,
     /// First `istate` slot of `scale_until`.
     pub i_scale_until: u32,
+    /// First `istate` slot of `noise`: 0 when the lane has sensor noise, `NONE` without.
+    pub i_noise: u32,
+    /// First `istate` slot of `nseed_lo`.
+    pub i_nseed_lo: u32,
+    /// First `istate` slot of `nseed_hi`.
+    pub i_nseed_hi: u32,
+    /// First `istate` slot of `nstream_lo` (the stream XOR `SensorNoise::STREAM_TAG`).
+    pub i_nstream_lo: u32,
+    /// First `istate` slot of `nstream_hi`.
+    pub i_nstream_hi: u32,
     /// Pads to a multiple of 16 bytes.
     pub _pad0: u32,
-    /// Padding.
-    pub _pad1: u32,
-    /// Padding.
-    pub _pad2: u32,
 }
 
 /// Size and member offsets of one mirror, as Rust lays it out (for the naga comparison).
@@ -352,6 +360,7 @@ pub fn mirrors() -> Vec<MirrorLayout> {
             s_mref,
             s_tref,
             s_tcoef,
+            s_nstd,
             i_alive,
             i_reason,
             i_stop_k,
@@ -379,9 +388,12 @@ pub fn mirrors() -> Vec<MirrorLayout> {
             i_stream_lo,
             i_stream_hi,
             i_scale_until,
-            _pad0,
-            _pad1,
-            _pad2
+            i_noise,
+            i_nseed_lo,
+            i_nseed_hi,
+            i_nstream_lo,
+            i_nstream_hi,
+            _pad0
         }),
     ]
 }
