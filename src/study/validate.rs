@@ -445,18 +445,22 @@ pub fn validate(
     };
     let param_names =
         || model.parameters().iter().map(|p| p.name.as_str()).collect::<Vec<_>>().join(", ");
-    let mut nominal = model.nominal();
-    for (name, v) in &raw.plant.parameters {
-        let i = model.parameter_index(name).ok_or_else(|| {
+    // A model parameter named at `path`, or an error listing the model's parameters.
+    let param_index = |path: &[Seg], name: &str| {
+        model.parameter_index(name).ok_or_else(|| {
             ctx.err(
-                &[k("plant"), k("parameters"), k(name)],
+                path,
                 format!(
                     "model `{}` has no parameter `{name}`; it has: {}",
                     model.name(),
                     param_names()
                 ),
             )
-        })?;
+        })
+    };
+    let mut nominal = model.nominal();
+    for (name, v) in &raw.plant.parameters {
+        let i = param_index(&[k("plant"), k("parameters"), k(name)], name)?;
         if !v.is_finite() {
             return Err(ctx.err(&[k("plant"), k("parameters"), k(name)], "must be finite"));
         }
@@ -464,16 +468,7 @@ pub fn validate(
     }
     let mut internal = nominal.clone();
     for (name, v) in &raw.plant.internal {
-        let i = model.parameter_index(name).ok_or_else(|| {
-            ctx.err(
-                &[k("plant"), k("internal"), k(name)],
-                format!(
-                    "model `{}` has no parameter `{name}`; it has: {}",
-                    model.name(),
-                    param_names()
-                ),
-            )
-        })?;
+        let i = param_index(&[k("plant"), k("internal"), k(name)], name)?;
         internal[i] = *v;
     }
     let mut nominal_plant =
@@ -736,16 +731,7 @@ pub fn validate(
             let mut params = internal.clone();
             let mut over = Vec::new();
             for (name, &v) in &c.internal {
-                let i = model.parameter_index(name).ok_or_else(|| {
-                    ctx.err(
-                        &at(name),
-                        format!(
-                            "model `{}` has no parameter `{name}`; it has: {}",
-                            model.name(),
-                            param_names()
-                        ),
-                    )
-                })?;
+                let i = param_index(&at(name), name)?;
                 if !v.is_finite() {
                     return Err(ctx.err(&at(name), "must be finite"));
                 }
