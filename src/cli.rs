@@ -482,6 +482,7 @@ pub fn main() -> u8 {
                 seed,
                 backend: backend.lib(),
                 precision: precision.map(PrecisionChoice::lib),
+                ..RunOptions::default()
             };
             cmd_run(&study, RunArgs { opts, out, force, threads })
         }

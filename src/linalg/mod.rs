@@ -1,6 +1,7 @@
 //! Dense `f64` linear algebra for squall's control-law analysis: matrix exponential,
 //! zero-order-hold discretisation, discrete and continuous algebraic Riccati equations (and the
-//! LQR gains built on them), the discrete Lyapunov (Stein) equation and eigenvalues.
+//! LQR gains built on them), the discrete Lyapunov (Stein) equation, eigenvalues and
+//! non-negative least squares (the multipliers of a degenerate QP active set).
 //!
 //! Everything works on `nalgebra::DMatrix<f64>` and is sized for the plant models squall
 //! analyses (n up to a few hundred, typically 1..=60 states). One algorithm lives in each file:
@@ -13,6 +14,7 @@
 //! | `care.rs`      | [`care`], [`lqr_gain`]: Cayley transform + SDA                  |
 //! | `lyapunov.rs`  | [`dlyap`]: Smith doubling for `A X Aᵀ − X + Q = 0`              |
 //! | `eig.rs`       | [`eigenvalues`], [`try_eigenvalues`], [`spectral_radius`]       |
+//! | `nnls.rs`      | [`nnls`]: Lawson–Hanson non-negative least squares              |
 //! | `checks.rs`    | input validation and PBH diagnostics shared by the solvers      |
 //!
 //! The solvers never panic on numerical trouble: Riccati and Lyapunov solvers return a
@@ -40,6 +42,7 @@ mod dare;
 mod eig;
 mod expm;
 mod lyapunov;
+mod nnls;
 mod zoh;
 
 pub use care::{care, lqr_gain};
@@ -48,6 +51,7 @@ pub use dare::{dare, dlqr_gain};
 pub use eig::{eigenvalues, spectral_radius, try_eigenvalues};
 pub use expm::expm;
 pub use lyapunov::dlyap;
+pub use nnls::nnls;
 pub use zoh::{zoh, zoh_sum};
 
 use nalgebra::DMatrix;

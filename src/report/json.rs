@@ -148,9 +148,16 @@ pub fn summary(r: &Results) -> Value {
                 "nominal": nominal,
             });
             if let Some(q) = &c.qp {
+                // `solves` counts Clarabel calls (the timings are theirs, polish included);
+                // `steps` every controller step, `unconstrained_steps` those the feasible
+                // unconstrained minimiser served without Clarabel.
                 v["qp"] = json!({
-                    "solves": q.solves, "median_us": num(q.median_us), "p99_us": num(q.p99_us),
+                    "steps": q.steps, "solves": q.solves,
+                    "unconstrained_steps": q.unconstrained,
+                    "clarabel_fraction": num(q.clarabel_fraction()),
+                    "median_us": num(q.median_us), "p99_us": num(q.p99_us),
                     "max_us": num(q.max_us), "failures": q.failures,
+                    "polish_fallbacks": q.polish_fallbacks,
                     "mean_iterations": num(q.mean_iterations),
                     "variables": q.size.0, "constraints": q.size.1,
                 });

@@ -415,21 +415,31 @@ pub fn report(r: &Results) -> String {
         let _ = writeln!(o, "## QP solves (Clarabel, solver reused per worker)\n");
         let _ = writeln!(
             o,
-            "| controller | variables | constraints | solves | median µs | p99 µs | max µs | mean iterations | failures |\n|---|---|---|---|---|---|---|---|---|"
+            "Each controller step first tries the unconstrained minimiser; Clarabel is called only \
+             when it violates a constraint, and its answer is polished on its active set (a \
+             fallback applies the interior-point answer). Times are per Clarabel call, polish \
+             included.\n"
+        );
+        let _ = writeln!(
+            o,
+            "| controller | variables | constraints | steps | Clarabel calls | Clarabel fraction | median µs | p99 µs | max µs | mean iterations | failures | polish fallbacks |\n|---|---|---|---|---|---|---|---|---|---|---|---|"
         );
         for (c, q) in qps {
             let _ = writeln!(
                 o,
-                "| {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                 c.name,
                 q.size.0,
                 q.size.1,
+                q.steps,
                 q.solves,
+                fmt(q.clarabel_fraction()),
                 fmt(q.median_us),
                 fmt(q.p99_us),
                 fmt(q.max_us),
                 fmt(q.mean_iterations),
-                q.failures
+                q.failures,
+                q.polish_fallbacks
             );
         }
         o.push('\n');

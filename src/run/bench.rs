@@ -114,10 +114,11 @@ pub fn bench_qp(study: Arc<Study>, samples: usize) -> Result<Vec<serde_json::Val
             "threads": rayon::current_num_threads(),
             "samples": r.plan.samples(),
             "variables": q.size.0, "constraints": q.size.1,
-            "solves": q.solves, "failures": q.failures,
+            "steps": q.steps, "solves": q.solves, "failures": q.failures,
+            "clarabel_fraction": q.clarabel_fraction(), "polish_fallbacks": q.polish_fallbacks,
             "median_us": q.median_us, "p99_us": q.p99_us, "max_us": q.max_us,
             "mean_iterations": q.mean_iterations,
-            "qp_steps_per_s": q.solves as f64 / sim_s,
+            "qp_steps_per_s": q.steps as f64 / sim_s,
             "sample_steps_per_s": r.plan.sample_steps() as f64 / sim_s,
         }));
     }

@@ -13,6 +13,7 @@ use std::time::Instant;
 use crate::control::{self, Controller, ControllerSpec, EstimatorSpec, LawSpec};
 use crate::sampling::{self, Design};
 use crate::sim::cpu::{BatchedBackend, CpuBackend};
+use crate::sim::qp::QpSettings;
 use crate::sim::{
     Backend, BackendChoice, MetricKind, MetricSpec, Outcomes, Plan, Precision, Progress,
     SampleOutcome, SampleStatus, Trajectory, stability,
@@ -32,6 +33,8 @@ pub struct RunOptions {
     pub backend: BackendChoice,
     /// Its precision (default f64 on the CPU).
     pub precision: Option<Precision>,
+    /// Settings of the online QP solves (`Qp` laws; not a CLI flag: for comparisons).
+    pub qp: QpSettings,
 }
 
 /// Stage progress: the CLI draws one bar per stage.
@@ -156,20 +159,35 @@ pub struct WorstCase {
 /// QP solve statistics of one controller.
 #[derive(Debug, Clone, PartialEq)]
 pub struct QpResult {
-    /// Solves.
+    /// Clarabel calls.
     pub solves: u64,
-    /// Median per-solve time (µs).
+    /// Median per-solve time (µs; Clarabel calls with their polish).
     pub median_us: f64,
     /// 99th percentile (µs).
     pub p99_us: f64,
     /// Largest (µs).
     pub max_us: f64,
+    /// Controller steps of the law (Clarabel calls plus steps served by the unconstrained
+    /// minimiser).
+    pub steps: u64,
+    /// Steps served by the feasible unconstrained minimiser, without Clarabel.
+    pub unconstrained: u64,
     /// Failed solves.
     pub failures: u64,
+    /// Clarabel answers whose active-set polish failed its certificate (the interior-point
+    /// answer was applied).
+    pub polish_fallbacks: u64,
     /// Mean interior-point iterations.
     pub mean_iterations: f64,
     /// Variables and constraints.
     pub size: (usize, usize),
+}
+
+impl QpResult {
+    /// The share of controller steps that called Clarabel (NaN without steps).
+    pub fn clarabel_fraction(&self) -> f64 {
+        if self.steps == 0 { f64::NAN } else { self.solves as f64 / self.steps as f64 }
+    }
 }
 
 /// The nominal run of one scenario under one controller.
@@ -431,11 +449,14 @@ pub fn run(
     }
     let opened = crate::sim::open_backend(opts.backend, opts.precision)?;
     let main: &dyn Backend = opened.backend.as_ref();
-    let reference = CpuBackend::default();
+    let reference = CpuBackend { qp: opts.qp.clone() };
     let batched = BatchedBackend { precision: main.precision() };
     // Where a controller goes: the chosen backend when it can run it; after a device backend
     // (a GPU) the batched CPU kernels at its precision; last the scalar reference (QP laws).
-    let chain: Vec<&dyn Backend> = if main.adapter().is_some() {
+    // `cpu-scalar` is the reference itself: it runs everything, with the run's QP settings.
+    let chain: Vec<&dyn Backend> = if opts.backend == BackendChoice::CpuScalar {
+        vec![&reference]
+    } else if main.adapter().is_some() {
         vec![main, &batched, &reference]
     } else {
         vec![main, &reference]
@@ -553,8 +574,12 @@ pub fn run(
             let t = &outcomes.solve_times[ci];
             let solves: u64 = runs.iter().map(|o| o.qp.solves).sum();
             let iters: u64 = runs.iter().map(|o| o.qp.iterations).sum();
+            let unconstrained: u64 = runs.iter().map(|o| o.qp.unconstrained).sum();
             QpResult {
                 solves,
+                steps: solves + unconstrained,
+                unconstrained,
+                polish_fallbacks: runs.iter().map(|o| o.qp.polish_fallbacks).sum(),
                 median_us: t.quantile_us(0.5),
                 p99_us: t.quantile_us(0.99),
                 max_us: t.max_us,

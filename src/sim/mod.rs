@@ -84,15 +84,42 @@ impl SampleStatus {
     }
 }
 
-/// QP statistics of one run.
+/// QP statistics of one run. Controller steps of the law = `solves` + `unconstrained`.
 #[derive(Debug, Clone, Default, PartialEq)]
 pub struct QpCounters {
-    /// Solves.
+    /// Clarabel calls.
     pub solves: u64,
-    /// Solves that did not return `Solved`/`AlmostSolved`.
+    /// Steps served by the feasible unconstrained minimiser, without calling Clarabel.
+    pub unconstrained: u64,
+    /// Clarabel calls that did not return `Solved`/`AlmostSolved`.
     pub failures: u64,
+    /// Clarabel answers whose polish failed its certificate (the interior-point answer was
+    /// applied).
+    pub polish_fallbacks: u64,
     /// Interior-point iterations, summed.
     pub iterations: u64,
+}
+
+impl QpCounters {
+    /// Counts one step.
+    pub fn add(&mut self, step: &qp::QpStep) {
+        if !step.called_clarabel() {
+            self.unconstrained += 1;
+            return;
+        }
+        self.solves += 1;
+        self.iterations += u64::from(step.iterations);
+        match step.route {
+            qp::QpRoute::Failed => self.failures += 1,
+            qp::QpRoute::PolishRejected(_) => self.polish_fallbacks += 1,
+            _ => {}
+        }
+    }
+
+    /// Controller steps of the QP law.
+    pub fn steps(&self) -> u64 {
+        self.solves + self.unconstrained
+    }
 }
 
 /// Outcome of one (sample, controller) run.

@@ -305,12 +305,12 @@ pub fn run(
                 LoopLaw::Qp(_) => {
                     if let Some(solver) = qp.as_deref_mut() {
                         let r = solver.solve(&DVector::from_column_slice(&theta), &mut u_hold);
-                        qp_counters.solves += 1;
-                        qp_counters.iterations += u64::from(r.iterations);
-                        if !r.solved {
-                            qp_counters.failures += 1;
+                        qp_counters.add(&r);
+                        // The histogram times Clarabel calls (with their polish), not the
+                        // shortcut's matrix-vector products.
+                        if r.called_clarabel() {
+                            solve_times.add(r.time_us);
                         }
-                        solve_times.add(r.time_us);
                     }
                 }
             }
