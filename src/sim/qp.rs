@@ -103,6 +103,8 @@ pub struct QpSolver {
     m_u: DVector<f64>,
     /// The last applied moves (all nm).
     m: DVector<f64>,
+    /// The multipliers that go with them (see [`Self::multipliers`]).
+    lambda: DVector<f64>,
 }
 
 fn dense_to_csc(
@@ -169,12 +171,19 @@ impl QpSolver {
             b: DVector::from_vec(b),
             m_u: DVector::zeros(nm),
             m: DVector::zeros(nm),
+            lambda: DVector::zeros(nc),
         })
     }
 
     /// All moves of the last step that wrote a command (nm; the first `nu` are applied).
     pub fn moves(&self) -> &DVector<f64> {
         &self.m
+    }
+
+    /// The multipliers (one per constraint row) certified with the last polished step; zero
+    /// after a shortcut step (no constraint active), not meaningful after any other route.
+    pub fn multipliers(&self) -> &DVector<f64> {
+        &self.lambda
     }
 
     /// Solves at θ and writes the first move into `u`. On failure `u` is left untouched.
@@ -185,6 +194,7 @@ impl QpSolver {
         self.m_u.gemv(1.0, &self.unconstrained_gain, theta, 0.0);
         if self.settings.unconstrained_shortcut && feasible(&law.g, &self.m_u, &self.b) {
             self.m.copy_from(&self.m_u);
+            self.lambda.fill(0.0);
             u.rows_mut(0, law.nu).copy_from(&self.m.rows(0, law.nu));
             return QpStep { route: QpRoute::Unconstrained, iterations: 0, time_us: 0.0 };
         }
@@ -215,7 +225,10 @@ impl QpSolver {
             }
         };
         match route {
-            QpRoute::Polished => self.m.copy_from(self.polisher.moves()),
+            QpRoute::Polished => {
+                self.m.copy_from(self.polisher.moves());
+                self.lambda.copy_from(self.polisher.multipliers());
+            }
             QpRoute::InteriorPoint | QpRoute::PolishRejected(_) => {
                 self.m.copy_from_slice(&sol.x);
             }

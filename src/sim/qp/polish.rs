@@ -20,16 +20,28 @@
 //!    modified Gram–Schmidt with re-orthogonalisation; a row whose remainder is below
 //!    [`RANK_TOL`] of its length depends on those already kept (LICQ fails: more active rows
 //!    than independent ones, e.g. three constraints through one vertex in 2-D) and is dropped
-//!    from the equality system: it is implied by the kept rows where they are consistent.
+//!    from the equality system: it is implied by the kept rows where they are consistent. The
+//!    kept rows are then factorised again in index order, so the polished point depends on
+//!    the active set only, not on the interior-point duals that ordered it.
 //! 3. **KKT solve.** With the kept rows V_W = Q R: the minimiser of ½‖y − y_u‖² on
 //!    V_Wᵀ y = b_W is y = y_u − Q (Qᵀ y_u − R⁻ᵀ b_W), its multipliers λ_W = R⁻¹(Qᵀ y_u − R⁻ᵀ b_W),
 //!    and m = L⁻ᵀ y. This is the KKT system [H Aᵀ; A 0][m; λ] = [−q; b_A] solved by the
-//!    range-space method, without forming A H⁻¹ Aᵀ (which would square its condition).
+//!    range-space method, without forming A H⁻¹ Aᵀ (which would square its condition), then
+//!    refined ([`REFINEMENT_STEPS`]) with the same factors against its residuals.
 //! 4. **Degenerate multipliers.** When a kept row's multiplier is negative and more rows are
 //!    active at m than were kept, the multipliers are not unique and the greedy choice of rows
 //!    may have picked a wrong subset: λ ≥ 0 is then sought over all rows active at m by
 //!    non-negative least squares ([`crate::linalg::nnls`]).
-//! 5. **Certificate.** The candidate is accepted only when, with scale-aware tolerances
+//! 5. **Corrections.** Clarabel stops on a relative gap, so on a QP with a large objective
+//!    (the Citation `mpc_fast` QP: multipliers of 10³–10⁵) its complementarity products z_i s_i
+//!    can stay near 10⁻², and a row can look active that is not, or the reverse. So while the
+//!    candidate has a negative multiplier, the most negative row leaves the working set, and
+//!    while it violates a row, the most violated one (in y-distance) joins it; each change is
+//!    one more KKT solve, at most [`MAX_CORRECTIONS`] (or one per row, if more), and a working
+//!    set seen before stops the loop (no cycling). This is a primal–dual active-set method
+//!    warm-started at the interior-point answer; it needs no step lengths because nothing is
+//!    accepted without step 6.
+//! 6. **Certificate.** The candidate is accepted only when, with scale-aware tolerances
 //!    ([`EPS_PRIMAL`], [`EPS_DUAL`], [`EPS_STATIONARITY`]):
 //!    - primal feasibility: g_i m − b_i ≤ ε_p (1 + |b_i| + Σ_j |g_ij m_j|) for every row;
 //!    - dual feasibility: λ_i ‖v_i‖ ≥ −ε_d (1 + ‖y_u‖_∞);
@@ -61,6 +73,12 @@ pub const EPS_STATIONARITY: f64 = 1e-9;
 /// treated as dependent on the rows kept before it. √ε: exact dependence leaves ~1e-16, and a
 /// row dropped wrongly is caught by the certificate (it costs a fallback, never accuracy).
 pub const RANK_TOL: f64 = 1.5e-8;
+/// Working-set corrections before a polish gives up (at least one per constraint row): the
+/// interior-point guess is usually right or one row off.
+pub const MAX_CORRECTIONS: usize = 16;
+/// Steps of iterative refinement of each KKT solve (one usually suffices; the second costs a
+/// few matrix-vector products and covers the worse-conditioned working sets).
+pub const REFINEMENT_STEPS: usize = 2;
 
 /// Why a polish was rejected (the caller applies the interior-point answer instead).
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -136,56 +154,151 @@ impl Polisher {
         }
         // Pull z_i ‖v_i‖ and distance s_i / ‖v_i‖, both y-lengths.
         let pull = |i: usize| z[i] * self.v_norm[i];
-        let mut guess: Vec<usize> =
+        let mut working: Vec<usize> =
             (0..nc).filter(|&i| pull(i) > s[i] / self.v_norm[i]).collect();
-        guess.sort_by(|&a, &b| pull(b).total_cmp(&pull(a)).then(a.cmp(&b)));
-        self.lambda.fill(0.0);
+        working.sort_by(|&a, &b| pull(b).total_cmp(&pull(a)).then(a.cmp(&b)));
         let y_u = self.l.tr_mul(m_u);
         let y_scale = 1.0 + y_u.amax();
+        let dual_tol = EPS_DUAL * y_scale;
         let mut y = y_u.clone();
-        if guess.is_empty() {
-            // Bit for bit the unconstrained minimiser, as the shortcut applies it.
-            self.m.copy_from(m_u);
-        } else {
-            let kept = self.kkt_solve(&guess, b, &y_u, &mut y);
-            self.m = self.l.tr_solve_lower_triangular(&y).ok_or(Rejection::NotFinite)?;
-            let negative =
-                kept.iter().any(|&i| self.lambda[i] * self.v_norm[i] < -EPS_DUAL * y_scale);
-            if negative {
-                // More rows active than kept: look for λ ≥ 0 over all of them.
-                let tol = primal_tolerances(g, b, &self.m);
-                let slack = g * &self.m - b;
+        let mut seen: Vec<Vec<usize>> = Vec::new();
+        let mut last = Rejection::Primal;
+        for _ in 0..=MAX_CORRECTIONS.max(nc) {
+            self.lambda.fill(0.0);
+            if working.is_empty() {
+                // Bit for bit the unconstrained minimiser, as the shortcut applies it.
+                self.m.copy_from(m_u);
+                y.copy_from(&y_u);
+            } else {
+                working = self.kkt_solve(h, g, q, b, &working, &y_u, &mut y);
+            }
+            if !self.m.iter().all(|v| v.is_finite()) {
+                return Err(Rejection::NotFinite);
+            }
+            let mut key = working.clone();
+            key.sort_unstable();
+            if seen.contains(&key) {
+                // The corrections cycle: give up with the reason that sent us round.
+                return Err(last);
+            }
+            seen.push(key);
+            let tol = primal_tolerances(g, b, &self.m);
+            let slack = g * &self.m - b;
+            let scaled = |i: usize| self.lambda[i] * self.v_norm[i];
+            let negative = working
+                .iter()
+                .copied()
+                .filter(|&i| scaled(i) < -dual_tol)
+                .min_by(|&a, &b| scaled(a).total_cmp(&scaled(b)));
+            if let Some(j) = negative {
+                // A dependent row active at m but dropped may carry the multipliers the kept
+                // ones cannot (primal degeneracy): λ ≥ 0 over all rows active at m.
                 let active: Vec<usize> = (0..nc).filter(|&i| slack[i] >= -tol[i]).collect();
-                if active.len() > kept.len() {
-                    let e = self.v.select_columns(&active);
-                    let lam = nnls(&e, &(&y_u - &y)).ok_or(Rejection::Dual)?;
-                    self.lambda.fill(0.0);
-                    for (k, &i) in active.iter().enumerate() {
-                        self.lambda[i] = lam[k];
-                    }
+                if !(active.len() > working.len() && self.degenerate_multipliers(&active, &y_u, &y))
+                {
+                    last = Rejection::Dual;
+                    working.retain(|&i| i != j);
+                    continue;
                 }
             }
+            // The most violated row, in y-distance, joins the working set first in line.
+            let violated = (0..nc)
+                .filter(|&i| slack[i] > tol[i])
+                .max_by(|&a, &b| {
+                    (slack[a] / self.v_norm[a]).total_cmp(&(slack[b] / self.v_norm[b]))
+                });
+            if let Some(i) = violated {
+                last = Rejection::Primal;
+                working.insert(0, i);
+                continue;
+            }
+            return self.certify(h, g, q, b, y_scale);
         }
-        if !self.m.iter().all(|v| v.is_finite()) {
-            return Err(Rejection::NotFinite);
-        }
-        self.certify(h, g, q, b, y_scale)
+        Err(last)
     }
 
-    /// Solves the KKT system of the independent rows among `guess` (in order): writes y and the
-    /// multipliers, returns the rows kept.
+    /// Non-negative multipliers over the rows `active` at the current point, when they
+    /// reproduce its stationarity (y_u − y = V_A λ to the stationarity tolerance); on success
+    /// they replace the multipliers.
+    fn degenerate_multipliers(
+        &mut self,
+        active: &[usize],
+        y_u: &DVector<f64>,
+        y: &DVector<f64>,
+    ) -> bool {
+        let e = self.v.select_columns(active);
+        let d = y_u - y;
+        let Some(lam) = nnls(&e, &d) else { return false };
+        let scale = 1.0 + y_u.amax();
+        if !((&e * &lam - &d).amax() <= EPS_STATIONARITY * scale) {
+            return false;
+        }
+        self.lambda.fill(0.0);
+        for (k, &i) in active.iter().enumerate() {
+            self.lambda[i] = lam[k];
+        }
+        true
+    }
+
+    /// Solves the KKT system of the independent rows among `guess` (strongest pull first):
+    /// writes m, y = Lᵀ m and the multipliers, returns the rows kept (in `guess` order).
+    #[allow(clippy::too_many_arguments, reason = "the QP's data and the point to write")]
     fn kkt_solve(
         &mut self,
-        guess: &[usize],
+        h: &DMatrix<f64>,
+        g: &DMatrix<f64>,
+        q: &DVector<f64>,
         b: &DVector<f64>,
+        guess: &[usize],
         y_u: &DVector<f64>,
         y: &mut DVector<f64>,
     ) -> Vec<usize> {
+        // Which rows: greedy in pull order, so a dependent row loses to the ones that pull
+        // harder. Then the factorisation again in index order, so that the polished point
+        // depends only on the set, not on Clarabel's duals (bit for bit the same answer at any
+        // interior-point tolerance that finds the same active set).
+        let (chosen, _, _) = self.orthogonalise(guess);
+        let mut sorted = chosen.clone();
+        sorted.sort_unstable();
+        let (kept, qs, r) = self.orthogonalise(&sorted);
+        let b_w: Vec<f64> = kept.iter().map(|&i| b[i]).collect();
+        let (y0, mut lam) = range_space(&qs, &r, y_u, &b_w);
+        let mut m = self.l.tr_solve_lower_triangular(&y0).unwrap_or_else(|| y0.map(|_| f64::NAN));
+        // Iterative refinement with the same factors: forming y = y_u − Q(…) cancels when the
+        // multipliers are large (10⁵ on the Citation QP), which left active rows off by 1e-11;
+        // the correction [H Aᵀ; A 0][δm; δλ] = [−(H m + q + Aᵀλ); b_W − A m] restores them to
+        // rounding.
+        for _ in 0..REFINEMENT_STEPS {
+            let mut r_d = -(h * &m + q);
+            for (a, &i) in kept.iter().enumerate() {
+                r_d.axpy(-lam[a], &g.row(i).transpose(), 1.0);
+            }
+            let r_p: Vec<f64> = kept.iter().map(|&i| b[i] - g.row(i).dot(&m.transpose())).collect();
+            let Some(t) = self.l.solve_lower_triangular(&r_d) else { break };
+            let (dy, dlam) = range_space(&qs, &r, &t, &r_p);
+            let Some(dm) = self.l.tr_solve_lower_triangular(&dy) else { break };
+            m += dm;
+            for (l, d) in lam.iter_mut().zip(&dlam) {
+                *l += d;
+            }
+        }
+        y.copy_from(&self.l.tr_mul(&m));
+        self.m = m;
+        for (a, &i) in kept.iter().enumerate() {
+            self.lambda[i] = lam[a];
+        }
+        // Rows the second pass dropped (a borderline rank decision) leave the working set.
+        chosen.into_iter().filter(|i| kept.contains(i)).collect()
+    }
+
+    /// Modified Gram–Schmidt on the columns `rows` of V in the given order, skipping those
+    /// that depend on the ones before: the rows kept, Q's columns and R (V_kept = Q R).
+    fn orthogonalise(&self, rows: &[usize]) -> (Vec<usize>, Vec<DVector<f64>>, DMatrix<f64>) {
         let nm = self.l.nrows();
         let mut qs: Vec<DVector<f64>> = Vec::with_capacity(nm);
         let mut r = DMatrix::zeros(nm, nm);
         let mut kept = Vec::with_capacity(nm);
-        for &i in guess {
+        for &i in rows {
             if kept.len() == nm {
                 break;
             }
@@ -212,28 +325,7 @@ impl Polisher {
             qs.push(u / norm);
             kept.push(i);
         }
-        let k = kept.len();
-        // c = R⁻ᵀ b_W (forward substitution), d = Qᵀ y_u − c.
-        let mut c = vec![0.0; k];
-        for a in 0..k {
-            let acc = (0..a).fold(b[kept[a]], |acc, j| acc - r[(j, a)] * c[j]);
-            c[a] = acc / r[(a, a)];
-        }
-        let d: Vec<f64> = (0..k).map(|a| qs[a].dot(y_u) - c[a]).collect();
-        y.copy_from(y_u);
-        for (da, qa) in d.iter().zip(&qs) {
-            y.axpy(-da, qa, 1.0);
-        }
-        // λ_W = R⁻¹ d (back substitution).
-        let mut lam = vec![0.0; k];
-        for a in (0..k).rev() {
-            let acc = (a + 1..k).fold(d[a], |acc, j| acc - r[(a, j)] * lam[j]);
-            lam[a] = acc / r[(a, a)];
-        }
-        for (a, &i) in kept.iter().enumerate() {
-            self.lambda[i] = lam[a];
-        }
-        kept
+        (kept, qs, r)
     }
 
     /// The KKT certificate of the module doc on (m, λ).
@@ -267,6 +359,35 @@ impl Polisher {
         }
         Ok(())
     }
+}
+
+/// The range-space solve with V_W = Q R: the minimiser y of ½‖y − y_u‖² on V_Wᵀ y = b_W,
+/// y = y_u − Q (Qᵀ y_u − R⁻ᵀ b_W), and its multipliers λ_W = R⁻¹ (Qᵀ y_u − R⁻ᵀ b_W).
+fn range_space(
+    qs: &[DVector<f64>],
+    r: &DMatrix<f64>,
+    y_u: &DVector<f64>,
+    b_w: &[f64],
+) -> (DVector<f64>, Vec<f64>) {
+    let k = qs.len();
+    // c = R⁻ᵀ b_W (forward substitution), d = Qᵀ y_u − c.
+    let mut c = vec![0.0; k];
+    for a in 0..k {
+        let acc = (0..a).fold(b_w[a], |acc, j| acc - r[(j, a)] * c[j]);
+        c[a] = acc / r[(a, a)];
+    }
+    let d: Vec<f64> = (0..k).map(|a| qs[a].dot(y_u) - c[a]).collect();
+    let mut y = y_u.clone();
+    for (da, qa) in d.iter().zip(qs) {
+        y.axpy(-da, qa, 1.0);
+    }
+    // λ_W = R⁻¹ d (back substitution).
+    let mut lam = vec![0.0; k];
+    for a in (0..k).rev() {
+        let acc = (a + 1..k).fold(d[a], |acc, j| acc - r[(a, j)] * lam[j]);
+        lam[a] = acc / r[(a, a)];
+    }
+    (y, lam)
 }
 
 /// Per row, the primal tolerance ε_p (1 + |b_i| + Σ_j |g_ij m_j|): rounding of g_i m − b_i
