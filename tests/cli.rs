@@ -66,7 +66,21 @@ fn minimal_study_runs_end_to_end_and_writes_every_output() {
         assert_eq!(m["unit"], "rad", "peak:cmd:de carries the elevator's unit");
         assert!(c["stability"]["ci95"].as_array().is_some_and(|a| a.len() == 2));
     }
-    assert!(ctrls[1]["qp"]["solves"].as_u64().is_some_and(|n| n > 0), "MPC must report QP solves");
+    // The MPC's QP steps: Clarabel calls plus steps its feasible unconstrained minimiser
+    // served; the fraction is theirs.
+    let qp = &ctrls[1]["qp"];
+    let (steps, solves) = (qp["steps"].as_u64(), qp["solves"].as_u64());
+    assert!(steps.is_some_and(|n| n > 0), "MPC must report its QP steps: {qp}");
+    assert_eq!(
+        steps,
+        Some(
+            solves.expect("solves")
+                + qp["unconstrained_steps"].as_u64().expect("unconstrained_steps")
+        )
+    );
+    let fraction = qp["clarabel_fraction"].as_f64().expect("clarabel_fraction");
+    assert!((0.0..=1.0).contains(&fraction), "{qp}");
+    assert_eq!(qp["polish_fallbacks"].as_u64(), Some(0), "{qp}");
     let design: serde_json::Value =
         serde_json::from_slice(&std::fs::read(out_dir.join("design.json")).expect("read"))
             .expect("design.json parses");

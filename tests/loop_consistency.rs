@@ -2,7 +2,9 @@
 //! limiter active, the CPU step function's states at controller-period boundaries equal
 //! powers of the monodromy matrix applied to the initial loop state — for a Kalman-based law,
 //! a multi-rate controller and a transport delay together. And a QP law whose constraints
-//! never bind reproduces its unconstrained affine law.
+//! never bind reproduces its unconstrained affine law; with the active-set polish its moves
+//! and metrics do not depend on Clarabel's tolerance, and the unconstrained shortcut changes
+//! nothing but the number of Clarabel calls.
 
 mod common;
 
@@ -16,10 +18,12 @@ use squall::control::{
     MpcSettings, Terminal,
 };
 use squall::model::Plant;
+use squall::run::{self, Quiet, Results, RunOptions};
 use squall::sim::cpu::CpuBackend;
+use squall::sim::qp::QpSettings;
 use squall::sim::{
     Backend, ControllerSet, FixedSource, MetricKind, MetricSpec, NoProgress, Plan, Sample,
-    Scenario, SignalSet, SimSettings, Variant, stability,
+    SampleStatus, Scenario, SignalSet, SimSettings, Variant, stability,
 };
 
 fn citation() -> Plant {
@@ -156,9 +160,9 @@ fn multirate_monodromy_matches_the_lifted_closed_form() {
 
 #[test]
 fn qp_law_with_inactive_constraints_reproduces_the_affine_law() {
-    // Wide limits: the constrained MPC never touches them, so Clarabel's solution is the
-    // unconstrained optimum and the whole run must agree with the affine law to solver
-    // tolerance.
+    // Wide limits: the constrained MPC never touches them, so every step is served by the
+    // feasible unconstrained minimiser (Clarabel is never called) and the whole run agrees
+    // with the affine law to rounding (the two gains are computed separately).
     let mut plant = citation();
     plant.actuation.lower = vec![-50.0];
     plant.actuation.upper = vec![50.0];
@@ -185,7 +189,129 @@ fn qp_law_with_inactive_constraints_reproduces_the_affine_law() {
     let plan = plan_for(&plant, vec![qp, aff], dt, 1200, 0, x0);
     let out = CpuBackend::default().simulate(&plan, &[0, 1], &NoProgress).expect("simulate");
     let (a, b) = (out.runs[0][0].metrics[0], out.runs[1][0].metrics[0]);
-    assert!((a - b).abs() < 1e-5 * b.abs(), "QP {a} vs affine {b}");
-    assert_eq!(out.runs[0][0].qp.failures, 0);
-    assert_eq!(out.runs[0][0].qp.solves, 120);
+    assert!((a - b).abs() < 1e-9 * b.abs(), "QP {a} vs affine {b}");
+    let counters = &out.runs[0][0].qp;
+    assert_eq!(counters.failures, 0);
+    assert_eq!(counters.steps(), 120);
+    assert_eq!(counters.unconstrained, 120, "{counters:?}");
+}
+
+/// The shipped study `file` with only the controllers `names` (claims and criteria dropped),
+/// run on its first `samples` samples with the QP settings `qp`.
+fn qp_run(file: &str, names: &[&str], samples: usize, qp: QpSettings) -> Results {
+    let mut study = common::shipped_study(file);
+    study.controllers.retain(|c| names.contains(&c.name.as_str()));
+    assert_eq!(study.controllers.len(), names.len(), "{file}: {names:?}");
+    study.claims.clear();
+    study.criteria.clear();
+    let opts = RunOptions { samples: Some(samples), qp, ..RunOptions::default() };
+    run::run(Arc::new(study), &opts, &Quiet).expect("run")
+}
+
+/// The largest difference between two runs' metrics over all samples and controllers,
+/// relative to max(1, |value|); NaN matches NaN. Panics on a status that differs.
+fn largest_metric_change(a: &Results, b: &Results) -> f64 {
+    let mut worst = 0.0f64;
+    for (ra, rb) in a.outcomes.runs.iter().zip(&b.outcomes.runs) {
+        assert_eq!(ra.len(), rb.len());
+        for (i, (oa, ob)) in ra.iter().zip(rb).enumerate() {
+            assert_eq!(oa.status, ob.status, "sample {i}: {:?} vs {:?}", oa.evidence, ob.evidence);
+            for (x, y) in oa.metrics.iter().zip(&ob.metrics) {
+                if x.is_nan() && y.is_nan() {
+                    continue;
+                }
+                let d = (x - y).abs() / x.abs().max(y.abs()).max(1.0);
+                worst = worst.max(if d.is_nan() { f64::INFINITY } else { d });
+            }
+        }
+    }
+    worst
+}
+
+/// The largest difference of the elevator command (controller 0 of `r`'s plan) between the
+/// QP settings `a` and `b`, over the first steps that a trajectory keeps step by step, on each
+/// of the plan's samples.
+fn largest_move_change(r: &Results, a: &QpSettings, b: &QpSettings) -> f64 {
+    let cmd = r.plan.signals.index("cmd:de").expect("cmd:de");
+    let steps = squall::sim::trajectory::MAX_POINTS;
+    let mut worst = 0.0f64;
+    for s in 0..r.plan.samples() {
+        let (_, ta) = CpuBackend { qp: a.clone() }.trajectory(&r.plan, s, 0, steps).expect("a");
+        let (_, tb) = CpuBackend { qp: b.clone() }.trajectory(&r.plan, s, 0, steps).expect("b");
+        assert_eq!(ta.stride, 1, "every step recorded");
+        for (x, y) in ta.signals[cmd].iter().zip(&tb.signals[cmd]) {
+            worst = worst.max((x - y).abs());
+        }
+    }
+    worst
+}
+
+#[test]
+fn qp_polished_moves_do_not_depend_on_clarabel_tolerance() {
+    // The Citation `mpc_fast` QP (8 moves, ±0.5 rad: active in the altitude step's first
+    // seconds and, on the plants whose unconstrained law is unstable, all along the limit
+    // cycle: two of the first four samples). Clarabel alone stops on a relative gap, so its
+    // moves change by far more than 1e-9 between tolerances 1e-8 and 1e-10. Polished, the
+    // moves of the first 8 s and every metric of the 250 s runs agree to 1e-9, statuses
+    // identical.
+    let at = |tolerance, exact| QpSettings {
+        tolerance,
+        polish: exact,
+        unconstrained_shortcut: exact,
+        ..QpSettings::default()
+    };
+    let run_at = |qp| qp_run("citation_altitude.toml", &["mpc_fast"], 4, qp);
+    let (raw8, raw10) = (at(1e-8, false), at(1e-10, false));
+    let (pol8, pol10) = (at(1e-8, true), at(1e-10, true));
+    let before = (run_at(raw8.clone()), run_at(raw10.clone()));
+    let after = (run_at(pol8.clone()), run_at(pol10.clone()));
+    for r in [&after.0, &after.1] {
+        let q = r.controllers[0].qp.as_ref().expect("qp");
+        assert_eq!((q.failures, q.polish_fallbacks), (0, 0), "{q:?}");
+        assert!(q.solves > 0, "the constraint must be active somewhere: {q:?}");
+        let cycles = r.outcomes.runs[0].iter().filter(|o| o.status == SampleStatus::LimitCycle);
+        assert!(cycles.count() > 0, "the sensitive case, a limit cycle, must be among them");
+    }
+    let moves_before = largest_move_change(&after.0, &raw8, &raw10);
+    let moves_after = largest_move_change(&after.0, &pol8, &pol10);
+    assert!(moves_before > 1e-6, "Clarabel alone: moves differ by {moves_before:e} rad");
+    assert!(moves_after <= 1e-9, "polished: moves differ by {moves_after:e} rad");
+    let metrics_before = largest_metric_change(&before.0, &before.1);
+    let metrics_after = largest_metric_change(&after.0, &after.1);
+    assert!(metrics_before > 1e-6, "Clarabel alone: metrics differ by {metrics_before:e}");
+    assert!(metrics_after <= 1e-9, "polished: metrics differ by {metrics_after:e}");
+}
+
+#[test]
+fn qp_unconstrained_shortcut_equals_all_clarabel_runs() {
+    // Every shipped QP law: the run that applies the feasible unconstrained minimiser without
+    // Clarabel equals the run that sends every step to Clarabel and the polish, to 1e-9 on
+    // every metric with identical statuses, while calling Clarabel on only part of the steps.
+    for (file, names, samples) in [
+        ("citation_altitude.toml", &["mpc", "mpc_fast"][..], 4),
+        ("hexacopter_rotor_limits.toml", &["mpc"][..], 32),
+        // One plant, the 15 gusts of its family.
+        ("gla_nominal.toml", &["mpc_lqg_qp"][..], 1),
+    ] {
+        let shortcut = qp_run(file, names, samples, QpSettings::default());
+        let all = qp_run(
+            file,
+            names,
+            samples,
+            QpSettings { unconstrained_shortcut: false, ..QpSettings::default() },
+        );
+        let change = largest_metric_change(&shortcut, &all);
+        assert!(change <= 1e-9, "{file}: metrics differ by {change:e}");
+        // The study's open loop (a reduction baseline) runs too; it has no QP.
+        let qp_laws = shortcut.controllers.iter().zip(&all.controllers);
+        for (a, b) in qp_laws.filter(|(a, _)| names.contains(&a.name.as_str())) {
+            let (qa, qb) = (a.qp.as_ref().expect("qp"), b.qp.as_ref().expect("qp"));
+            assert_eq!(qa.steps, qb.steps, "{file} {}", a.name);
+            assert_eq!(qb.solves, qb.steps, "{file} {}: every step to Clarabel", a.name);
+            assert!(qa.unconstrained > 0, "{file} {}: the shortcut served no step", a.name);
+            for q in [qa, qb] {
+                assert_eq!((q.failures, q.polish_fallbacks), (0, 0), "{file} {}: {q:?}", a.name);
+            }
+        }
+    }
 }

@@ -97,6 +97,10 @@ pub struct QpSolver {
     settings: QpSettings,
     /// −H⁻¹F (nm × nθ): the unconstrained minimiser per θ.
     unconstrained_gain: DMatrix<f64>,
+    /// |H| |U|, |F| and |S| (U = −H⁻¹F): the rounding scales of H m_u + q and of b.
+    abs_hu: DMatrix<f64>,
+    abs_f: DMatrix<f64>,
+    abs_s: DMatrix<f64>,
     polisher: Polisher,
     q: DVector<f64>,
     b: DVector<f64>,
@@ -161,11 +165,15 @@ impl QpSolver {
             ..DefaultSettings::default()
         };
         let solver = DefaultSolver::new(&p, &q, &a, &b, &cones, s).map_err(|e| e.to_string())?;
+        let abs_hu = law.h.abs() * unconstrained_gain.abs();
         Ok(QpSolver {
             solver,
             law: law.clone(),
             settings: settings.clone(),
             unconstrained_gain,
+            abs_hu,
+            abs_f: law.f.abs(),
+            abs_s: law.s.abs(),
             polisher,
             q: DVector::zeros(nm),
             b: DVector::from_vec(b),
@@ -217,9 +225,19 @@ impl QpSolver {
         } else if !self.settings.polish {
             QpRoute::InteriorPoint
         } else {
-            match self.polisher.polish(
-                &law.h, &law.g, &self.q, &self.b, &self.m_u, &sol.z, &sol.s,
-            ) {
+            let abs_theta = theta.abs();
+            let q_terms = &self.abs_hu * &abs_theta + &self.abs_f * &abs_theta;
+            let b_terms = law.w.abs() + &self.abs_s * &abs_theta;
+            let qp = polish::Instance {
+                h: &law.h,
+                g: &law.g,
+                q: &self.q,
+                b: &self.b,
+                m_u: &self.m_u,
+                q_terms: &q_terms,
+                b_terms: &b_terms,
+            };
+            match self.polisher.polish(&qp, &sol.z, &sol.s) {
                 Ok(()) => QpRoute::Polished,
                 Err(why) => QpRoute::PolishRejected(why),
             }
@@ -253,6 +271,309 @@ mod tests {
     use super::*;
     use crate::control::AffineLaw;
     use nalgebra::DMatrix;
+    use proptest::prelude::*;
+
+    /// min ½ mᵀHm + θᵀm s.t. G m ≤ w: F = I, S = 0, every move applied.
+    fn law(h: DMatrix<f64>, g: DMatrix<f64>, w: DVector<f64>) -> QpLaw {
+        let n = h.nrows();
+        let k = -h.clone().cholesky().expect("H > 0").inverse();
+        QpLaw {
+            f: DMatrix::identity(n, n),
+            s: DMatrix::zeros(g.nrows(), n),
+            nu: n,
+            unconstrained: AffineLaw { k, k0: DVector::zeros(n) },
+            h,
+            g,
+            w,
+        }
+    }
+
+    /// The polish's view of `l` at q (S = 0): `terms` holds |q| and |w|, the magnitudes of
+    /// data given exactly.
+    fn instance<'a>(
+        l: &'a QpLaw,
+        q: &'a DVector<f64>,
+        m_u: &'a DVector<f64>,
+        terms: &'a (DVector<f64>, DVector<f64>),
+    ) -> polish::Instance<'a> {
+        polish::Instance { h: &l.h, g: &l.g, q, b: &l.w, m_u, q_terms: &terms.0, b_terms: &terms.1 }
+    }
+
+    fn settings(shortcut: bool) -> QpSettings {
+        QpSettings { unconstrained_shortcut: shortcut, ..QpSettings::default() }
+    }
+
+    /// The KKT residuals of (m, λ): primal violation, most negative multiplier, largest
+    /// |λ_i · slack_i| and stationarity ‖H m + q + Gᵀλ‖_∞.
+    fn kkt_residuals(
+        law: &QpLaw,
+        q: &DVector<f64>,
+        m: &DVector<f64>,
+        lam: &DVector<f64>,
+    ) -> (f64, f64, f64, f64) {
+        let slack = &law.g * m - &law.w;
+        let primal = slack.max().max(0.0);
+        let dual = (-lam.min()).max(0.0);
+        let comp = slack.component_mul(lam).amax();
+        let stat = (&law.h * m + q + law.g.tr_mul(lam)).amax();
+        (primal, dual, comp, stat)
+    }
+
+    /// The minimiser by enumeration: every set of at most n independent rows, its KKT system
+    /// [H Aᵀ; A 0] solved by LU, kept when primal and dual feasible (Carathéodory: some
+    /// independent subset of the active rows carries non-negative multipliers, so the optimum
+    /// is among them, degenerate vertices included).
+    fn brute_force(law: &QpLaw, q: &DVector<f64>) -> Option<DVector<f64>> {
+        let (nc, n) = law.g.shape();
+        let mut best: Option<(f64, DVector<f64>)> = None;
+        for mask in 0u32..(1 << nc) {
+            let rows: Vec<usize> = (0..nc).filter(|&i| mask & (1 << i) != 0).collect();
+            let k = rows.len();
+            if k > n {
+                continue;
+            }
+            let mut kkt = DMatrix::zeros(n + k, n + k);
+            let mut rhs = DVector::zeros(n + k);
+            kkt.view_mut((0, 0), (n, n)).copy_from(&law.h);
+            rhs.rows_mut(0, n).copy_from(&(-q));
+            for (a, &i) in rows.iter().enumerate() {
+                for j in 0..n {
+                    kkt[(n + a, j)] = law.g[(i, j)];
+                    kkt[(j, n + a)] = law.g[(i, j)];
+                }
+                rhs[n + a] = law.w[i];
+            }
+            let lu = kkt.lu();
+            // Dependent row sets make the KKT matrix singular; their optimum is also reached
+            // by an independent subset.
+            if lu.determinant().abs() < 1e-12 {
+                continue;
+            }
+            let Some(sol) = lu.solve(&rhs) else { continue };
+            let m = sol.rows(0, n).clone_owned();
+            let primal_ok = (&law.g * &m - &law.w).iter().all(|v| *v <= 1e-10);
+            let dual_ok = sol.rows(n, k).iter().all(|v| *v >= -1e-10);
+            if primal_ok && dual_ok {
+                let cost = 0.5 * m.dot(&(&law.h * &m)) + q.dot(&m);
+                if best.as_ref().is_none_or(|(c, _)| cost < *c) {
+                    best = Some((cost, m));
+                }
+            }
+        }
+        best.map(|(_, m)| m)
+    }
+
+    #[test]
+    fn box_qp_is_exact_and_routed() {
+        // min ½·2 m² + m·θ s.t. |m| ≤ 0.5: m* = −θ/2 inside (the shortcut), ±0.5 exactly
+        // outside (Clarabel stops short of the bound; the polish lands on it).
+        let l = law(
+            DMatrix::from_element(1, 1, 2.0),
+            DMatrix::from_column_slice(2, 1, &[1.0, -1.0]),
+            DVector::from_vec(vec![0.5, 0.5]),
+        );
+        let mut s = QpSolver::new(&l, &QpSettings::default()).expect("setup");
+        let mut u = DVector::zeros(1);
+        for (theta, want, route) in [
+            (0.4, -0.2, QpRoute::Unconstrained),
+            (3.0, -0.5, QpRoute::Polished),
+            (-5.0, 0.5, QpRoute::Polished),
+        ] {
+            let r = s.solve(&DVector::from_element(1, theta), &mut u);
+            assert_eq!(r.route, route, "theta {theta}");
+            assert!((u[0] - want).abs() <= 1e-15, "theta {theta}: {} vs {want}", u[0]);
+        }
+        // The multiplier of the upper bound at θ = 3: 2·(−0.5) + 3 + λ·(−1)·… — stationarity
+        // 2 m + θ − λ_lower = 0 at m = −0.5 gives λ_lower = 2.
+        s.solve(&DVector::from_element(1, 3.0), &mut u);
+        assert!((s.multipliers()[1] - 2.0).abs() < 1e-12, "{}", s.multipliers());
+        assert!(s.multipliers()[0].abs() < 1e-12);
+    }
+
+    #[test]
+    fn degenerate_vertex_in_2d_is_polished_exactly() {
+        // min ½‖m‖² + θᵀm s.t. m1 ≤ 1, m2 ≤ 1, m1 + m2 ≤ 2 with θ = (−5, −1.5): the
+        // unconstrained minimiser (5, 1.5) is cut off at the vertex (1, 1), where all three
+        // rows are active (two variables: LICQ fails). −∇ = (4, 0.5) = 3.5·(1,0) + 0.5·(1,1)
+        // = 4·(1,0) + 0.5·(0,1): multipliers exist, not unique; rows 2 and 3 alone would need
+        // λ₂ = −3.5.
+        let l = law(
+            DMatrix::identity(2, 2),
+            DMatrix::from_row_slice(3, 2, &[1.0, 0.0, 0.0, 1.0, 1.0, 1.0]),
+            DVector::from_vec(vec![1.0, 1.0, 2.0]),
+        );
+        let theta = DVector::from_vec(vec![-5.0, -1.5]);
+        for shortcut in [true, false] {
+            let mut s = QpSolver::new(&l, &settings(shortcut)).expect("setup");
+            let mut u = DVector::zeros(2);
+            let r = s.solve(&theta, &mut u);
+            assert_eq!(r.route, QpRoute::Polished);
+            assert!((&u - DVector::from_vec(vec![1.0, 1.0])).amax() <= 1e-14, "{u}");
+            let (p, d, c, st) = kkt_residuals(&l, &theta, &u, s.multipliers());
+            assert!(p <= 1e-14 && d <= 1e-12 && c <= 1e-12 && st <= 1e-12, "{p} {d} {c} {st}");
+        }
+    }
+
+    #[test]
+    fn polisher_certifies_a_degenerate_vertex_from_a_wrong_pair() {
+        // The vertex above, with duals that put rows 3 and 2 first: the greedy pair gives
+        // λ₂ = −3.5 at the right point; the polish must still certify the vertex with valid
+        // multipliers (non-negative least squares over the three active rows), neither
+        // rejecting it nor moving the point.
+        let l = law(
+            DMatrix::identity(2, 2),
+            DMatrix::from_row_slice(3, 2, &[1.0, 0.0, 0.0, 1.0, 1.0, 1.0]),
+            DVector::from_vec(vec![1.0, 1.0, 2.0]),
+        );
+        let q = DVector::from_vec(vec![-5.0, -1.5]);
+        let chol = l.h.clone().cholesky().expect("H > 0");
+        let mut p = Polisher::new(&chol.l(), &l.g).expect("factor");
+        let m_u = -&q;
+        let (z, s) = ([0.0, 1.0, 10.0], [1e-9, 1e-9, 1e-9]);
+        p.polish(&instance(&l, &q, &m_u, &(q.abs(), l.w.abs())), &z, &s).expect("certified");
+        assert!((p.moves() - DVector::from_vec(vec![1.0, 1.0])).amax() <= 1e-14);
+        let (pr, d, c, st) = kkt_residuals(&l, &q, p.moves(), p.multipliers());
+        assert!(pr <= 1e-14 && d <= 1e-12 && c <= 1e-12 && st <= 1e-12, "{pr} {d} {c} {st}");
+        assert!(p.multipliers()[0] > 3.0, "row 1 must carry the pull: {}", p.multipliers());
+    }
+
+    #[test]
+    fn polisher_corrects_a_wrong_guess() {
+        // The box QP at θ = 3 (m* = −0.5 on the lower bound, row 2), guessed as the upper bound
+        // (row 1) active: the first solve gives m = 0.5 with λ₁ < 0; dropping it gives the
+        // unconstrained point −1.5, which violates row 2; adding it gives the optimum.
+        let l = law(
+            DMatrix::from_element(1, 1, 2.0),
+            DMatrix::from_column_slice(2, 1, &[1.0, -1.0]),
+            DVector::from_vec(vec![0.5, 0.5]),
+        );
+        let q = DVector::from_element(1, 3.0);
+        let chol = l.h.clone().cholesky().expect("H > 0");
+        let mut p = Polisher::new(&chol.l(), &l.g).expect("factor");
+        let m_u = DVector::from_element(1, -1.5);
+        p.polish(&instance(&l, &q, &m_u, &(q.abs(), l.w.abs())), &[5.0, 0.0], &[0.0, 1.0])
+            .expect("certified");
+        assert!((p.moves()[0] + 0.5).abs() <= 1e-15, "{}", p.moves());
+        assert!((p.multipliers()[1] - 2.0).abs() <= 1e-12, "{}", p.multipliers());
+    }
+
+    #[test]
+    fn polisher_rejects_what_it_cannot_certify() {
+        // Non-finite duals from a broken solve are refused, not polished.
+        let l = law(
+            DMatrix::from_element(1, 1, 2.0),
+            DMatrix::from_column_slice(2, 1, &[1.0, -1.0]),
+            DVector::from_vec(vec![0.5, 0.5]),
+        );
+        let chol = l.h.clone().cholesky().expect("H > 0");
+        let mut p = Polisher::new(&chol.l(), &l.g).expect("factor");
+        let q = DVector::from_element(1, 3.0);
+        let m_u = DVector::from_element(1, -1.5);
+        let r =
+            p.polish(&instance(&l, &q, &m_u, &(q.abs(), l.w.abs())), &[f64::NAN, 0.0], &[0.0, 1.0]);
+        assert_eq!(r, Err(polish::Rejection::NotFinite));
+    }
+
+    /// A random strictly convex QP in n ≤ 3 variables with nc ≤ 6 rows, feasible at m0: H =
+    /// MᵀM + 0.1 I, unit rows, w = G m0 + slack with some slacks exactly 0.
+    fn random_qp(
+        n: usize,
+        nc: usize,
+        raw: &[f64],
+        zero_slack: &[bool],
+    ) -> Option<(QpLaw, DVector<f64>)> {
+        let mut it = raw.iter().copied();
+        let mut next = || it.next().expect("enough numbers");
+        let m = DMatrix::from_fn(n, n, |_, _| next());
+        let h = m.transpose() * &m + DMatrix::identity(n, n) * 0.1;
+        let mut g = DMatrix::from_fn(nc, n, |_, _| next());
+        for mut row in g.row_iter_mut() {
+            let norm = row.norm();
+            if norm < 0.1 {
+                return None;
+            }
+            row /= norm;
+        }
+        let m0 = DVector::from_fn(n, |_, _| next());
+        let slack = DVector::from_fn(nc, |i, _| if zero_slack[i] { 0.0 } else { next().abs() });
+        let w = &g * &m0 + slack;
+        let theta = DVector::from_fn(n, |_, _| 3.0 * next());
+        Some((law(h, g, w), theta))
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(1024))]
+
+        #[test]
+        fn polished_solution_satisfies_kkt_and_matches_enumeration(
+            n in 1usize..=3,
+            nc in 1usize..=6,
+            raw in prop::collection::vec(-1.0f64..1.0, 40),
+            zero_slack in prop::collection::vec(any::<bool>(), 6),
+        ) {
+            let Some((l, theta)) = random_qp(n, nc, &raw, &zero_slack) else {
+                return Err(TestCaseError::reject("a row too short to normalise"));
+            };
+            let want = brute_force(&l, &theta).expect("a feasible strictly convex QP has a minimiser");
+            for shortcut in [true, false] {
+                let mut s = QpSolver::new(&l, &settings(shortcut)).expect("setup");
+                let mut u = DVector::zeros(n);
+                let r = s.solve(&theta, &mut u);
+                prop_assert!(
+                    matches!(r.route, QpRoute::Polished | QpRoute::Unconstrained),
+                    "route {:?}", r.route
+                );
+                let scale = 1.0 + want.amax();
+                prop_assert!((&u - &want).amax() <= 1e-9 * scale, "{} vs {}", u, want);
+                let (p, d, c, st) = kkt_residuals(&l, &theta, s.moves(), s.multipliers());
+                prop_assert!(p <= 1e-9 && d <= 1e-9 && c <= 1e-9 && st <= 1e-9,
+                    "KKT residuals {} {} {} {}", p, d, c, st);
+            }
+        }
+
+        #[test]
+        fn degenerate_vertex_qps_are_solved_exactly(
+            n in 1usize..=3,
+            through in 1usize..=6,
+            extra in 0usize..=2,
+            raw in prop::collection::vec(-1.0f64..1.0, 60),
+        ) {
+            // `through` rows pass through m0 (more than n: primal degenerate), `extra` more
+            // have slack; q = −H m0 − Σ μ_i g_i with μ ≥ 0 on the rows through m0 makes m0
+            // the minimiser by construction (KKT holds there, H > 0).
+            let nc = through + extra;
+            let mut it = raw.iter().copied();
+            let mut next = || it.next().expect("enough numbers");
+            let m = DMatrix::from_fn(n, n, |_, _| next());
+            let h = m.transpose() * &m + DMatrix::identity(n, n) * 0.1;
+            let g = DMatrix::from_fn(nc, n, |_, _| next());
+            prop_assume!(g.row_iter().all(|r| r.norm() > 0.1));
+            let m0 = DVector::from_fn(n, |_, _| next());
+            let w = DVector::from_fn(nc, |i, _| {
+                let b = g.row(i).dot(&m0.transpose());
+                if i < through { b } else { b + 0.05 + next().abs() }
+            });
+            let mut q = -(&h * &m0);
+            for i in 0..through {
+                let mu = 2.0 * next().abs();
+                q.axpy(-mu, &g.row(i).transpose(), 1.0);
+            }
+            let l = law(h, g, w);
+            for shortcut in [true, false] {
+                let mut s = QpSolver::new(&l, &settings(shortcut)).expect("setup");
+                let mut u = DVector::zeros(n);
+                let r = s.solve(&q, &mut u);
+                prop_assert!(
+                    matches!(r.route, QpRoute::Polished | QpRoute::Unconstrained),
+                    "route {:?}", r.route
+                );
+                prop_assert!((&u - &m0).amax() <= 1e-9 * (1.0 + m0.amax()), "{} vs {}", u, m0);
+                let (p, d, c, st) = kkt_residuals(&l, &q, s.moves(), s.multipliers());
+                prop_assert!(p <= 1e-9 && d <= 1e-9 && c <= 1e-9 && st <= 1e-9,
+                    "KKT residuals {} {} {} {}", p, d, c, st);
+            }
+        }
+    }
 
     #[test]
     fn box_qp_matches_hand_solution() {

@@ -43,11 +43,17 @@
 //!    accepted without step 6.
 //! 6. **Certificate.** The candidate is accepted only when, with scale-aware tolerances
 //!    ([`EPS_PRIMAL`], [`EPS_DUAL`], [`EPS_STATIONARITY`]):
-//!    - primal feasibility: g_i m − b_i ≤ ε_p (1 + |b_i| + Σ_j |g_ij m_j|) for every row;
+//!    - primal feasibility: g_i m − b_i ≤ ε_p (1 + |w_i| + (|S||θ|)_i + Σ_j |g_ij m_j|) for
+//!      every row;
 //!    - dual feasibility: λ_i ‖v_i‖ ≥ −ε_d (1 + ‖y_u‖_∞);
 //!    - complementarity: every row with λ_i ≠ 0 has |g_i m − b_i| within its primal tolerance;
-//!    - stationarity, checked in the original variables: ‖H m + q + Gᵀλ‖_∞ ≤
-//!      ε_s (1 + ‖q‖_∞ + ‖H m‖_∞).
+//!    - stationarity, checked in the original variables, componentwise: |H m + q + Gᵀλ|_j ≤
+//!      ε_s (1 + (|H|(|U||θ|))_j + (|F||θ|)_j + (|H||m|)_j + (|G|ᵀ|λ|)_j).
+//!
+//!    Each tolerance is rounding level (ε ≈ 1e-12 against the magnitudes of the terms that
+//!    were summed, [`Instance`]): the data q = F θ, b = w + S θ and m_u = U θ are themselves
+//!    only known to that accuracy, so nothing finer can be certified, and anything coarser
+//!    would let two different active sets both pass.
 //!
 //! A strictly convex QP has one minimiser, and a point that passes these checks is it to within
 //! the tolerances (times the conditioning of H), whatever the active-set guess was: the guess
@@ -59,16 +65,21 @@ use nalgebra::{DMatrix, DVector};
 
 use crate::linalg::nnls;
 
-/// Relative primal-feasibility tolerance of the certificate. The polished m is exact up to
-/// rounding (~1e-15 relative on the shipped QPs); 1e-9 leaves room for the conditioning of H
-/// and still bounds the error of an accepted m far below the 1e-9 agreement the loops promise
-/// on metrics of order one.
-pub const EPS_PRIMAL: f64 = 1e-9;
+/// Relative primal-feasibility tolerance of the certificate: rounding level (≈ 5000 ε). A
+/// refined KKT solve meets its working rows to a few ulps; a row outside the working set that
+/// is violated by more is a wrong active set, not rounding, and must send the polish round the
+/// corrections again. (At 1e-9 the unconstrained minimiser of an `mpc_fast` step that
+/// overshot +0.5 rad by 4.5e-10 passed with an empty active set at Clarabel tolerance 1e-8,
+/// and the same step came out exactly on the bound at 1e-10: two certified answers, and the
+/// unstable loop amplified the difference into its metrics.)
+pub const EPS_PRIMAL: f64 = 1e-12;
 /// Dual-feasibility tolerance: how negative a multiplier may be, as a y-length relative to
-/// 1 + ‖y_u‖_∞ (a weakly active row's multiplier is 0 up to rounding).
-pub const EPS_DUAL: f64 = 1e-9;
-/// Stationarity tolerance, relative to 1 + ‖q‖_∞ + ‖H m‖_∞.
-pub const EPS_STATIONARITY: f64 = 1e-9;
+/// 1 + ‖y_u‖_∞ (a weakly active row's multiplier is 0 up to rounding). Rounding level, for the
+/// reason given at [`EPS_PRIMAL`].
+pub const EPS_DUAL: f64 = 1e-12;
+/// Stationarity tolerance, componentwise against the magnitudes of the terms of
+/// H m + q + Gᵀλ (see the module doc).
+pub const EPS_STATIONARITY: f64 = 1e-12;
 /// A guessed row whose Gram–Schmidt remainder is at most this fraction of its length is
 /// treated as dependent on the rows kept before it. √ε: exact dependence leaves ~1e-16, and a
 /// row dropped wrongly is caught by the certificate (it costs a fallback, never accuracy).
@@ -93,6 +104,28 @@ pub enum Rejection {
     Complementarity,
     /// The stationarity residual exceeds its tolerance (ill-conditioned active set).
     Stationarity,
+}
+
+/// One QP instance, min ½ mᵀHm + qᵀm s.t. G m ≤ b, with its unconstrained minimiser and the
+/// magnitudes of the terms that formed q and b: q = F θ and b = w + S θ are rounded with their
+/// terms, not with their (possibly cancelling) sums, and so is m_u = U θ (U = −H⁻¹F), so the
+/// certificate measures its residuals against these.
+#[derive(Debug, Clone, Copy)]
+pub struct Instance<'a> {
+    /// Hessian H (nm × nm), positive definite.
+    pub h: &'a DMatrix<f64>,
+    /// Constraint matrix G (nc × nm).
+    pub g: &'a DMatrix<f64>,
+    /// Linear term q (nm).
+    pub q: &'a DVector<f64>,
+    /// Constraint bound b (nc).
+    pub b: &'a DVector<f64>,
+    /// The unconstrained minimiser −H⁻¹q (nm).
+    pub m_u: &'a DVector<f64>,
+    /// Per variable, |H| (|U| |θ|) + |F| |θ|: the scale of the rounding of H m_u + q.
+    pub q_terms: &'a DVector<f64>,
+    /// Per row, |w| + |S| |θ|: the scale of the rounding of b.
+    pub b_terms: &'a DVector<f64>,
 }
 
 /// The factorisations a polish reuses for every solve of one QP law.
@@ -134,20 +167,10 @@ impl Polisher {
         &self.lambda
     }
 
-    /// Polishes the interior-point answer (duals `z`, slacks `s`) of the QP with Hessian `h`,
-    /// linear term `q`, constraints `g m ≤ b`, whose unconstrained minimiser is `m_u`. On
-    /// success [`Self::moves`] and [`Self::multipliers`] hold the certified solution.
-    #[allow(clippy::too_many_arguments, reason = "the QP's data and the solver's answer")]
-    pub fn polish(
-        &mut self,
-        h: &DMatrix<f64>,
-        g: &DMatrix<f64>,
-        q: &DVector<f64>,
-        b: &DVector<f64>,
-        m_u: &DVector<f64>,
-        z: &[f64],
-        s: &[f64],
-    ) -> Result<(), Rejection> {
+    /// Polishes the interior-point answer (duals `z`, slacks `s`) of `qp`. On success
+    /// [`Self::moves`] and [`Self::multipliers`] hold the certified solution.
+    pub fn polish(&mut self, qp: &Instance, z: &[f64], s: &[f64]) -> Result<(), Rejection> {
+        let (g, b, m_u) = (qp.g, qp.b, qp.m_u);
         let nc = g.nrows();
         if !z.iter().chain(s).all(|v| v.is_finite()) {
             return Err(Rejection::NotFinite);
@@ -170,7 +193,7 @@ impl Polisher {
                 self.m.copy_from(m_u);
                 y.copy_from(&y_u);
             } else {
-                working = self.kkt_solve(h, g, q, b, &working, &y_u, &mut y);
+                working = self.kkt_solve(qp, &working, &y_u, &mut y);
             }
             if !self.m.iter().all(|v| v.is_finite()) {
                 return Err(Rejection::NotFinite);
@@ -182,7 +205,7 @@ impl Polisher {
                 return Err(last);
             }
             seen.push(key);
-            let tol = primal_tolerances(g, b, &self.m);
+            let tol = primal_tolerances(qp, &self.m);
             let slack = g * &self.m - b;
             let scaled = |i: usize| self.lambda[i] * self.v_norm[i];
             let negative = working
@@ -202,17 +225,15 @@ impl Polisher {
                 }
             }
             // The most violated row, in y-distance, joins the working set first in line.
-            let violated = (0..nc)
-                .filter(|&i| slack[i] > tol[i])
-                .max_by(|&a, &b| {
-                    (slack[a] / self.v_norm[a]).total_cmp(&(slack[b] / self.v_norm[b]))
-                });
+            let violated = (0..nc).filter(|&i| slack[i] > tol[i]).max_by(|&a, &b| {
+                (slack[a] / self.v_norm[a]).total_cmp(&(slack[b] / self.v_norm[b]))
+            });
             if let Some(i) = violated {
                 last = Rejection::Primal;
                 working.insert(0, i);
                 continue;
             }
-            return self.certify(h, g, q, b, y_scale);
+            return self.certify(qp, y_scale);
         }
         Err(last)
     }
@@ -242,17 +263,14 @@ impl Polisher {
 
     /// Solves the KKT system of the independent rows among `guess` (strongest pull first):
     /// writes m, y = Lᵀ m and the multipliers, returns the rows kept (in `guess` order).
-    #[allow(clippy::too_many_arguments, reason = "the QP's data and the point to write")]
     fn kkt_solve(
         &mut self,
-        h: &DMatrix<f64>,
-        g: &DMatrix<f64>,
-        q: &DVector<f64>,
-        b: &DVector<f64>,
+        qp: &Instance,
         guess: &[usize],
         y_u: &DVector<f64>,
         y: &mut DVector<f64>,
     ) -> Vec<usize> {
+        let (h, g, q, b) = (qp.h, qp.g, qp.q, qp.b);
         // Which rows: greedy in pull order, so a dependent row loses to the ones that pull
         // harder. Then the factorisation again in index order, so that the polished point
         // depends only on the set, not on Clarabel's duals (bit for bit the same answer at any
@@ -329,21 +347,14 @@ impl Polisher {
     }
 
     /// The KKT certificate of the module doc on (m, λ).
-    fn certify(
-        &self,
-        h: &DMatrix<f64>,
-        g: &DMatrix<f64>,
-        q: &DVector<f64>,
-        b: &DVector<f64>,
-        y_scale: f64,
-    ) -> Result<(), Rejection> {
-        let m = &self.m;
-        let tol = primal_tolerances(g, b, m);
-        let slack = g * m - b;
+    fn certify(&self, qp: &Instance, y_scale: f64) -> Result<(), Rejection> {
+        let (h, g) = (qp.h, qp.g);
+        let (m, lam) = (&self.m, &self.lambda);
+        let tol = primal_tolerances(qp, m);
+        let slack = g * m - qp.b;
         if (0..g.nrows()).any(|i| slack[i] > tol[i]) {
             return Err(Rejection::Primal);
         }
-        let lam = &self.lambda;
         if (0..g.nrows()).any(|i| lam[i] * self.v_norm[i] < -EPS_DUAL * y_scale) {
             return Err(Rejection::Dual);
         }
@@ -351,11 +362,15 @@ impl Polisher {
         if (0..g.nrows()).any(|i| lam[i] != 0.0 && slack[i].abs() > tol[i]) {
             return Err(Rejection::Complementarity);
         }
-        let hm = h * m;
-        let residual = &hm + q + g.tr_mul(lam);
-        let scale = 1.0 + q.amax() + hm.amax();
-        if !(residual.amax() <= EPS_STATIONARITY * scale) {
-            return Err(Rejection::Stationarity);
+        let residual = h * m + qp.q + g.tr_mul(lam);
+        for j in 0..m.len() {
+            // Rounding of H m + q + Gᵀλ: its terms' magnitudes, componentwise.
+            let hm: f64 = h.row(j).iter().zip(m.iter()).map(|(a, x)| (a * x).abs()).sum();
+            let gl: f64 = g.column(j).iter().zip(lam.iter()).map(|(a, l)| (a * l).abs()).sum();
+            let scale = 1.0 + qp.q_terms[j] + hm + gl;
+            if !(residual[j].abs() <= EPS_STATIONARITY * scale) {
+                return Err(Rejection::Stationarity);
+            }
         }
         Ok(())
     }
@@ -390,13 +405,13 @@ fn range_space(
     (y, lam)
 }
 
-/// Per row, the primal tolerance ε_p (1 + |b_i| + Σ_j |g_ij m_j|): rounding of g_i m − b_i
-/// scales with its terms, not with their (possibly cancelling) sum.
-fn primal_tolerances(g: &DMatrix<f64>, b: &DVector<f64>, m: &DVector<f64>) -> Vec<f64> {
-    (0..g.nrows())
+/// Per row, the primal tolerance ε_p (1 + |w_i| + (|S||θ|)_i + Σ_j |g_ij m_j|): rounding of
+/// g_i m − b_i scales with its terms, not with their (possibly cancelling) sum.
+fn primal_tolerances(qp: &Instance, m: &DVector<f64>) -> Vec<f64> {
+    (0..qp.g.nrows())
         .map(|i| {
-            let terms: f64 = g.row(i).iter().zip(m.iter()).map(|(a, x)| (a * x).abs()).sum();
-            EPS_PRIMAL * (1.0 + b[i].abs() + terms)
+            let terms: f64 = qp.g.row(i).iter().zip(m.iter()).map(|(a, x)| (a * x).abs()).sum();
+            EPS_PRIMAL * (1.0 + qp.b_terms[i] + terms)
         })
         .collect()
 }
