@@ -156,7 +156,7 @@ pub fn summary(r: &Results) -> Value {
                     "unconstrained_steps": q.unconstrained,
                     "clarabel_fraction": num(q.clarabel_fraction()),
                     "median_us": num(q.median_us), "p99_us": num(q.p99_us),
-                    "max_us": num(q.max_us), "failures": q.failures,
+                    "max_us": num(q.max_us), "failures": q.failures, "retries": q.retries,
                     "polish_fallbacks": q.polish_fallbacks,
                     "mean_iterations": num(q.mean_iterations),
                     "variables": q.size.0, "constraints": q.size.1,

@@ -417,17 +417,18 @@ pub fn report(r: &Results) -> String {
             o,
             "Each controller step first tries the unconstrained minimiser; Clarabel is called only \
              when it violates a constraint, and its answer is polished on its active set (a \
-             fallback applies the interior-point answer). Times are per Clarabel call, polish \
-             included.\n"
+             fallback applies the interior-point answer). A call that stops without a solution is \
+             retried once on a solver set up for that step's data. Times are per Clarabel call, \
+             polish and retry included.\n"
         );
         let _ = writeln!(
             o,
-            "| controller | variables | constraints | steps | Clarabel calls | Clarabel fraction | median µs | p99 µs | max µs | mean iterations | failures | polish fallbacks |\n|---|---|---|---|---|---|---|---|---|---|---|---|"
+            "| controller | variables | constraints | steps | Clarabel calls | Clarabel fraction | median µs | p99 µs | max µs | mean iterations | retries | failures | polish fallbacks |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|"
         );
         for (c, q) in qps {
             let _ = writeln!(
                 o,
-                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                 c.name,
                 q.size.0,
                 q.size.1,
@@ -438,6 +439,7 @@ pub fn report(r: &Results) -> String {
                 fmt(q.p99_us),
                 fmt(q.max_us),
                 fmt(q.mean_iterations),
+                q.retries,
                 q.failures,
                 q.polish_fallbacks
             );

@@ -174,6 +174,8 @@ pub struct QpResult {
     pub unconstrained: u64,
     /// Failed solves.
     pub failures: u64,
+    /// Solves retried on a solver set up for the step's data.
+    pub retries: u64,
     /// Clarabel answers whose active-set polish failed its certificate (the interior-point
     /// answer was applied).
     pub polish_fallbacks: u64,
@@ -584,6 +586,7 @@ pub fn run(
                 p99_us: t.quantile_us(0.99),
                 max_us: t.max_us,
                 failures: runs.iter().map(|o| o.qp.failures).sum(),
+                retries: runs.iter().map(|o| o.qp.retries).sum(),
                 mean_iterations: if solves > 0 { iters as f64 / solves as f64 } else { f64::NAN },
                 size,
             }

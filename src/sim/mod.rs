@@ -91,8 +91,12 @@ pub struct QpCounters {
     pub solves: u64,
     /// Steps served by the feasible unconstrained minimiser, without calling Clarabel.
     pub unconstrained: u64,
-    /// Clarabel calls that did not return `Solved`/`AlmostSolved`.
+    /// Clarabel calls that wrote no command: no `Solved`/`AlmostSolved` after the retry, and
+    /// no certified polish of the last iterate.
     pub failures: u64,
+    /// Clarabel calls retried on a solver set up for the step's data (the reused solver had
+    /// stopped without a solution).
+    pub retries: u64,
     /// Clarabel answers whose polish failed its certificate (the interior-point answer was
     /// applied).
     pub polish_fallbacks: u64,
@@ -109,6 +113,7 @@ impl QpCounters {
         }
         self.solves += 1;
         self.iterations += u64::from(step.iterations);
+        self.retries += u64::from(step.retried);
         match step.route {
             qp::QpRoute::Failed => self.failures += 1,
             qp::QpRoute::PolishRejected(_) => self.polish_fallbacks += 1,

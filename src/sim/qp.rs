@@ -56,13 +56,15 @@ impl Default for QpSettings {
 pub enum QpRoute {
     /// The unconstrained minimiser was feasible; Clarabel was not called.
     Unconstrained,
-    /// Clarabel, then a polish that passed its certificate.
+    /// Clarabel, then a polish that passed its certificate (also from an iterate that
+    /// stopped short of Clarabel's own tolerances).
     Polished,
     /// Clarabel's answer as it is: the polish was rejected (a counted fallback).
     PolishRejected(polish::Rejection),
     /// Clarabel's answer as it is, polish switched off.
     InteriorPoint,
-    /// Clarabel returned no solution (the command is left untouched).
+    /// Clarabel returned no solution and none could be certified from its last iterate (the
+    /// command is left untouched).
     Failed,
 }
 
@@ -71,8 +73,10 @@ pub enum QpRoute {
 pub struct QpStep {
     /// How the command was found.
     pub route: QpRoute,
-    /// Interior-point iterations (0 for the shortcut).
+    /// Interior-point iterations (0 for the shortcut; a retry's included).
     pub iterations: u32,
+    /// Whether the solve was retried on a solver set up for this step's data.
+    pub retried: bool,
     /// Wall time of the Clarabel call and its polish (µs; 0 for the shortcut, which is not
     /// timed).
     pub time_us: f64,
@@ -93,6 +97,12 @@ impl QpStep {
 /// A reusable solver for one `QpLaw`.
 pub struct QpSolver {
     solver: DefaultSolver<f64>,
+    /// P (upper triangle of H), A = G, the cones and Clarabel's settings: a retry sets up a
+    /// solver for one step's data from them.
+    p: CscMatrix<f64>,
+    a: CscMatrix<f64>,
+    cones: Vec<SupportedConeT<f64>>,
+    clarabel: DefaultSettings<f64>,
     law: QpLaw,
     settings: QpSettings,
     /// −H⁻¹F (nm × nθ): the unconstrained minimiser per θ.
@@ -154,8 +164,8 @@ impl QpSolver {
         let a = dense_to_csc(nc, nm, |i, j| law.g[(i, j)], false);
         let q = vec![0.0; nm];
         let b: Vec<f64> = law.w.iter().copied().collect();
-        let cones = [SupportedConeT::NonnegativeConeT(nc)];
-        let s = DefaultSettings {
+        let cones = vec![SupportedConeT::NonnegativeConeT(nc)];
+        let clarabel = DefaultSettings {
             verbose: false,
             presolve_enable: false,
             max_iter: settings.max_iter,
@@ -164,10 +174,15 @@ impl QpSolver {
             tol_feas: settings.tolerance,
             ..DefaultSettings::default()
         };
-        let solver = DefaultSolver::new(&p, &q, &a, &b, &cones, s).map_err(|e| e.to_string())?;
+        let solver = DefaultSolver::new(&p, &q, &a, &b, &cones, clarabel.clone())
+            .map_err(|e| e.to_string())?;
         let abs_hu = law.h.abs() * unconstrained_gain.abs();
         Ok(QpSolver {
             solver,
+            p,
+            a,
+            cones,
+            clarabel,
             law: law.clone(),
             settings: settings.clone(),
             unconstrained_gain,
@@ -204,7 +219,8 @@ impl QpSolver {
             self.m.copy_from(&self.m_u);
             self.lambda.fill(0.0);
             u.rows_mut(0, law.nu).copy_from(&self.m.rows(0, law.nu));
-            return QpStep { route: QpRoute::Unconstrained, iterations: 0, time_us: 0.0 };
+            let route = QpRoute::Unconstrained;
+            return QpStep { route, iterations: 0, retried: false, time_us: 0.0 };
         }
         self.q.gemv(1.0, &law.f, theta, 0.0);
         let start = Instant::now();
@@ -213,17 +229,45 @@ impl QpSolver {
             .update_q(self.q.data.as_vec())
             .and_then(|_| self.solver.update_b(self.b.data.as_vec()));
         if updated.is_err() {
-            return QpStep { route: QpRoute::Failed, iterations: 0, time_us: 0.0 };
+            return QpStep { route: QpRoute::Failed, iterations: 0, retried: false, time_us: 0.0 };
         }
         self.solver.solve();
-        let sol = &self.solver.solution;
-        let iterations = sol.iterations;
+        let mut iterations = self.solver.solution.iterations;
+        // Clarabel equilibrates at setup, here at θ = 0 (q = 0). On some data the updated
+        // solver then oscillates to its iteration limit where a solver set up at this step's q
+        // solves in ~10 iterations (found by the property test below: MaxIterations vs Solved
+        // in 11). So a solve that stops without a solution or an infeasibility certificate is
+        // retried once on a solver set up for this step's data, then dropped: the worker's
+        // solver stays as it was, so results never depend on which samples a worker ran before.
+        let fresh = if retryable(self.solver.solution.status) {
+            let mut s = DefaultSolver::new(
+                &self.p,
+                self.q.data.as_vec(),
+                &self.a,
+                self.b.data.as_vec(),
+                &self.cones,
+                self.clarabel.clone(),
+            )
+            .ok();
+            if let Some(s) = s.as_mut() {
+                s.solve();
+                iterations += s.solution.iterations;
+            }
+            s
+        } else {
+            None
+        };
+        let retried = fresh.is_some();
+        let sol = fresh.as_ref().map_or(&self.solver.solution, |s| &s.solution);
         let solved = matches!(sol.status, SolverStatus::Solved | SolverStatus::AlmostSolved)
             && sol.x.iter().all(|v| v.is_finite());
-        let route = if !solved {
-            QpRoute::Failed
-        } else if !self.settings.polish {
-            QpRoute::InteriorPoint
+        // The certificate, not Clarabel's status, decides whether a point is the minimiser: an
+        // iterate that stopped short (even after the retry; e.g. at a vertex where every
+        // multiplier is zero) is polished too, and applied if certified. An infeasibility
+        // certificate is not a primal point and is not polished.
+        let polishable = solved || retryable(sol.status);
+        let route = if !polishable || !self.settings.polish {
+            if solved { QpRoute::InteriorPoint } else { QpRoute::Failed }
         } else {
             let abs_theta = theta.abs();
             let q_terms = &self.abs_hu * &abs_theta + &self.abs_f * &abs_theta;
@@ -239,7 +283,8 @@ impl QpSolver {
             };
             match self.polisher.polish(&qp, &sol.z, &sol.s) {
                 Ok(()) => QpRoute::Polished,
-                Err(why) => QpRoute::PolishRejected(why),
+                Err(why) if solved => QpRoute::PolishRejected(why),
+                Err(_) => QpRoute::Failed,
             }
         };
         match route {
@@ -256,8 +301,20 @@ impl QpSolver {
             u.rows_mut(0, law.nu).copy_from(&self.m.rows(0, law.nu));
         }
         let time_us = start.elapsed().as_secs_f64() * 1e6;
-        QpStep { route, iterations, time_us }
+        QpStep { route, iterations, retried, time_us }
     }
+}
+
+/// Whether a Clarabel status is worth a retry on a fresh solver: it stopped without a solution
+/// and without an infeasibility certificate.
+fn retryable(status: SolverStatus) -> bool {
+    matches!(
+        status,
+        SolverStatus::MaxIterations
+            | SolverStatus::MaxTime
+            | SolverStatus::NumericalError
+            | SolverStatus::InsufficientProgress
+    )
 }
 
 /// G m ≤ b row by row, in floating point with no allowance (see the module doc); false for a
@@ -303,8 +360,10 @@ mod tests {
         QpSettings { unconstrained_shortcut: shortcut, ..QpSettings::default() }
     }
 
-    /// The KKT residuals of (m, λ): primal violation, most negative multiplier, largest
-    /// |λ_i · slack_i| and stationarity ‖H m + q + Gᵀλ‖_∞.
+    /// The KKT residuals of (m, λ), each relative to the magnitudes it is made of: primal
+    /// violation against 1 + ‖w‖_∞ + ‖G‖_∞‖m‖_∞, the most negative multiplier and the largest
+    /// |λ_i · slack_i| against 1 + ‖λ‖_∞, stationarity ‖H m + q + Gᵀλ‖_∞ against
+    /// 1 + ‖q‖_∞ + ‖H‖_∞‖m‖_∞ + ‖G‖_∞‖λ‖_∞ (‖·‖_∞ of a matrix: its largest entry).
     fn kkt_residuals(
         law: &QpLaw,
         q: &DVector<f64>,
@@ -312,17 +371,20 @@ mod tests {
         lam: &DVector<f64>,
     ) -> (f64, f64, f64, f64) {
         let slack = &law.g * m - &law.w;
-        let primal = slack.max().max(0.0);
-        let dual = (-lam.min()).max(0.0);
-        let comp = slack.component_mul(lam).amax();
-        let stat = (&law.h * m + q + law.g.tr_mul(lam)).amax();
+        let (g, h, l) = (law.g.amax(), law.h.amax(), lam.amax());
+        let primal = slack.max().max(0.0) / (1.0 + law.w.amax() + g * m.amax());
+        let dual = (-lam.min()).max(0.0) / (1.0 + l);
+        let comp = slack.component_mul(lam).amax() / (1.0 + l);
+        let stat =
+            (&law.h * m + q + law.g.tr_mul(lam)).amax() / (1.0 + q.amax() + h * m.amax() + g * l);
         (primal, dual, comp, stat)
     }
 
     /// The minimiser by enumeration: every set of at most n independent rows, its KKT system
-    /// [H Aᵀ; A 0] solved by LU, kept when primal and dual feasible (Carathéodory: some
-    /// independent subset of the active rows carries non-negative multipliers, so the optimum
-    /// is among them, degenerate vertices included).
+    /// [H Aᵀ; A 0] solved by LU with one step of refinement, kept when primal and dual feasible
+    /// to 1e-9 of the magnitudes involved (Carathéodory: some independent subset of the active
+    /// rows carries non-negative multipliers, so the optimum is among them, degenerate
+    /// vertices included); the cheapest such point.
     fn brute_force(law: &QpLaw, q: &DVector<f64>) -> Option<DVector<f64>> {
         let (nc, n) = law.g.shape();
         let mut best: Option<(f64, DVector<f64>)> = None;
@@ -332,27 +394,33 @@ mod tests {
             if k > n {
                 continue;
             }
+            let a = law.g.select_rows(&rows);
+            if k > 0 {
+                // Dependent rows: their optimum is also reached by an independent subset.
+                let sv = a.singular_values();
+                if sv.min() <= 1e-9 * sv.max() {
+                    continue;
+                }
+            }
             let mut kkt = DMatrix::zeros(n + k, n + k);
             let mut rhs = DVector::zeros(n + k);
             kkt.view_mut((0, 0), (n, n)).copy_from(&law.h);
+            kkt.view_mut((n, 0), (k, n)).copy_from(&a);
+            kkt.view_mut((0, n), (n, k)).copy_from(&a.transpose());
             rhs.rows_mut(0, n).copy_from(&(-q));
-            for (a, &i) in rows.iter().enumerate() {
-                for j in 0..n {
-                    kkt[(n + a, j)] = law.g[(i, j)];
-                    kkt[(j, n + a)] = law.g[(i, j)];
-                }
-                rhs[n + a] = law.w[i];
+            for (r, &i) in rows.iter().enumerate() {
+                rhs[n + r] = law.w[i];
             }
-            let lu = kkt.lu();
-            // Dependent row sets make the KKT matrix singular; their optimum is also reached
-            // by an independent subset.
-            if lu.determinant().abs() < 1e-12 {
-                continue;
+            let lu = kkt.clone().lu();
+            let Some(mut sol) = lu.solve(&rhs) else { continue };
+            if let Some(d) = lu.solve(&(&rhs - &kkt * &sol)) {
+                sol += d;
             }
-            let Some(sol) = lu.solve(&rhs) else { continue };
-            let m = sol.rows(0, n).clone_owned();
-            let primal_ok = (&law.g * &m - &law.w).iter().all(|v| *v <= 1e-10);
-            let dual_ok = sol.rows(n, k).iter().all(|v| *v >= -1e-10);
+            let (m, lam) = (sol.rows(0, n).clone_owned(), sol.rows(n, k).clone_owned());
+            let terms = law.g.abs() * m.abs() + law.w.abs();
+            let slack = &law.g * &m - &law.w;
+            let primal_ok = (0..nc).all(|i| slack[i] <= 1e-9 * (1.0 + terms[i]));
+            let dual_ok = lam.iter().all(|v| *v >= -1e-9 * (1.0 + lam.amax()));
             if primal_ok && dual_ok {
                 let cost = 0.5 * m.dot(&(&law.h * &m)) + q.dot(&m);
                 if best.as_ref().is_none_or(|(c, _)| cost < *c) {
@@ -411,6 +479,27 @@ mod tests {
             assert!((&u - DVector::from_vec(vec![1.0, 1.0])).amax() <= 1e-14, "{u}");
             let (p, d, c, st) = kkt_residuals(&l, &theta, &u, s.multipliers());
             assert!(p <= 1e-14 && d <= 1e-12 && c <= 1e-12 && st <= 1e-12, "{p} {d} {c} {st}");
+        }
+    }
+
+    #[test]
+    fn a_vertex_with_zero_multipliers_is_solved_exactly() {
+        // Primal and dual degenerate at once: the unconstrained minimiser (1, 1) of ½‖m‖² − mᵀ1
+        // sits on the vertex where m1 ≤ 1, m2 ≤ 1 and m1 + m2 ≤ 2 meet, every multiplier 0.
+        let l = law(
+            DMatrix::identity(2, 2),
+            DMatrix::from_row_slice(3, 2, &[1.0, 0.0, 0.0, 1.0, 1.0, 1.0]),
+            DVector::from_vec(vec![1.0, 1.0, 2.0]),
+        );
+        let theta = DVector::from_vec(vec![-1.0, -1.0]);
+        for shortcut in [true, false] {
+            let mut s = QpSolver::new(&l, &settings(shortcut)).expect("setup");
+            let mut u = DVector::zeros(2);
+            let r = s.solve(&theta, &mut u);
+            let want = if shortcut { QpRoute::Unconstrained } else { QpRoute::Polished };
+            assert_eq!(r.route, want);
+            assert!((&u - DVector::from_vec(vec![1.0, 1.0])).amax() <= 1e-15, "{u}");
+            assert!(s.multipliers().amax() <= 1e-12, "{}", s.multipliers());
         }
     }
 
@@ -501,8 +590,65 @@ mod tests {
         Some((law(h, g, w), theta))
     }
 
+    #[test]
+    fn a_stalled_reused_solver_is_retried_on_fresh_data() {
+        // A case the property test found: set up at q = 0 and updated, Clarabel oscillates to
+        // its iteration limit (the gap stays near 1e-2); set up at this q it solves in 11
+        // iterations. The step must come out polished, through the retry.
+        let raw = [
+            -0.9003921948023879,
+            -0.7175012517163181,
+            -0.8533746048805294,
+            -0.9640458587579394,
+            -0.46487729850909404,
+            -0.7546022163893736,
+            -0.11601119039199567,
+            0.41389766748396273,
+            0.8233917959328791,
+            -0.8633983267120263,
+            0.8088638962869826,
+            0.6093211360515661,
+            0.8230426825331406,
+            -0.6308058251937672,
+            -0.500096969442738,
+            0.6889479572239342,
+            0.5060784144022487,
+            0.82184632768068,
+            -0.1652426200250417,
+            -0.09873696366699436,
+            0.1532345989657376,
+            -0.03635126309435943,
+            0.2105603969938301,
+            0.8004199257773972,
+            -0.15284955462148117,
+            0.68462891761238,
+            -0.9593078700114316,
+            0.09993953054686722,
+            -0.3193394560495835,
+            0.9695434305070686,
+            -0.8023420646742773,
+            0.6861790181020394,
+            -0.019886408357548718,
+        ];
+        let zero_slack = [true, false, true, false, false];
+        let (l, theta) = random_qp(3, 5, &raw, &zero_slack).expect("rows long enough");
+        let mut s = QpSolver::new(&l, &settings(false)).expect("setup");
+        let mut u = DVector::zeros(3);
+        let r = s.solve(&theta, &mut u);
+        assert!(r.retried, "{r:?}");
+        assert_eq!(r.route, QpRoute::Polished);
+        let want = brute_force(&l, &theta).expect("minimiser");
+        assert!((&u - &want).amax() <= 1e-9 * (1.0 + want.amax()), "{u} vs {want}");
+    }
+
     proptest! {
-        #![proptest_config(ProptestConfig::with_cases(1024))]
+        // Cheap cases (n ≤ 3): many, because the rare ones (nearly opposite rows through a
+        // vertex, a stalled Clarabel) are what they are for.
+        #![proptest_config(ProptestConfig {
+            cases: 4096,
+            max_global_rejects: 65536,
+            ..ProptestConfig::default()
+        })]
 
         #[test]
         fn polished_solution_satisfies_kkt_and_matches_enumeration(
