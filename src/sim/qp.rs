@@ -1,48 +1,124 @@
-//! The Clarabel runner for `Qp` laws: one solver per worker and controller, set up once from
-//! the constant Hessian and constraint matrix; per step only q = F θ and b = w + S θ change
-//! (`update_q` / `update_b`, which need presolve off). A solve that does not return a
-//! solution is counted, and the caller holds the previous command: data, never a panic.
+//! The runner for `Qp` laws, min ½ mᵀHm + θᵀFᵀm s.t. G m ≤ w + S θ, one per worker and
+//! controller, set up once. Per controller step, in order:
+//!
+//! 1. **Unconstrained shortcut.** m_u = −H⁻¹F θ (the gain −H⁻¹F precomputed once per law, all
+//!    moves, not only the applied ones). If G m_u ≤ w + S θ holds in floating point it is
+//!    applied and Clarabel is not called: for a strictly convex QP a feasible unconstrained
+//!    minimiser is *the* minimiser. The test has no slack allowance (tolerance 0): the
+//!    decision is then exact up to the rounding of m_u itself, and a borderline step (a
+//!    constraint active with a zero multiplier) goes to Clarabel and the polish, which return
+//!    the same point to rounding. Where θ makes m_u not finite the comparison fails and the
+//!    step goes to Clarabel as before.
+//! 2. **Clarabel.** Only q = F θ and b = w + S θ change (`update_q` / `update_b`, which need
+//!    presolve off).
+//! 3. **Polish** ([`polish`]): the active set guessed from Clarabel's duals and slacks, its KKT
+//!    system solved directly, the candidate accepted only with a KKT certificate; a rejected
+//!    polish applies the interior-point answer and is counted. The applied moves then do not
+//!    depend on Clarabel's tolerance.
+//!
+//! A solve that does not return a solution is counted, and the caller holds the previous
+//! command: data, never a panic.
+
+pub mod polish;
 
 use std::time::Instant;
 
 use clarabel::algebra::CscMatrix;
 use clarabel::solver::{DefaultSettings, DefaultSolver, IPSolver, SolverStatus, SupportedConeT};
-use nalgebra::DVector;
+use nalgebra::{DMatrix, DVector};
 
 use crate::control::QpLaw;
+use polish::Polisher;
 
-/// Interior-point settings for the online MPC QPs.
+/// Settings of the online MPC QPs.
 #[derive(Debug, Clone, PartialEq)]
 pub struct QpSettings {
     /// Iteration limit (Clarabel default 200).
     pub max_iter: u32,
     /// Absolute and relative gap / feasibility tolerance (Clarabel default 1e-8).
     pub tolerance: f64,
+    /// Polish every interior-point answer on its active set (default true; false applies
+    /// Clarabel's answer as it is, so the moves carry its tolerance).
+    pub polish: bool,
+    /// Apply the unconstrained minimiser without calling Clarabel when it is feasible
+    /// (default true; false sends every step to Clarabel, for comparisons).
+    pub unconstrained_shortcut: bool,
 }
 
 impl Default for QpSettings {
     fn default() -> Self {
-        QpSettings { max_iter: 200, tolerance: 1e-8 }
+        QpSettings { max_iter: 200, tolerance: 1e-8, polish: true, unconstrained_shortcut: true }
     }
 }
 
-/// Result of one solve.
+/// How one step's command was found.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum QpRoute {
+    /// The unconstrained minimiser was feasible; Clarabel was not called.
+    Unconstrained,
+    /// Clarabel, then a polish that passed its certificate (also from an iterate that
+    /// stopped short of Clarabel's own tolerances).
+    Polished,
+    /// Clarabel's answer as it is: the polish was rejected (a counted fallback).
+    PolishRejected(polish::Rejection),
+    /// Clarabel's answer as it is, polish switched off.
+    InteriorPoint,
+    /// Clarabel returned no solution and none could be certified from its last iterate (the
+    /// command is left untouched).
+    Failed,
+}
+
+/// Result of one step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct QpStep {
-    /// Whether a solution (Solved or AlmostSolved) was returned.
-    pub solved: bool,
-    /// Iterations used.
+    /// How the command was found.
+    pub route: QpRoute,
+    /// Interior-point iterations (0 for the shortcut; a retry's included).
     pub iterations: u32,
-    /// Wall time of the solve (µs).
+    /// Whether the solve was retried on a solver set up for this step's data.
+    pub retried: bool,
+    /// Wall time of the Clarabel call and its polish (µs; 0 for the shortcut, which is not
+    /// timed).
     pub time_us: f64,
+}
+
+impl QpStep {
+    /// Whether a command was written.
+    pub fn solved(&self) -> bool {
+        self.route != QpRoute::Failed
+    }
+
+    /// Whether Clarabel was called.
+    pub fn called_clarabel(&self) -> bool {
+        self.route != QpRoute::Unconstrained
+    }
 }
 
 /// A reusable solver for one `QpLaw`.
 pub struct QpSolver {
     solver: DefaultSolver<f64>,
+    /// P (upper triangle of H), A = G, the cones and Clarabel's settings: a retry sets up a
+    /// solver for one step's data from them.
+    p: CscMatrix<f64>,
+    a: CscMatrix<f64>,
+    cones: Vec<SupportedConeT<f64>>,
+    clarabel: DefaultSettings<f64>,
     law: QpLaw,
-    q: Vec<f64>,
-    b: Vec<f64>,
+    settings: QpSettings,
+    /// −H⁻¹F (nm × nθ): the unconstrained minimiser per θ.
+    unconstrained_gain: DMatrix<f64>,
+    /// |H| |U|, |F| and |S| (U = −H⁻¹F): the rounding scales of H m_u + q and of b.
+    abs_hu: DMatrix<f64>,
+    abs_f: DMatrix<f64>,
+    abs_s: DMatrix<f64>,
+    polisher: Polisher,
+    q: DVector<f64>,
+    b: DVector<f64>,
+    m_u: DVector<f64>,
+    /// The last applied moves (all nm).
+    m: DVector<f64>,
+    /// The multipliers that go with them (see [`Self::multipliers`]).
+    lambda: DVector<f64>,
 }
 
 fn dense_to_csc(
@@ -71,16 +147,25 @@ fn dense_to_csc(
 }
 
 impl QpSolver {
-    /// Sets the solver up for `law` (at θ = 0).
+    /// Sets the solver up for `law` (at θ = 0). Errors when Clarabel refuses the data or the
+    /// Hessian is not positive definite (the shortcut and the polish need a strictly convex
+    /// QP; the MPC design already guarantees one).
     pub fn new(law: &QpLaw, settings: &QpSettings) -> Result<Self, String> {
         let nm = law.h.nrows();
         let nc = law.g.nrows();
+        let chol = law.h.clone().cholesky().ok_or("the QP Hessian is not positive definite")?;
+        let unconstrained_gain = -chol.solve(&law.f);
+        let polisher = Polisher::new(&chol.l(), &law.g)
+            .ok_or("the QP Hessian's Cholesky factor is singular")?;
+        if !unconstrained_gain.iter().all(|v| v.is_finite()) {
+            return Err("the QP's unconstrained minimiser is not finite".into());
+        }
         let p = dense_to_csc(nm, nm, |i, j| law.h[(i, j)], true);
         let a = dense_to_csc(nc, nm, |i, j| law.g[(i, j)], false);
         let q = vec![0.0; nm];
         let b: Vec<f64> = law.w.iter().copied().collect();
-        let cones = [SupportedConeT::NonnegativeConeT(nc)];
-        let s = DefaultSettings {
+        let cones = vec![SupportedConeT::NonnegativeConeT(nc)];
+        let clarabel = DefaultSettings {
             verbose: false,
             presolve_enable: false,
             max_iter: settings.max_iter,
@@ -89,36 +174,153 @@ impl QpSolver {
             tol_feas: settings.tolerance,
             ..DefaultSettings::default()
         };
-        let solver = DefaultSolver::new(&p, &q, &a, &b, &cones, s).map_err(|e| e.to_string())?;
-        Ok(QpSolver { solver, law: law.clone(), q, b })
+        let solver = DefaultSolver::new(&p, &q, &a, &b, &cones, clarabel.clone())
+            .map_err(|e| e.to_string())?;
+        let abs_hu = law.h.abs() * unconstrained_gain.abs();
+        Ok(QpSolver {
+            solver,
+            p,
+            a,
+            cones,
+            clarabel,
+            law: law.clone(),
+            settings: settings.clone(),
+            unconstrained_gain,
+            abs_hu,
+            abs_f: law.f.abs(),
+            abs_s: law.s.abs(),
+            polisher,
+            q: DVector::zeros(nm),
+            b: DVector::from_vec(b),
+            m_u: DVector::zeros(nm),
+            m: DVector::zeros(nm),
+            lambda: DVector::zeros(nc),
+        })
+    }
+
+    /// All moves of the last step that wrote a command (nm; the first `nu` are applied).
+    pub fn moves(&self) -> &DVector<f64> {
+        &self.m
+    }
+
+    /// The multipliers (one per constraint row) certified with the last polished step; zero
+    /// after a shortcut step (no constraint active), not meaningful after any other route.
+    pub fn multipliers(&self) -> &DVector<f64> {
+        &self.lambda
     }
 
     /// Solves at θ and writes the first move into `u`. On failure `u` is left untouched.
     pub fn solve(&mut self, theta: &DVector<f64>, u: &mut DVector<f64>) -> QpStep {
         let law = &self.law;
-        for (i, qi) in self.q.iter_mut().enumerate() {
-            *qi = law.f.row(i).dot(&theta.transpose());
+        self.b.copy_from(&law.w);
+        self.b.gemv(1.0, &law.s, theta, 1.0);
+        self.m_u.gemv(1.0, &self.unconstrained_gain, theta, 0.0);
+        if self.settings.unconstrained_shortcut && feasible(&law.g, &self.m_u, &self.b) {
+            self.m.copy_from(&self.m_u);
+            self.lambda.fill(0.0);
+            u.rows_mut(0, law.nu).copy_from(&self.m.rows(0, law.nu));
+            let route = QpRoute::Unconstrained;
+            return QpStep { route, iterations: 0, retried: false, time_us: 0.0 };
         }
-        for (i, bi) in self.b.iter_mut().enumerate() {
-            *bi = law.w[i] + law.s.row(i).dot(&theta.transpose());
-        }
+        self.q.gemv(1.0, &law.f, theta, 0.0);
         let start = Instant::now();
-        let updated = self.solver.update_q(&self.q).and_then(|_| self.solver.update_b(&self.b));
+        let updated = self
+            .solver
+            .update_q(self.q.data.as_vec())
+            .and_then(|_| self.solver.update_b(self.b.data.as_vec()));
         if updated.is_err() {
-            return QpStep { solved: false, iterations: 0, time_us: 0.0 };
+            return QpStep { route: QpRoute::Failed, iterations: 0, retried: false, time_us: 0.0 };
         }
         self.solver.solve();
-        let time_us = start.elapsed().as_secs_f64() * 1e6;
-        let sol = &self.solver.solution;
+        let mut iterations = self.solver.solution.iterations;
+        // Clarabel equilibrates at setup, here at θ = 0 (q = 0). On some data the updated
+        // solver then oscillates to its iteration limit where a solver set up at this step's q
+        // solves in ~10 iterations (found by the property test below: MaxIterations vs Solved
+        // in 11). So a solve that stops without a solution or an infeasibility certificate is
+        // retried once on a solver set up for this step's data, then dropped: the worker's
+        // solver stays as it was, so results never depend on which samples a worker ran before.
+        let fresh = if retryable(self.solver.solution.status) {
+            let mut s = DefaultSolver::new(
+                &self.p,
+                self.q.data.as_vec(),
+                &self.a,
+                self.b.data.as_vec(),
+                &self.cones,
+                self.clarabel.clone(),
+            )
+            .ok();
+            if let Some(s) = s.as_mut() {
+                s.solve();
+                iterations += s.solution.iterations;
+            }
+            s
+        } else {
+            None
+        };
+        let retried = fresh.is_some();
+        let sol = fresh.as_ref().map_or(&self.solver.solution, |s| &s.solution);
         let solved = matches!(sol.status, SolverStatus::Solved | SolverStatus::AlmostSolved)
             && sol.x.iter().all(|v| v.is_finite());
-        if solved {
-            for j in 0..law.nu {
-                u[j] = sol.x[j];
+        // The certificate, not Clarabel's status, decides whether a point is the minimiser: an
+        // iterate that stopped short (even after the retry; e.g. at a vertex where every
+        // multiplier is zero) is polished too, and applied if certified. An infeasibility
+        // certificate is not a primal point and is not polished.
+        let polishable = solved || retryable(sol.status);
+        let route = if !polishable || !self.settings.polish {
+            if solved { QpRoute::InteriorPoint } else { QpRoute::Failed }
+        } else {
+            let abs_theta = theta.abs();
+            let q_terms = &self.abs_hu * &abs_theta + &self.abs_f * &abs_theta;
+            let b_terms = law.w.abs() + &self.abs_s * &abs_theta;
+            let qp = polish::Instance {
+                h: &law.h,
+                g: &law.g,
+                q: &self.q,
+                b: &self.b,
+                m_u: &self.m_u,
+                q_terms: &q_terms,
+                b_terms: &b_terms,
+            };
+            match self.polisher.polish(&qp, &sol.z, &sol.s) {
+                Ok(()) => QpRoute::Polished,
+                Err(why) if solved => QpRoute::PolishRejected(why),
+                Err(_) => QpRoute::Failed,
             }
+        };
+        match route {
+            QpRoute::Polished => {
+                self.m.copy_from(self.polisher.moves());
+                self.lambda.copy_from(self.polisher.multipliers());
+            }
+            QpRoute::InteriorPoint | QpRoute::PolishRejected(_) => {
+                self.m.copy_from_slice(&sol.x);
+            }
+            QpRoute::Failed | QpRoute::Unconstrained => {}
         }
-        QpStep { solved, iterations: sol.iterations, time_us }
+        if route != QpRoute::Failed {
+            u.rows_mut(0, law.nu).copy_from(&self.m.rows(0, law.nu));
+        }
+        let time_us = start.elapsed().as_secs_f64() * 1e6;
+        QpStep { route, iterations, retried, time_us }
     }
+}
+
+/// Whether a Clarabel status is worth a retry on a fresh solver: it stopped without a solution
+/// and without an infeasibility certificate.
+fn retryable(status: SolverStatus) -> bool {
+    matches!(
+        status,
+        SolverStatus::MaxIterations
+            | SolverStatus::MaxTime
+            | SolverStatus::NumericalError
+            | SolverStatus::InsufficientProgress
+    )
+}
+
+/// G m ≤ b row by row, in floating point with no allowance (see the module doc); false for a
+/// non-finite m.
+fn feasible(g: &DMatrix<f64>, m: &DVector<f64>, b: &DVector<f64>) -> bool {
+    (0..g.nrows()).all(|i| g.row(i).iter().zip(m.iter()).map(|(a, x)| a * x).sum::<f64>() <= b[i])
 }
 
 #[cfg(test)]
@@ -126,6 +328,398 @@ mod tests {
     use super::*;
     use crate::control::AffineLaw;
     use nalgebra::DMatrix;
+    use proptest::prelude::*;
+
+    /// min ½ mᵀHm + θᵀm s.t. G m ≤ w: F = I, S = 0, every move applied.
+    fn law(h: DMatrix<f64>, g: DMatrix<f64>, w: DVector<f64>) -> QpLaw {
+        let n = h.nrows();
+        let k = -h.clone().cholesky().expect("H > 0").inverse();
+        QpLaw {
+            f: DMatrix::identity(n, n),
+            s: DMatrix::zeros(g.nrows(), n),
+            nu: n,
+            unconstrained: AffineLaw { k, k0: DVector::zeros(n) },
+            h,
+            g,
+            w,
+        }
+    }
+
+    /// The polish's view of `l` at q (S = 0): `terms` holds |q| and |w|, the magnitudes of
+    /// data given exactly.
+    fn instance<'a>(
+        l: &'a QpLaw,
+        q: &'a DVector<f64>,
+        m_u: &'a DVector<f64>,
+        terms: &'a (DVector<f64>, DVector<f64>),
+    ) -> polish::Instance<'a> {
+        polish::Instance { h: &l.h, g: &l.g, q, b: &l.w, m_u, q_terms: &terms.0, b_terms: &terms.1 }
+    }
+
+    fn settings(shortcut: bool) -> QpSettings {
+        QpSettings { unconstrained_shortcut: shortcut, ..QpSettings::default() }
+    }
+
+    /// The KKT residuals of (m, λ), each relative to the magnitudes it is made of: primal
+    /// violation against 1 + ‖w‖_∞ + ‖G‖_∞‖m‖_∞, the most negative multiplier and the largest
+    /// |λ_i · slack_i| against 1 + ‖λ‖_∞, stationarity ‖H m + q + Gᵀλ‖_∞ against
+    /// 1 + ‖q‖_∞ + ‖H‖_∞‖m‖_∞ + ‖G‖_∞‖λ‖_∞ (‖·‖_∞ of a matrix: its largest entry).
+    fn kkt_residuals(
+        law: &QpLaw,
+        q: &DVector<f64>,
+        m: &DVector<f64>,
+        lam: &DVector<f64>,
+    ) -> (f64, f64, f64, f64) {
+        let slack = &law.g * m - &law.w;
+        let (g, h, l) = (law.g.amax(), law.h.amax(), lam.amax());
+        let primal = slack.max().max(0.0) / (1.0 + law.w.amax() + g * m.amax());
+        let dual = (-lam.min()).max(0.0) / (1.0 + l);
+        let comp = slack.component_mul(lam).amax() / (1.0 + l);
+        let stat =
+            (&law.h * m + q + law.g.tr_mul(lam)).amax() / (1.0 + q.amax() + h * m.amax() + g * l);
+        (primal, dual, comp, stat)
+    }
+
+    /// The minimiser by enumeration: every set of at most n independent rows, its KKT system
+    /// [H Aᵀ; A 0] solved by LU with one step of refinement, kept when primal and dual feasible
+    /// to 1e-9 of the magnitudes involved (Carathéodory: some independent subset of the active
+    /// rows carries non-negative multipliers, so the optimum is among them, degenerate
+    /// vertices included); the cheapest such point.
+    fn brute_force(law: &QpLaw, q: &DVector<f64>) -> Option<DVector<f64>> {
+        let (nc, n) = law.g.shape();
+        let mut best: Option<(f64, DVector<f64>)> = None;
+        for mask in 0u32..(1 << nc) {
+            let rows: Vec<usize> = (0..nc).filter(|&i| mask & (1 << i) != 0).collect();
+            let k = rows.len();
+            if k > n {
+                continue;
+            }
+            let a = law.g.select_rows(&rows);
+            if k > 0 {
+                // Dependent rows: their optimum is also reached by an independent subset.
+                let sv = a.singular_values();
+                if sv.min() <= 1e-9 * sv.max() {
+                    continue;
+                }
+            }
+            let mut kkt = DMatrix::zeros(n + k, n + k);
+            let mut rhs = DVector::zeros(n + k);
+            kkt.view_mut((0, 0), (n, n)).copy_from(&law.h);
+            kkt.view_mut((n, 0), (k, n)).copy_from(&a);
+            kkt.view_mut((0, n), (n, k)).copy_from(&a.transpose());
+            rhs.rows_mut(0, n).copy_from(&(-q));
+            for (r, &i) in rows.iter().enumerate() {
+                rhs[n + r] = law.w[i];
+            }
+            let lu = kkt.clone().lu();
+            let Some(mut sol) = lu.solve(&rhs) else { continue };
+            if let Some(d) = lu.solve(&(&rhs - &kkt * &sol)) {
+                sol += d;
+            }
+            let (m, lam) = (sol.rows(0, n).clone_owned(), sol.rows(n, k).clone_owned());
+            let terms = law.g.abs() * m.abs() + law.w.abs();
+            let slack = &law.g * &m - &law.w;
+            let primal_ok = (0..nc).all(|i| slack[i] <= 1e-9 * (1.0 + terms[i]));
+            let dual_ok = lam.iter().all(|v| *v >= -1e-9 * (1.0 + lam.amax()));
+            if primal_ok && dual_ok {
+                let cost = 0.5 * m.dot(&(&law.h * &m)) + q.dot(&m);
+                if best.as_ref().is_none_or(|(c, _)| cost < *c) {
+                    best = Some((cost, m));
+                }
+            }
+        }
+        best.map(|(_, m)| m)
+    }
+
+    #[test]
+    fn box_qp_is_exact_and_routed() {
+        // min ½·2 m² + m·θ s.t. |m| ≤ 0.5: m* = −θ/2 inside (the shortcut), ±0.5 exactly
+        // outside (Clarabel stops short of the bound; the polish lands on it).
+        let l = law(
+            DMatrix::from_element(1, 1, 2.0),
+            DMatrix::from_column_slice(2, 1, &[1.0, -1.0]),
+            DVector::from_vec(vec![0.5, 0.5]),
+        );
+        let mut s = QpSolver::new(&l, &QpSettings::default()).expect("setup");
+        let mut u = DVector::zeros(1);
+        for (theta, want, route) in [
+            (0.4, -0.2, QpRoute::Unconstrained),
+            (3.0, -0.5, QpRoute::Polished),
+            (-5.0, 0.5, QpRoute::Polished),
+        ] {
+            let r = s.solve(&DVector::from_element(1, theta), &mut u);
+            assert_eq!(r.route, route, "theta {theta}");
+            assert!((u[0] - want).abs() <= 1e-15, "theta {theta}: {} vs {want}", u[0]);
+        }
+        // The multiplier of the upper bound at θ = 3: 2·(−0.5) + 3 + λ·(−1)·… — stationarity
+        // 2 m + θ − λ_lower = 0 at m = −0.5 gives λ_lower = 2.
+        s.solve(&DVector::from_element(1, 3.0), &mut u);
+        assert!((s.multipliers()[1] - 2.0).abs() < 1e-12, "{}", s.multipliers());
+        assert!(s.multipliers()[0].abs() < 1e-12);
+    }
+
+    #[test]
+    fn degenerate_vertex_in_2d_is_polished_exactly() {
+        // min ½‖m‖² + θᵀm s.t. m1 ≤ 1, m2 ≤ 1, m1 + m2 ≤ 2 with θ = (−5, −1.5): the
+        // unconstrained minimiser (5, 1.5) is cut off at the vertex (1, 1), where all three
+        // rows are active (two variables: LICQ fails). −∇ = (4, 0.5) = 3.5·(1,0) + 0.5·(1,1)
+        // = 4·(1,0) + 0.5·(0,1): multipliers exist, not unique; rows 2 and 3 alone would need
+        // λ₂ = −3.5.
+        let l = law(
+            DMatrix::identity(2, 2),
+            DMatrix::from_row_slice(3, 2, &[1.0, 0.0, 0.0, 1.0, 1.0, 1.0]),
+            DVector::from_vec(vec![1.0, 1.0, 2.0]),
+        );
+        let theta = DVector::from_vec(vec![-5.0, -1.5]);
+        for shortcut in [true, false] {
+            let mut s = QpSolver::new(&l, &settings(shortcut)).expect("setup");
+            let mut u = DVector::zeros(2);
+            let r = s.solve(&theta, &mut u);
+            assert_eq!(r.route, QpRoute::Polished);
+            assert!((&u - DVector::from_vec(vec![1.0, 1.0])).amax() <= 1e-14, "{u}");
+            let (p, d, c, st) = kkt_residuals(&l, &theta, &u, s.multipliers());
+            assert!(p <= 1e-14 && d <= 1e-12 && c <= 1e-12 && st <= 1e-12, "{p} {d} {c} {st}");
+        }
+    }
+
+    #[test]
+    fn a_vertex_with_zero_multipliers_is_solved_exactly() {
+        // Primal and dual degenerate at once: the unconstrained minimiser (1, 1) of ½‖m‖² − mᵀ1
+        // sits on the vertex where m1 ≤ 1, m2 ≤ 1 and m1 + m2 ≤ 2 meet, every multiplier 0.
+        let l = law(
+            DMatrix::identity(2, 2),
+            DMatrix::from_row_slice(3, 2, &[1.0, 0.0, 0.0, 1.0, 1.0, 1.0]),
+            DVector::from_vec(vec![1.0, 1.0, 2.0]),
+        );
+        let theta = DVector::from_vec(vec![-1.0, -1.0]);
+        for shortcut in [true, false] {
+            let mut s = QpSolver::new(&l, &settings(shortcut)).expect("setup");
+            let mut u = DVector::zeros(2);
+            let r = s.solve(&theta, &mut u);
+            let want = if shortcut { QpRoute::Unconstrained } else { QpRoute::Polished };
+            assert_eq!(r.route, want);
+            assert!((&u - DVector::from_vec(vec![1.0, 1.0])).amax() <= 1e-15, "{u}");
+            assert!(s.multipliers().amax() <= 1e-12, "{}", s.multipliers());
+        }
+    }
+
+    #[test]
+    fn polisher_certifies_a_degenerate_vertex_from_a_wrong_pair() {
+        // The vertex above, with duals that put rows 3 and 2 first: the greedy pair gives
+        // λ₂ = −3.5 at the right point; the polish must still certify the vertex with valid
+        // multipliers (non-negative least squares over the three active rows), neither
+        // rejecting it nor moving the point.
+        let l = law(
+            DMatrix::identity(2, 2),
+            DMatrix::from_row_slice(3, 2, &[1.0, 0.0, 0.0, 1.0, 1.0, 1.0]),
+            DVector::from_vec(vec![1.0, 1.0, 2.0]),
+        );
+        let q = DVector::from_vec(vec![-5.0, -1.5]);
+        let chol = l.h.clone().cholesky().expect("H > 0");
+        let mut p = Polisher::new(&chol.l(), &l.g).expect("factor");
+        let m_u = -&q;
+        let (z, s) = ([0.0, 1.0, 10.0], [1e-9, 1e-9, 1e-9]);
+        p.polish(&instance(&l, &q, &m_u, &(q.abs(), l.w.abs())), &z, &s).expect("certified");
+        assert!((p.moves() - DVector::from_vec(vec![1.0, 1.0])).amax() <= 1e-14);
+        let (pr, d, c, st) = kkt_residuals(&l, &q, p.moves(), p.multipliers());
+        assert!(pr <= 1e-14 && d <= 1e-12 && c <= 1e-12 && st <= 1e-12, "{pr} {d} {c} {st}");
+        assert!(p.multipliers()[0] > 3.0, "row 1 must carry the pull: {}", p.multipliers());
+    }
+
+    #[test]
+    fn polisher_corrects_a_wrong_guess() {
+        // The box QP at θ = 3 (m* = −0.5 on the lower bound, row 2), guessed as the upper bound
+        // (row 1) active: the first solve gives m = 0.5 with λ₁ < 0; dropping it gives the
+        // unconstrained point −1.5, which violates row 2; adding it gives the optimum.
+        let l = law(
+            DMatrix::from_element(1, 1, 2.0),
+            DMatrix::from_column_slice(2, 1, &[1.0, -1.0]),
+            DVector::from_vec(vec![0.5, 0.5]),
+        );
+        let q = DVector::from_element(1, 3.0);
+        let chol = l.h.clone().cholesky().expect("H > 0");
+        let mut p = Polisher::new(&chol.l(), &l.g).expect("factor");
+        let m_u = DVector::from_element(1, -1.5);
+        p.polish(&instance(&l, &q, &m_u, &(q.abs(), l.w.abs())), &[5.0, 0.0], &[0.0, 1.0])
+            .expect("certified");
+        assert!((p.moves()[0] + 0.5).abs() <= 1e-15, "{}", p.moves());
+        assert!((p.multipliers()[1] - 2.0).abs() <= 1e-12, "{}", p.multipliers());
+    }
+
+    #[test]
+    fn polisher_rejects_what_it_cannot_certify() {
+        // Non-finite duals from a broken solve are refused, not polished.
+        let l = law(
+            DMatrix::from_element(1, 1, 2.0),
+            DMatrix::from_column_slice(2, 1, &[1.0, -1.0]),
+            DVector::from_vec(vec![0.5, 0.5]),
+        );
+        let chol = l.h.clone().cholesky().expect("H > 0");
+        let mut p = Polisher::new(&chol.l(), &l.g).expect("factor");
+        let q = DVector::from_element(1, 3.0);
+        let m_u = DVector::from_element(1, -1.5);
+        let r =
+            p.polish(&instance(&l, &q, &m_u, &(q.abs(), l.w.abs())), &[f64::NAN, 0.0], &[0.0, 1.0]);
+        assert_eq!(r, Err(polish::Rejection::NotFinite));
+    }
+
+    /// A random strictly convex QP in n ≤ 3 variables with nc ≤ 6 rows, feasible at m0: H =
+    /// MᵀM + 0.1 I, unit rows, w = G m0 + slack with some slacks exactly 0.
+    fn random_qp(
+        n: usize,
+        nc: usize,
+        raw: &[f64],
+        zero_slack: &[bool],
+    ) -> Option<(QpLaw, DVector<f64>)> {
+        let mut it = raw.iter().copied();
+        let mut next = || it.next().expect("enough numbers");
+        let m = DMatrix::from_fn(n, n, |_, _| next());
+        let h = m.transpose() * &m + DMatrix::identity(n, n) * 0.1;
+        let mut g = DMatrix::from_fn(nc, n, |_, _| next());
+        for mut row in g.row_iter_mut() {
+            let norm = row.norm();
+            if norm < 0.1 {
+                return None;
+            }
+            row /= norm;
+        }
+        let m0 = DVector::from_fn(n, |_, _| next());
+        let slack = DVector::from_fn(nc, |i, _| if zero_slack[i] { 0.0 } else { next().abs() });
+        let w = &g * &m0 + slack;
+        let theta = DVector::from_fn(n, |_, _| 3.0 * next());
+        Some((law(h, g, w), theta))
+    }
+
+    #[test]
+    fn a_stalled_reused_solver_is_retried_on_fresh_data() {
+        // A case the property test found: set up at q = 0 and updated, Clarabel oscillates to
+        // its iteration limit (the gap stays near 1e-2); set up at this q it solves in 11
+        // iterations. The step must come out polished, through the retry.
+        let raw = [
+            -0.9003921948023879,
+            -0.7175012517163181,
+            -0.8533746048805294,
+            -0.9640458587579394,
+            -0.46487729850909404,
+            -0.7546022163893736,
+            -0.11601119039199567,
+            0.41389766748396273,
+            0.8233917959328791,
+            -0.8633983267120263,
+            0.8088638962869826,
+            0.6093211360515661,
+            0.8230426825331406,
+            -0.6308058251937672,
+            -0.500096969442738,
+            0.6889479572239342,
+            0.5060784144022487,
+            0.82184632768068,
+            -0.1652426200250417,
+            -0.09873696366699436,
+            0.1532345989657376,
+            -0.03635126309435943,
+            0.2105603969938301,
+            0.8004199257773972,
+            -0.15284955462148117,
+            0.68462891761238,
+            -0.9593078700114316,
+            0.09993953054686722,
+            -0.3193394560495835,
+            0.9695434305070686,
+            -0.8023420646742773,
+            0.6861790181020394,
+            -0.019886408357548718,
+        ];
+        let zero_slack = [true, false, true, false, false];
+        let (l, theta) = random_qp(3, 5, &raw, &zero_slack).expect("rows long enough");
+        let mut s = QpSolver::new(&l, &settings(false)).expect("setup");
+        let mut u = DVector::zeros(3);
+        let r = s.solve(&theta, &mut u);
+        assert!(r.retried, "{r:?}");
+        assert_eq!(r.route, QpRoute::Polished);
+        let want = brute_force(&l, &theta).expect("minimiser");
+        assert!((&u - &want).amax() <= 1e-9 * (1.0 + want.amax()), "{u} vs {want}");
+    }
+
+    proptest! {
+        // Cheap cases (n ≤ 3): many, because the rare ones (nearly opposite rows through a
+        // vertex, a stalled Clarabel) are what they are for.
+        #![proptest_config(ProptestConfig {
+            cases: 4096,
+            max_global_rejects: 65536,
+            ..ProptestConfig::default()
+        })]
+
+        #[test]
+        fn polished_solution_satisfies_kkt_and_matches_enumeration(
+            n in 1usize..=3,
+            nc in 1usize..=6,
+            raw in prop::collection::vec(-1.0f64..1.0, 40),
+            zero_slack in prop::collection::vec(any::<bool>(), 6),
+        ) {
+            let Some((l, theta)) = random_qp(n, nc, &raw, &zero_slack) else {
+                return Err(TestCaseError::reject("a row too short to normalise"));
+            };
+            let want = brute_force(&l, &theta).expect("a feasible strictly convex QP has a minimiser");
+            for shortcut in [true, false] {
+                let mut s = QpSolver::new(&l, &settings(shortcut)).expect("setup");
+                let mut u = DVector::zeros(n);
+                let r = s.solve(&theta, &mut u);
+                prop_assert!(
+                    matches!(r.route, QpRoute::Polished | QpRoute::Unconstrained),
+                    "route {:?}", r.route
+                );
+                let scale = 1.0 + want.amax();
+                prop_assert!((&u - &want).amax() <= 1e-9 * scale, "{} vs {}", u, want);
+                let (p, d, c, st) = kkt_residuals(&l, &theta, s.moves(), s.multipliers());
+                prop_assert!(p <= 1e-9 && d <= 1e-9 && c <= 1e-9 && st <= 1e-9,
+                    "KKT residuals {} {} {} {}", p, d, c, st);
+            }
+        }
+
+        #[test]
+        fn degenerate_vertex_qps_are_solved_exactly(
+            n in 1usize..=3,
+            through in 1usize..=6,
+            extra in 0usize..=2,
+            raw in prop::collection::vec(-1.0f64..1.0, 60),
+        ) {
+            // `through` rows pass through m0 (more than n: primal degenerate), `extra` more
+            // have slack; q = −H m0 − Σ μ_i g_i with μ ≥ 0 on the rows through m0 makes m0
+            // the minimiser by construction (KKT holds there, H > 0).
+            let nc = through + extra;
+            let mut it = raw.iter().copied();
+            let mut next = || it.next().expect("enough numbers");
+            let m = DMatrix::from_fn(n, n, |_, _| next());
+            let h = m.transpose() * &m + DMatrix::identity(n, n) * 0.1;
+            let g = DMatrix::from_fn(nc, n, |_, _| next());
+            prop_assume!(g.row_iter().all(|r| r.norm() > 0.1));
+            let m0 = DVector::from_fn(n, |_, _| next());
+            let w = DVector::from_fn(nc, |i, _| {
+                let b = g.row(i).dot(&m0.transpose());
+                if i < through { b } else { b + 0.05 + next().abs() }
+            });
+            let mut q = -(&h * &m0);
+            for i in 0..through {
+                let mu = 2.0 * next().abs();
+                q.axpy(-mu, &g.row(i).transpose(), 1.0);
+            }
+            let l = law(h, g, w);
+            for shortcut in [true, false] {
+                let mut s = QpSolver::new(&l, &settings(shortcut)).expect("setup");
+                let mut u = DVector::zeros(n);
+                let r = s.solve(&q, &mut u);
+                prop_assert!(
+                    matches!(r.route, QpRoute::Polished | QpRoute::Unconstrained),
+                    "route {:?}", r.route
+                );
+                prop_assert!((&u - &m0).amax() <= 1e-9 * (1.0 + m0.amax()), "{} vs {}", u, m0);
+                let (p, d, c, st) = kkt_residuals(&l, &q, s.moves(), s.multipliers());
+                prop_assert!(p <= 1e-9 && d <= 1e-9 && c <= 1e-9 && st <= 1e-9,
+                    "KKT residuals {} {} {} {}", p, d, c, st);
+            }
+        }
+    }
 
     #[test]
     fn box_qp_matches_hand_solution() {
@@ -146,7 +740,7 @@ mod tests {
         let mut u = DVector::zeros(1);
         for (theta, want) in [(0.4, -0.2), (3.0, -0.5), (-5.0, 0.5), (0.0, 0.0)] {
             let r = s.solve(&DVector::from_element(1, theta), &mut u);
-            assert!(r.solved);
+            assert!(r.solved());
             assert!((u[0] - want).abs() < 1e-6, "theta {theta}: {} vs {want}", u[0]);
         }
     }
@@ -166,7 +760,7 @@ mod tests {
         let mut s = QpSolver::new(&law, &QpSettings::default()).expect("setup");
         let mut u = DVector::from_element(1, 7.0);
         let r = s.solve(&DVector::zeros(1), &mut u);
-        assert!(!r.solved);
+        assert!(!r.solved());
         assert!((u[0] - 7.0).abs() < 1e-15, "u must be left untouched on failure");
     }
 }
