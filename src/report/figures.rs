@@ -47,7 +47,9 @@ fn history(r: &Results, title: &str, signal: usize, runs: &[(&str, &Trajectory)]
     let mut plot = LinePlot::new(title, "time [s]", y_label);
     for (i, (label, t)) in runs.iter().enumerate() {
         let mut s = Series::new(*label, t.time_s[signal].clone(), t.signals[signal].clone());
-        if i % 2 == 1 {
+        // Every other series dashed, and the pattern flips each time the palette's colours
+        // come round again, so series i and i + PALETTE_LEN never look the same.
+        if (i + i / crate::report::svg::PALETTE_LEN) % 2 == 1 {
             s = s.dashed();
         }
         plot.series.push(s);

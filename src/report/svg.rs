@@ -810,6 +810,9 @@ fn text_width(text: &str, font_px: f64) -> f64 {
     0.62 * font_px * text.chars().count() as f64
 }
 
+/// Series colours before they repeat.
+pub const PALETTE_LEN: usize = PALETTE.len();
+
 fn colour(i: usize) -> &'static str {
     PALETTE[i % PALETTE.len()]
 }
