@@ -13,8 +13,8 @@
 //! every step where it is non-zero (`at_time` in f64, then rounded: WGSL has no f64 `cos`), the
 //! step index at which each reference step applies (`t + 1e-12 >= time_s` with `t = k · dt`),
 //! the turbulence filter's stationary start (k = 0), the limit tolerances, rate steps, output
-//! references and the problem scale. The device draws the turbulence noise of steps k ≥ 1
-//! itself (Philox-4x32-10 and the normal transform of `normal_<real>.wgsl`).
+//! references and the problem scale. The device draws the turbulence noise of steps k ≥ 1 and
+//! the sensor noise itself (Philox-4x32-10 and the normal transform of `normal_<real>.wgsl`).
 
 use std::collections::HashMap;
 
