@@ -496,7 +496,11 @@ fn batched_lane_whose_qp_fails_holds_its_command_like_the_reference() {
             terminal: Terminal::Lqr,
             after: AfterHorizon::Hold,
             constrained: true,
+            preview: false,
+            preview_hold: false,
+            delay_compensation: 0,
         }),
+        delay_steps: None,
     };
     let mut ctrl = control::design(&spec, &plant, dt).expect("design");
     let ceiling = -10.0;

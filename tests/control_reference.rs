@@ -27,6 +27,7 @@ fn lqr_spec(q: &[f64], r: f64, time: LqrTime) -> ControllerSpec {
         period_steps: 1,
         estimator: EstimatorSpec::FullState,
         law: LawSpec::Lqr { time, q: diag(q), r: diag(&[r]), q_outputs: vec![] },
+        delay_steps: None,
     }
 }
 
@@ -88,7 +89,11 @@ fn citation_unconstrained_mpc_gain_matches_explicit_prediction_matrices() {
             terminal: Terminal::None,
             after: AfterHorizon::Hold,
             constrained: false,
+            preview: false,
+            preview_hold: false,
+            delay_compensation: 0,
         }),
+        delay_steps: None,
     };
     let c = control::design(&spec, &p, 0.002).expect("design");
     let Law::Affine(law) = &c.law else { panic!("unconstrained MPC must be affine") };
@@ -125,6 +130,7 @@ fn lqg_loop_spectrum_is_the_union_of_regulator_and_estimator_spectra() {
             r: diag(&[1e4]),
             q_outputs: vec![],
         },
+        delay_steps: None,
     };
     let c = control::design(&spec, &p, dt).expect("design");
     let m = stability::monodromy(&variant(&p, dt), &c, 0);
@@ -157,6 +163,7 @@ fn hexacopter_lqr_gain_matches_the_seed() {
             r: diag(&[100.0, 1000.0, 1000.0, 1000.0]),
             q_outputs: vec![],
         },
+        delay_steps: None,
     };
     let k = control::design(&spec, &p, 0.01).expect("design").state_gain.expect("gain");
     let printed = [

@@ -97,6 +97,7 @@ fn simulated_states_follow_the_monodromy_matrix() {
             r: diag(&[1e4]),
             q_outputs: vec![],
         },
+        delay_steps: None,
     };
     let ctrl = control::design(&spec, &plant, dt).expect("design");
     let x0 = DVector::from_vec(vec![1.0, -0.5, 0.01, 0.02, 10.0]);
@@ -131,6 +132,75 @@ fn simulated_states_follow_the_monodromy_matrix() {
 }
 
 #[test]
+fn compensating_law_states_follow_its_monodromy_matrix() {
+    // An MPC solved every du = 2 periods of 3 steps with a Kalman predictor fed the command of
+    // du periods before, on a loop whose delay is du periods (6 steps) and on one whose delay
+    // is not (4 steps): at every solve cycle the simulated states equal the cycle's monodromy
+    // matrix applied to the loop state [x; x̂; u_hold; delay line; committed moves].
+    let plant = citation();
+    let (dt, period, du) = (0.05, 3, 2);
+    for delay in [6, 4] {
+        let spec = ControllerSpec {
+            name: "mpc".into(),
+            period_steps: period,
+            estimator: EstimatorSpec::Kalman(KalmanSettings {
+                measured: vec!["h".into(), "q".into(), "theta".into()],
+                disturbance_noise: 1.0,
+                state_noise: 1e-4,
+                sensor_noise: 1e-3,
+            }),
+            law: LawSpec::Mpc(MpcSettings {
+                q_outputs: vec![],
+                prediction_horizon: 12,
+                control_horizon: 4,
+                q: diag(&[1.0, 50.0, 10.0, 1.0, 1.0]),
+                r: diag(&[1e4]),
+                terminal: Terminal::Lqr,
+                after: AfterHorizon::Lqr,
+                constrained: false,
+                preview: false,
+                preview_hold: false,
+                delay_compensation: du,
+            }),
+            delay_steps: None,
+        };
+        let ctrl = control::design(&spec, &plant, dt).expect("design");
+        assert_eq!(ctrl.layout.moves(), du);
+        let x0 = DVector::from_vec(vec![1.0, -0.5, 0.01, 0.02, 10.0]);
+        let cycles = 30;
+        let plan = plan_for(&plant, vec![ctrl], dt, cycles * du * period + 1, delay, x0.clone());
+        let m = stability::monodromy(
+            &plan.source.variant(0).expect("variant"),
+            &plan.controllers[0].nominal,
+            delay,
+        );
+        assert_eq!(m.nrows(), 5 + 5 + 1 + delay + du);
+        let steps = plan.settings.steps;
+        let (_, traj) = CpuBackend::default().trajectory(&plan, 0, 0, steps).expect("simulate");
+        let mut z = DVector::zeros(m.nrows());
+        z.rows_mut(0, 5).copy_from(&x0);
+        z.rows_mut(5, 5).copy_from(&x0);
+        let h = plan.signals.index("h").expect("h");
+        let theta = plan.signals.index("theta").expect("theta");
+        let mut moved = 0.0f64;
+        for k in 0..=cycles {
+            let step = k * du * period;
+            for (sig, state) in [(h, 4), (theta, 3)] {
+                let sim = traj.signals[sig][step];
+                let lin = z[state];
+                assert!(
+                    (sim - lin).abs() <= 1e-9 * (1.0 + lin.abs()),
+                    "delay {delay}, cycle {k}: signal {sig} {sim} vs monodromy {lin}"
+                );
+            }
+            moved = moved.max((z[4] - x0[4]).abs());
+            z = &m * z;
+        }
+        assert!(moved > 1.0, "the loop did something: h moved by {moved}");
+    }
+}
+
+#[test]
 fn multirate_monodromy_matches_the_lifted_closed_form() {
     // State feedback held for p steps: x ← (A^p − Γ_p K) x with Γ_p = Σ_{j<p} A^j B; the
     // loop state [x; u_hold] adds only zero eigenvalues.
@@ -146,6 +216,7 @@ fn multirate_monodromy_matches_the_lifted_closed_form() {
             r: diag(&[1e4]),
             q_outputs: vec![],
         },
+        delay_steps: None,
     };
     let ctrl = control::design(&spec, &plant, dt).expect("design");
     let k = ctrl.state_gain.clone().expect("gain");
@@ -181,7 +252,11 @@ fn qp_law_with_inactive_constraints_reproduces_the_affine_law() {
             terminal: Terminal::Lqr,
             after: AfterHorizon::Hold,
             constrained,
+            preview: false,
+            preview_hold: false,
+            delay_compensation: 0,
         }),
+        delay_steps: None,
     };
     let qp = control::design(&mpc(true), &plant, dt).expect("qp");
     let aff = control::design(&mpc(false), &plant, dt).expect("affine");
@@ -295,7 +370,7 @@ fn qp_unconstrained_shortcut_equals_all_clarabel_runs() {
         ("citation_altitude.toml", &["mpc", "mpc_fast"][..], 4),
         ("hexacopter_rotor_limits.toml", &["mpc"][..], 32),
         // One plant, the 15 gusts of its family.
-        ("gla_nominal.toml", &["mpc_lqg_qp"][..], 1),
+        ("gla_nominal.toml", &["mpc_lqg_qp", "mpc_lqg_du3_qp"][..], 1),
     ] {
         let shortcut = qp_run(file, names, samples, QpSettings::default());
         let all = qp_run(

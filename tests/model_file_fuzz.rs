@@ -459,10 +459,19 @@ fn spec_for(plant: &Plant, d: &DesignCase) -> ControllerSpec {
                 terminal: [Terminal::None, Terminal::Lqr, Terminal::Lyapunov][d.horizon % 3],
                 after: [AfterHorizon::Hold, AfterHorizon::Zero, AfterHorizon::Lqr][d.horizon % 3],
                 constrained: d.horizon.is_multiple_of(2),
+                preview: false,
+                preview_hold: false,
+                delay_compensation: 0,
             }),
         ),
     };
-    ControllerSpec { name: "fuzz".into(), period_steps: d.period_steps, estimator, law }
+    ControllerSpec {
+        name: "fuzz".into(),
+        period_steps: d.period_steps,
+        estimator,
+        law,
+        delay_steps: None,
+    }
 }
 
 /// Builds the plant at its nominal point, designs one controller on it and, if that works,

@@ -116,6 +116,9 @@ pub struct ControllerSpec {
     pub estimator: EstimatorSpec,
     /// The law.
     pub law: LawSpec,
+    /// Transport delay of this controller's loop in simulation steps (its computation and
+    /// conversions), over the study's `[simulation] delay_steps`; None: the study's.
+    pub delay_steps: Option<usize>,
 }
 
 /// How the law's state is obtained, designed.
@@ -155,6 +158,18 @@ pub struct Controller {
     /// The explicit partition of a `Qp` law (built after design by a pilot run or an
     /// enumeration; `None`: solved online).
     pub explicit: Option<std::sync::Arc<explicit::ExplicitLaw>>,
+    /// Transport delay of this controller's loop (simulation steps), when it has its own.
+    pub delay_steps: Option<usize>,
+    /// Its gust preview holds the last measured value beyond a station's lead (else zero).
+    pub preview_hold: bool,
+}
+
+impl Controller {
+    /// The transport delay of this controller's loop in a simulation whose delay is
+    /// `simulation_delay` steps.
+    pub fn loop_delay(&self, simulation_delay: usize) -> usize {
+        self.delay_steps.unwrap_or(simulation_delay)
+    }
 }
 
 /// Designs `spec` on the internal plant (continuous or discrete) for simulation step `dt_s`.
@@ -184,7 +199,10 @@ pub fn design(
         .discretise_at(period, step)
         .map_err(|e| DesignError::Model { controller: name.into(), cause: e })?;
     let (nx, nu, nw) = (discrete.nx(), discrete.nu(), discrete.nw());
-    let layout = ThetaLayout { nx, nw, nu };
+    let layout = match &spec.law {
+        LawSpec::Mpc(m) => m.layout(nx, nw, nu),
+        _ => ThetaLayout::plain(nx, nw, nu),
+    };
     let check = |m: &DMatrix<f64>, n: usize, what: &str| -> Result<(), DesignError> {
         if m.nrows() != n || m.ncols() != n {
             return Err(invalid(format!(
@@ -255,6 +273,8 @@ pub fn design(
         qp_size,
         actuation: internal.actuation.clone(),
         explicit: None,
+        delay_steps: spec.delay_steps,
+        preview_hold: matches!(&spec.law, LawSpec::Mpc(m) if m.preview_hold),
     };
     check_finite(&controller).map_err(invalid)?;
     Ok(controller)
@@ -417,6 +437,7 @@ mod tests {
                 r: DMatrix::identity(nu, nu),
                 q_outputs: vec![],
             },
+            delay_steps: None,
         }
     }
 

@@ -60,6 +60,22 @@ pub struct MpcSettings {
     pub after: AfterHorizon,
     /// Whether to impose the actuator limits (position, rate, mixer) in the QP.
     pub constrained: bool,
+    /// Gust preview: predict w from θ's preview block instead of holding the current w.
+    pub preview: bool,
+    /// Beyond a station's lead the preview holds the last value the probe measured (false:
+    /// zero, the seed's rule). A simulation setting of the law (θ is the same).
+    pub preview_hold: bool,
+    /// Delay compensation du (controller periods; 0: none). du ≤ N_c.
+    pub delay_compensation: usize,
+}
+
+impl MpcSettings {
+    /// The θ layout of this MPC on a model of these sizes.
+    pub fn layout(&self, nx: usize, nw: usize, nu: usize) -> ThetaLayout {
+        let du = self.delay_compensation;
+        let preview = if self.preview { du + self.prediction_horizon - 1 } else { 0 };
+        ThetaLayout { preview, committed: du, ..ThetaLayout::plain(nx, nw, nu) }
+    }
 }
 
 /// Affine map m ↦ P m + T θ.
@@ -93,8 +109,14 @@ pub fn condense(
             "horizons must satisfy 1 ≤ control_horizon ≤ prediction_horizon, got N_c = {nc}, N_p = {np}"
         )));
     }
+    let du = s.delay_compensation;
+    if du > nc {
+        return Err(invalid(format!(
+            "delay compensation du = {du} needs at least du free moves: control_horizon is {nc}"
+        )));
+    }
     let dt = internal.dt_s.ok_or_else(|| invalid("internal model must be discrete".into()))?;
-    let layout = ThetaLayout { nx, nw, nu };
+    let layout = s.layout(nx, nw, nu);
     let nm = nc * nu;
     let nt = layout.len();
     let (a, b, bw) = (&internal.a, &internal.b, &internal.bw);
@@ -134,9 +156,23 @@ pub fn condense(
         e
     };
 
+    // The disturbance w_i of prediction step i: the current w, then held or previewed.
+    let sel_w_at = |i: usize| {
+        if i == 0 || !s.preview {
+            sel_w.clone()
+        } else {
+            layout.selector(layout.preview_at() + (i - 1) * nw, nw)
+        }
+    };
+    let committed = |i: usize| layout.selector(layout.committed_at() + i * nu, nu);
+
     let mut h = DMatrix::zeros(nm, nm);
     let mut f = DMatrix::zeros(nm, nt);
     let mut x = Affine { p: DMatrix::zeros(nx, nm), t: sel_x.clone() };
+    // The committed moves: no cost (they and the states they reach do not depend on m).
+    for i in 0..du {
+        x = Affine { p: a * &x.p, t: a * &x.t + b * committed(i) + bw * sel_w_at(i) };
+    }
     let mut last_u = Affine { p: DMatrix::zeros(nu, nm), t: DMatrix::zeros(nu, nt) };
     for i in 0..np {
         let u = if i < nc {
@@ -155,7 +191,7 @@ pub fn condense(
         };
         h += 2.0 * u.p.transpose() * &s.r * &u.p;
         f += 2.0 * u.p.transpose() * &s.r * &u.t;
-        x = Affine { p: a * &x.p + b * &u.p, t: a * &x.t + b * &u.t + bw * &sel_w };
+        x = Affine { p: a * &x.p + b * &u.p, t: a * &x.t + b * &u.t + bw * sel_w_at(du + i) };
         let wi = if i + 1 == np { &w_terminal } else { &s.q };
         let et = &x.t - &sel_r;
         h += 2.0 * x.p.transpose() * wi * &x.p;
@@ -183,8 +219,10 @@ pub fn condense(
                 .into(),
         ));
     }
+    // The moves applied per solve: one, or the du moves of the next du periods.
+    let applied = layout.moves() * nu;
     let unconstrained =
-        AffineLaw { k: m_of_theta.rows(0, nu).into_owned(), k0: DVector::zeros(nu) };
+        AffineLaw { k: m_of_theta.rows(0, applied).into_owned(), k0: DVector::zeros(applied) };
 
     // Constraints in actuator space: a_i = M u_i + trim within [lower, upper], and
     // |M (u_i − u_{i−1})| ≤ rate · T_c, for the N_c free moves.
@@ -213,9 +251,12 @@ pub fn condense(
                 let rate = actuation.rate_limit_per_s[j];
                 if rate.is_finite() {
                     let bound = rate * dt;
+                    // The first free move's rate from the last committed move (u_prev without
+                    // delay compensation).
+                    let before = if du > 0 { committed(du - 1) } else { sel_up.clone() };
                     let (drow, srow) = match &prev {
                         Some(p) => (&row - p.row(j).transpose(), zero_t.clone()),
-                        None => (row.clone(), (mx * &sel_up).row(j).transpose()),
+                        None => (row.clone(), (mx * &before).row(j).transpose()),
                     };
                     g_rows.push(drow.clone());
                     w_rows.push(bound);
@@ -231,7 +272,7 @@ pub fn condense(
     let g = DMatrix::from_fn(ncons, nm, |i, j| g_rows[i][j]);
     let s_mat = DMatrix::from_fn(ncons, nt, |i, j| s_rows[i][j]);
     Ok(Condensed {
-        qp: QpLaw { h, f, g, w: DVector::from_vec(w_rows), s: s_mat, nu, unconstrained },
+        qp: QpLaw { h, f, g, w: DVector::from_vec(w_rows), s: s_mat, nu: applied, unconstrained },
         has_constraints: ncons > 0,
     })
 }
@@ -267,6 +308,9 @@ mod tests {
             terminal,
             after,
             constrained: false,
+            preview: false,
+            preview_hold: false,
+            delay_compensation: 0,
         }
     }
 
@@ -298,6 +342,123 @@ mod tests {
         }
     }
 
+    /// Two states, one input, two disturbance channels: enough for preview and committed
+    /// moves to be told apart.
+    fn plant2() -> StateSpace {
+        StateSpace {
+            a: matrix(&[&[0.9, 0.2], &[-0.1, 0.8]]),
+            b: matrix(&[&[0.3], &[1.0]]),
+            bw: matrix(&[&[0.5, -0.2], &[0.1, 0.4]]),
+            c: DMatrix::identity(2, 2),
+            d: DMatrix::zeros(2, 1),
+            dw: DMatrix::zeros(2, 2),
+            dt_s: Some(0.1),
+            states: vec!["x1".into(), "x2".into()],
+            inputs: vec!["u".into()],
+            disturbances: vec!["w1".into(), "w2".into()],
+            outputs: vec!["x1".into(), "x2".into()],
+        }
+    }
+
+    /// The cost by its definition (module doc), rolled out step by step from θ and m.
+    fn rollout_cost(
+        p: &StateSpace,
+        s: &MpcSettings,
+        lay: ThetaLayout,
+        th: &[f64],
+        m: &[f64],
+    ) -> f64 {
+        let (du, np, nc) = (s.delay_compensation, s.prediction_horizon, s.control_horizon);
+        let col = |v: &[f64]| DVector::from_column_slice(v);
+        let w_at = |i: usize| {
+            if i == 0 || !s.preview {
+                col(&th[lay.w()..lay.w() + 2])
+            } else {
+                let o = lay.preview_at() + (i - 1) * 2;
+                col(&th[o..o + 2])
+            }
+        };
+        let x_ref = col(&th[lay.x_ref()..lay.x_ref() + 2]);
+        let mut x = col(&th[..2]);
+        for i in 0..du {
+            let u = col(&th[lay.committed_at() + i..lay.committed_at() + i + 1]);
+            x = &p.a * &x + &p.b * u + &p.bw * w_at(i);
+        }
+        let mut j = 0.0;
+        let mut u = col(&[0.0]);
+        for i in 0..np {
+            if i < nc {
+                u = col(&m[i..i + 1]);
+            }
+            j += (u.transpose() * &s.r * &u)[(0, 0)];
+            x = &p.a * &x + &p.b * &u + &p.bw * w_at(du + i);
+            let e = &x - &x_ref;
+            j += (e.transpose() * &s.q * &e)[(0, 0)];
+        }
+        j
+    }
+
+    #[test]
+    fn preview_and_committed_moves_give_the_minimiser_of_the_rolled_out_cost() {
+        // Terminal none, inputs held after N_c: the law's moves must zero the gradient of
+        // the cost rolled out from its definition (central differences are exact for a
+        // quadratic up to rounding); an off-by-one in the preview or the committed moves
+        // leaves a gradient of the size of the cost.
+        let p = plant2();
+        let act = Actuation::direct(&p.inputs);
+        for (preview, du) in [(true, 0), (false, 2), (true, 2), (true, 3)] {
+            let mut s = settings(6, 4, Terminal::None, AfterHorizon::Hold);
+            s.q = DMatrix::identity(2, 2);
+            s.preview = preview;
+            s.delay_compensation = du;
+            let lay = s.layout(2, 2, 1);
+            assert_eq!(lay.preview, if preview { du + 5 } else { 0 });
+            let c = condense("t", &p, &act, &s).expect("condense");
+            let th: Vec<f64> =
+                (0..lay.len()).map(|i| ((i * 7 + 3) % 11) as f64 / 5.0 - 1.0).collect();
+            let thv = DVector::from_column_slice(&th);
+            let m = -c.qp.h.clone().cholesky().expect("pd").solve(&(&c.qp.f * &thv));
+            assert_eq!(c.qp.unconstrained.k.nrows(), du.max(1));
+            let applied = &c.qp.unconstrained.k * &thv;
+            for r in 0..du.max(1) {
+                assert!((applied[r] - m[r]).abs() < 1e-12, "applied move {r}");
+            }
+            let j0 = rollout_cost(&p, &s, lay, &th, m.as_slice());
+            for d in 0..m.len() {
+                let h = 1e-3;
+                let mut mp = m.clone();
+                mp[d] += h;
+                let mut mm = m.clone();
+                mm[d] -= h;
+                let g = (rollout_cost(&p, &s, lay, &th, mp.as_slice())
+                    - rollout_cost(&p, &s, lay, &th, mm.as_slice()))
+                    / (2.0 * h);
+                assert!(g.abs() < 1e-8 * j0.max(1.0), "preview {preview} du {du}: ∂J/∂m{d} = {g}");
+            }
+            // And the QP's own cost is the rolled-out one up to a constant in m.
+            let q = |mv: &DVector<f64>| {
+                0.5 * (mv.transpose() * &c.qp.h * mv)[(0, 0)]
+                    + (mv.transpose() * &c.qp.f * &thv)[(0, 0)]
+            };
+            let mut m2 = m.clone();
+            m2[0] += 0.7;
+            let lhs = rollout_cost(&p, &s, lay, &th, m2.as_slice()) - j0;
+            let rhs = q(&m2) - q(&m);
+            assert!((lhs - rhs).abs() < 1e-9 * lhs.abs().max(1.0), "{lhs} vs {rhs}");
+        }
+    }
+
+    #[test]
+    fn delay_compensation_beyond_the_control_horizon_is_refused() {
+        let p = plant2();
+        let act = Actuation::direct(&p.inputs);
+        let mut s = settings(6, 2, Terminal::None, AfterHorizon::Hold);
+        s.q = DMatrix::identity(2, 2);
+        s.delay_compensation = 3;
+        let e = condense("t", &p, &act, &s).expect_err("du > N_c").to_string();
+        assert!(e.contains("du = 3 needs at least du free moves: control_horizon is 2"), "{e}");
+    }
+
     #[test]
     fn box_and_rate_constraints_are_generated_per_free_move() {
         let p = scalar_plant(0.9, 1.0);
@@ -310,7 +471,7 @@ mod tests {
         let c = condense("t", &p, &act, &s).expect("condense");
         // 2 moves × (upper, lower, ±rate) = 8 rows; first rate row involves u_prev.
         assert_eq!(c.qp.g.nrows(), 8);
-        let up = ThetaLayout { nx: 1, nw: 0, nu: 1 }.u_prev();
+        let up = ThetaLayout::plain(1, 0, 1).u_prev();
         assert!(c.qp.s.column(up).iter().any(|v| (v - 1.0).abs() < 1e-15));
         assert!(c.qp.w.iter().any(|v| (v - 2.0).abs() < 1e-15));
     }

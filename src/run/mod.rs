@@ -349,6 +349,7 @@ pub(crate) fn with_open_loop(study: &Study) -> (Vec<ControllerSpec>, Vec<MetricS
                 period_steps: 1,
                 estimator: EstimatorSpec::FullState,
                 law: LawSpec::OpenLoop,
+                delay_steps: None,
             });
         }
         for m in study.metrics.iter() {

@@ -12,7 +12,7 @@
 
 use super::plan::{FrozenField, Variant};
 use super::stability;
-use crate::control::{Controller, Estimator, Law, QpLaw};
+use crate::control::{Controller, Estimator, Law, QpLaw, ThetaLayout};
 
 /// Matrices with equal row counts side by side, [M1 | M2 | …], as row-major data.
 pub fn row_major(blocks: &[&nalgebra::DMatrix<f64>]) -> Vec<f64> {
@@ -67,6 +67,12 @@ pub struct LoopData {
     pub na: usize,
     /// Controller period in simulation steps.
     pub period_steps: usize,
+    /// The law's θ layout: its preview block and committed moves (du), if any.
+    pub layout: ThetaLayout,
+    /// Transport delay of this loop (simulation steps): the controller's own or the study's.
+    pub delay_steps: usize,
+    /// Beyond a station's lead the preview holds the last measured gust (else zero).
+    pub preview_hold: bool,
     /// Plant `[A | B | Bw]`, row-major (nx × (nx + nu + nw)).
     pub m_x: Vec<f64>,
     /// Outputs `[C | D | Dw]`, row-major (ny × (nx + nu + nw)).
@@ -105,8 +111,10 @@ pub struct LoopData {
 }
 
 impl LoopData {
-    /// Compiles `variant` closed by `controller` with `delay_steps` of transport delay.
-    pub fn compile(variant: &Variant, controller: &Controller, delay_steps: usize) -> Self {
+    /// Compiles `variant` closed by `controller` in a simulation with `simulation_delay` steps
+    /// of transport delay (the controller's own delay, when it has one, instead).
+    pub fn compile(variant: &Variant, controller: &Controller, simulation_delay: usize) -> Self {
+        let delay_steps = controller.loop_delay(simulation_delay);
         let p = &variant.plant;
         let act = &variant.actuation;
         let law = match &controller.law {
@@ -144,6 +152,9 @@ impl LoopData {
             ny: p.ny(),
             na: act.len(),
             period_steps: controller.period_steps,
+            layout: controller.layout,
+            delay_steps,
+            preview_hold: controller.preview_hold,
             m_x: row_major(&[&p.a, &p.b, &p.bw]),
             m_y: row_major(&[&p.c, &p.d, &p.dw]),
             law,
@@ -160,7 +171,7 @@ impl LoopData {
             trim: act.trim.iter().copied().collect(),
             reference_inputs: variant.reference_inputs.clone(),
             field: variant.field.clone(),
-            rho: stability::spectral_radius(variant, controller, delay_steps),
+            rho: stability::spectral_radius(variant, controller, simulation_delay),
         }
     }
 

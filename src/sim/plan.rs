@@ -66,6 +66,9 @@ pub struct GustStation {
     pub airspeed_m_s: f64,
     /// Time the gust front reaches the station (s).
     pub start_s: f64,
+    /// How long before the station the probe (the reference point) measures the gust that
+    /// reaches it: x / V for a station x m aft of it (s); 0 for a gust on a named channel.
+    pub lead_s: f64,
 }
 
 /// A step in a state reference at `time_s`.
@@ -101,7 +104,9 @@ impl GustInput {
     pub fn stations(&self, field: &FrozenField) -> Vec<GustStation> {
         let v = self.airspeed_m_s.or(field.airspeed_m_s).unwrap_or(f64::NAN);
         match self.channel {
-            Some(channel) => vec![GustStation { channel, airspeed_m_s: v, start_s: self.start_s }],
+            Some(channel) => {
+                vec![GustStation { channel, airspeed_m_s: v, start_s: self.start_s, lead_s: 0.0 }]
+            }
             None => field
                 .stations
                 .iter()
@@ -109,6 +114,7 @@ impl GustInput {
                     channel,
                     airspeed_m_s: v,
                     start_s: self.start_s + x / v,
+                    lead_s: x / v,
                 })
                 .collect(),
         }
@@ -126,6 +132,40 @@ impl GustInput {
             .iter()
             .map(|s| s.start_s + 2.0 * self.gust.gradient_m / s.airspeed_m_s)
             .fold(self.start_s, f64::max)
+    }
+
+    /// The preview of the gust at controller tick time `t`: for i = 1 … `periods`, the gust
+    /// each station will see at t + i·`period_s` where the probe has already measured it
+    /// (i·period_s ≤ its lead); beyond the lead zero (the seed's rule) or, with `hold`, the
+    /// last value the probe measured for that station; channels that are not stations keep
+    /// `held` (the current w). Written period-major into `out` (periods × nw).
+    pub fn preview_into(
+        &self,
+        stations: &[GustStation],
+        t: f64,
+        period_s: f64,
+        hold: bool,
+        held: &[f64],
+        out: &mut [f64],
+    ) {
+        let nw = held.len();
+        for (i, block) in out.chunks_exact_mut(nw.max(1)).enumerate() {
+            block.copy_from_slice(held);
+            let ahead = (i + 1) as f64 * period_s;
+            for s in stations {
+                // The probe saw it `lead` seconds before the station does (rounding margin:
+                // a lead of exactly i periods covers step i).
+                let lead = s.lead_s * (1.0 + 1e-12);
+                block[s.channel] = if ahead <= lead {
+                    self.gust.at_time(t + ahead, s.airspeed_m_s, s.start_s)
+                } else if hold {
+                    let known = (lead / period_s).floor() * period_s;
+                    self.gust.at_time(t + known, s.airspeed_m_s, s.start_s)
+                } else {
+                    0.0
+                };
+            }
+        }
     }
 
     /// Adds the gust at time `t` to `w` (f64, per channel), station by station.
@@ -448,7 +488,10 @@ mod tests {
         }
         // A study's airspeed wins over the variant's; a named channel ignores the stations.
         let named = gust(Some(1), Some(50.0)).stations(&field);
-        assert_eq!(named, vec![GustStation { channel: 1, airspeed_m_s: 50.0, start_s: 1.0 }]);
+        assert_eq!(
+            named,
+            vec![GustStation { channel: 1, airspeed_m_s: 50.0, start_s: 1.0, lead_s: 0.0 }]
+        );
         // The gust window spans both stations.
         let sc = Scenario {
             name: "g".into(),

@@ -355,6 +355,18 @@ pub struct ControllerSection {
     /// MPC: impose actuator limits as constraints (default true).
     #[serde(default)]
     pub constrained: Option<bool>,
+    /// MPC: predict the gust from the probe's preview: false (default: hold the current w),
+    /// true (beyond the lead zero, the seed's rule) or "hold" (beyond the lead the last value
+    /// the probe measured).
+    #[serde(default)]
+    pub preview: Option<PreviewKey>,
+    /// MPC: delay compensation du in controller periods (default 0).
+    #[serde(default)]
+    pub delay_compensation: Option<i64>,
+    /// Transport delay of this controller's loop in simulation steps (default the study's
+    /// `[simulation] delay_steps`).
+    #[serde(default)]
+    pub delay_steps: Option<i64>,
     /// Kalman: measured outputs (lqg, or mpc with an estimator).
     #[serde(default)]
     pub measured: Option<Vec<String>>,
@@ -374,6 +386,16 @@ pub struct ControllerSection {
     /// MPC with constraints: how the QP is evaluated (`explicit = { mode = "visited" }`).
     #[serde(default)]
     pub explicit: Option<ExplicitSection>,
+}
+
+/// `preview = true | false | "hold"`.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
+#[serde(untagged)]
+pub enum PreviewKey {
+    /// true / false.
+    On(bool),
+    /// A named mode ("hold").
+    Mode(String),
 }
 
 /// `explicit = { … }` on a constrained MPC controller.

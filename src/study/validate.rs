@@ -6,7 +6,9 @@ use std::sync::Arc;
 
 use nalgebra::DMatrix;
 
-use super::file::{CheckSection, ControllerSection, StudyFile, UncertaintySection, VerdictSection};
+use super::file::{
+    CheckSection, ControllerSection, PreviewKey, StudyFile, UncertaintySection, VerdictSection,
+};
 use super::{Seg, StudyError, locate, path_string};
 use crate::control::{
     AfterHorizon, ControllerSpec, EstimatorSpec, KalmanSettings, LawSpec, LqrTime, MpcSettings,
@@ -1584,7 +1586,7 @@ fn validate_controller(
         Ok(DMatrix::from_diagonal(&nalgebra::DVector::from_vec(v.clone())))
     };
     let only = |allowed: &[&str]| -> Result<(), crate::Error> {
-        let present: [(&str, bool); 15] = [
+        let present: [(&str, bool); 17] = [
             ("q", c.q.is_some()),
             ("q_outputs", c.q_outputs.is_some()),
             ("output_scales", c.output_scales.is_some()),
@@ -1595,6 +1597,8 @@ fn validate_controller(
             ("terminal", c.terminal.is_some()),
             ("after_control_horizon", c.after_control_horizon.is_some()),
             ("constrained", c.constrained.is_some()),
+            ("preview", c.preview.is_some()),
+            ("delay_compensation", c.delay_compensation.is_some()),
             ("measured", c.measured.is_some()),
             ("disturbance_noise", c.disturbance_noise.is_some()),
             ("state_noise", c.state_noise.is_some()),
@@ -1738,6 +1742,8 @@ fn validate_controller(
                         "terminal",
                         "after_control_horizon",
                         "constrained",
+                        "preview",
+                        "delay_compensation",
                     ][..],
                     &KALMAN_KEYS[..],
                 ]
@@ -1758,6 +1764,30 @@ fn validate_controller(
                 return Err(ctx.err(
                     &at("control_horizon"),
                     format!("must be between 1 and prediction_horizon = {np}, got {nc}"),
+                ));
+            }
+            let (preview, preview_hold) = match &c.preview {
+                None | Some(PreviewKey::On(false)) => (false, false),
+                Some(PreviewKey::On(true)) => (true, false),
+                Some(PreviewKey::Mode(m)) if m == "hold" => (true, true),
+                Some(PreviewKey::Mode(m)) => {
+                    return Err(ctx.err(
+                        &at("preview"),
+                        format!(
+                            "unknown `{m}`; use true (zero beyond the probe's lead), \"hold\" \
+                             (the last measured value beyond it) or false"
+                        ),
+                    ));
+                }
+            };
+            let du = c.delay_compensation.unwrap_or(0);
+            if !(0..=nc).contains(&du) {
+                return Err(ctx.err(
+                    &at("delay_compensation"),
+                    format!(
+                        "must be between 0 and the control horizon {nc} (du free moves are \
+                         applied per solve), got {du}"
+                    ),
                 ));
             }
             let terminal = match c.terminal.as_deref() {
@@ -1793,6 +1823,9 @@ fn validate_controller(
                     terminal,
                     after,
                     constrained: c.constrained.unwrap_or(true),
+                    preview,
+                    preview_hold,
+                    delay_compensation: du as usize,
                 }),
             )
         }
@@ -1806,7 +1839,20 @@ fn validate_controller(
     if c.name.is_empty() || c.name.contains(',') || c.name.contains('"') {
         return Err(ctx.err(&at("name"), "must be non-empty, without commas or quotes"));
     }
-    Ok(ControllerSpec { name: c.name.clone(), period_steps, estimator, law })
+    let delay_steps = match c.delay_steps {
+        None => None,
+        Some(_) if law == LawSpec::OpenLoop => {
+            return Err(ctx.err(&at("delay_steps"), "an open loop has no controller delay"));
+        }
+        Some(d) if !(0..=100_000).contains(&d) => {
+            return Err(ctx.err(
+                &at("delay_steps"),
+                format!("must be between 0 and 100000 simulation steps, got {d}"),
+            ));
+        }
+        Some(d) => Some(d as usize),
+    };
+    Ok(ControllerSpec { name: c.name.clone(), period_steps, estimator, law, delay_steps })
 }
 
 #[cfg(test)]

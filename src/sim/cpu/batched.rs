@@ -457,17 +457,18 @@ fn affine_terms<T: Real, const L: usize, M: Entries<T, L> + ?Sized>(
 
 /// The `f64` buffers of a `Qp` law's per-lane solves.
 struct QpScratch {
-    /// θ = [x̂; x_ref; w; u_prev] of one lane.
+    /// θ = [x̂; x_ref; w; u_prev; preview; committed] of one lane.
     theta: DVector<f64>,
-    /// The lane's command: its previous one in, the solver's out (untouched on failure).
+    /// The lane's moves: its previous command (once per move) in, the solver's out
+    /// (untouched on failure).
     u: DVector<f64>,
     /// Per lane.
     counters: Vec<QpCounters>,
 }
 
-/// One controller tick of a `Qp` law: per live sample lane, lane 0 first, θ in `f64` as the
-/// reference assembles it (`T` → `f64` is exact), the solve, the command back to the lane
-/// (a failed solve leaves `u` as it was: the lane holds its previous command), the counters
+/// One solve of a `Qp` law: per live sample lane, lane 0 first, θ in `f64` as the reference
+/// assembles it (`T` → `f64` is exact), the solve, the moves back to the lane (a failed
+/// solve leaves `u` as it was: the lane holds its previous command), the counters
 /// and the Clarabel call times as the reference counts them. Lanes past `samples` repeat
 /// the last sample and take its command, so they stay its exact copies without a solve of
 /// their own (which would be counted twice in the times). Kept out of line: scalar solver
@@ -482,9 +483,11 @@ fn qp_tick<T: Real, const L: usize>(
     est: &[V<T, L>],
     x_ref: &[V<T, L>],
     w: &[V<T, L>],
-    u_hold: &mut [V<T, L>],
+    u_hold: &[V<T, L>],
+    extra: [&[V<T, L>]; 2],
+    moves: &mut [V<T, L>],
 ) {
-    let (nx, nw) = (x_ref.len(), w.len());
+    let (nx, nw, nu) = (x_ref.len(), w.len(), u_hold.len());
     let QpScratch { theta, u, counters } = scratch;
     for l in 0..samples {
         if !alive[l] {
@@ -499,7 +502,12 @@ fn qp_tick<T: Real, const L: usize>(
         }
         for (j, uj) in u_hold.iter().enumerate() {
             theta[2 * nx + nw + j] = uj[l].f64();
-            u[j] = uj[l].f64();
+        }
+        for (i, v) in extra.iter().flat_map(|b| b.iter()).enumerate() {
+            theta[2 * nx + nw + nu + i] = v[l].f64();
+        }
+        for (i, ui) in u.iter_mut().enumerate() {
+            *ui = u_hold[i % nu][l].f64();
         }
         let r = qp.solver.solve(theta, u);
         counters[l].add(&r);
@@ -508,13 +516,13 @@ fn qp_tick<T: Real, const L: usize>(
         if r.called_clarabel() {
             qp.times.add(r.time_us);
         }
-        for (j, uj) in u_hold.iter_mut().enumerate() {
-            uj[l] = T::of(u[j]);
+        for (i, mi) in moves.iter_mut().enumerate() {
+            mi[l] = T::of(u[i]);
         }
     }
-    for uj in u_hold.iter_mut() {
+    for mi in moves.iter_mut() {
         for l in samples..L {
-            uj[l] = uj[samples - 1];
+            mi[l] = mi[samples - 1];
         }
     }
 }
@@ -530,7 +538,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let nz = nx + nu + nw;
     let dt = set.dt_s;
     let steps = set.steps;
-    let delay = set.delay_steps;
+    let delay = ld0.delay_steps;
     let period = ld0.period_steps;
     let mixer = ld0.mixer;
     let zero_law = matches!(ld0.law, LoopLaw::Zero);
@@ -578,11 +586,20 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         Terms::new::<T, L, _>(m, &plant_parts, &plant_finite, &[false, false, false]),
         Terms::new::<T, L, _>(m, &plant_parts, &plant_finite, &[false, false, true])
     ));
-    let law_parts = [nx, nx, nw, nu];
-    let law_finite = [kalman_free, true, true, false];
+    // θ's blocks: x̂, x_ref, w, u_prev, then the preview and the committed moves (empty
+    // without them). The preview is the gust ahead, nonzero before w is: never dropped.
+    let lay = ld0.layout;
+    let (du, moves) = (lay.committed, lay.moves());
+    let law_parts = [nx, nx, nw, nu, lay.preview * nw, du * nu];
+    let law_finite = [kalman_free, true, true, false, true, false];
     let (law_terms, law_terms_quiet) = with_coefs!(&k_law, |m| (
-        Terms::new::<T, L, _>(m, &law_parts, &law_finite, &[false; 4]),
-        Terms::new::<T, L, _>(m, &law_parts, &law_finite, &[false, false, true, false])
+        Terms::new::<T, L, _>(m, &law_parts, &law_finite, &[false; 6]),
+        Terms::new::<T, L, _>(
+            m,
+            &law_parts,
+            &law_finite,
+            &[false, false, true, false, false, false]
+        )
     ));
     let kal = |get: fn(&super::super::loop_data::LoopKalman) -> &Vec<f64>| {
         Coefs::<T, L>::of(&job.loops, move |d| {
@@ -643,11 +660,19 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
 
     // Loop state.
     let mut qp_scratch = QpScratch {
-        theta: DVector::zeros(2 * nx + nw + nu),
-        u: DVector::zeros(nu),
+        theta: DVector::zeros(lay.len()),
+        u: DVector::zeros(moves * nu),
         counters: vec![QpCounters::default(); L],
     };
-    let mut u_new: Vec<V<T, L>> = vec![[T::ZERO; L]; nu];
+    // The moves of the last solve (one per period), the commands of the last du periods, the
+    // estimator's input, and the preview (per lane in f64 as the reference forms it).
+    let mut u_new: Vec<V<T, L>> = vec![[T::ZERO; L]; moves * nu];
+    let mut committed: Vec<V<T, L>> = vec![[T::ZERO; L]; du * nu];
+    let mut u_est: Vec<V<T, L>> = vec![[T::ZERO; L]; nu];
+    let mut preview: Vec<V<T, L>> = vec![[T::ZERO; L]; lay.preview * nw];
+    let mut preview_f64 = vec![0.0f64; lay.preview * nw];
+    let mut held_f64 = vec![0.0f64; nw];
+    let period_s = period as f64 * dt;
     let mut u_hold: Vec<V<T, L>> = vec![[T::ZERO; L]; nu];
     let mut a_cmd: Vec<V<T, L>> = vec![[T::ZERO; L]; na];
     let mut a: Vec<V<T, L>> = trim.clone();
@@ -911,30 +936,76 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             // A stopped lane is frozen at zero so it cannot poison its neighbours' speed.
             for l in 0..L {
                 if !alive[l] {
-                    for v in x.iter_mut().chain(xe.iter_mut()).chain(u_hold.iter_mut()) {
+                    let held =
+                        u_hold.iter_mut().chain(u_new.iter_mut()).chain(committed.iter_mut());
+                    for v in x.iter_mut().chain(xe.iter_mut()).chain(held) {
                         v[l] = T::ZERO;
                     }
                 }
             }
         }
         let tick = k % period == 0;
-        if tick {
+        let tick_index = k / period;
+        if tick && tick_index.is_multiple_of(moves) {
+            if lay.preview > 0 {
+                for l in 0..L {
+                    for (c, h) in held_f64.iter_mut().enumerate() {
+                        *h = w[c][l].f64();
+                    }
+                    match &job.scenarios[l].gust {
+                        Some(g) => g.preview_into(
+                            &stations[l],
+                            t,
+                            period_s,
+                            job.loops[l].preview_hold,
+                            &held_f64,
+                            &mut preview_f64,
+                        ),
+                        None => preview_f64
+                            .chunks_exact_mut(nw)
+                            .for_each(|b| b.copy_from_slice(&held_f64)),
+                    }
+                    for (p, &v) in preview.iter_mut().zip(&preview_f64) {
+                        p[l] = T::of(v);
+                    }
+                }
+            }
             if zero_law {
-                for u in u_hold.iter_mut() {
+                for u in u_new.iter_mut() {
                     *u = [T::ZERO; L];
                 }
             } else if qp_law {
                 if let Some(qp) = qp.as_mut() {
                     let est = if kalman.is_some() { &xe } else { &x };
-                    qp_tick(qp, &mut qp_scratch, samples, &alive, est, &x_ref, &w, &mut u_hold);
+                    let extra: [&[V<T, L>]; 2] = [&preview, &committed];
+                    qp_tick(
+                        qp,
+                        &mut qp_scratch,
+                        samples,
+                        &alive,
+                        est,
+                        &x_ref,
+                        &w,
+                        &u_hold,
+                        extra,
+                        &mut u_new,
+                    );
+                } else {
+                    // No solver: the command is held, as the reference does.
+                    for (i, m) in u_new.iter_mut().enumerate() {
+                        *m = u_hold[i % nu];
+                    }
                 }
             } else {
                 let est = if kalman.is_some() { &xe } else { &x };
                 let terms = if quiet { &law_terms_quiet } else { &law_terms };
-                let z: [&[V<T, L>]; 4] = [est, &x_ref, &w, &u_hold];
+                let z: [&[V<T, L>]; 6] = [est, &x_ref, &w, &u_hold, &preview, &committed];
                 with_coefs!(&k_law, |m| affine_terms(terms, m, &z, Some(&k0), &mut u_new));
-                std::mem::swap(&mut u_hold, &mut u_new);
             }
+        }
+        if tick {
+            let m = tick_index % moves;
+            u_hold.copy_from_slice(&u_new[m * nu..(m + 1) * nu]);
         }
         with_coefs!(&alloc, |m| affine_lanes(m, &u_hold, Some(&alloc_trim), &mut a_cmd));
         // The limiter, per actuator: every per-lane array borrowed once outside the lane loop
@@ -994,8 +1065,19 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         for (&i, v) in y_rows.iter().zip(&xy[nx..]) {
             y[i] = *v;
         }
+        if tick {
+            // The estimator's input: the command applied now, or du periods ago; then this
+            // period's command joins the committed moves.
+            if du > 0 {
+                u_est.copy_from_slice(&committed[..nu]);
+                committed.copy_within(nu.., 0);
+                committed[(du - 1) * nu..].copy_from_slice(&u_app);
+            } else {
+                u_est.copy_from_slice(&u_app);
+            }
+        }
         if tick && kalman.is_some() {
-            let ze: [&[V<T, L>]; 3] = [&xe, &u_app, &w];
+            let ze: [&[V<T, L>]; 3] = [&xe, &u_est, &w];
             with_coefs!(&ke_y, |m| affine_parts(m, &ze, None, &mut pred));
             for (r, &oi) in measured.iter().enumerate() {
                 for l in 0..L {

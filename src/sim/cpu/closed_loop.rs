@@ -7,13 +7,22 @@
 //! 1. references x_ref(t) and disturbances w(t) from the scenario (gust, reference channels,
 //!    Dryden turbulence: output of the filter state, which then advances);
 //! 2. at the first step of each controller period: θ = [x̂; x_ref; w; u_prev], the law gives
-//!    the command u_hold (QP failure ⇒ the previous command is held);
+//!    the command u_hold (QP failure ⇒ the previous command is held). A law with gust preview
+//!    also sees w(k+1) … w(k+P) at the following period starts: at each gust station the
+//!    gust where the probe has already measured it (i periods ahead ≤ the station's lead
+//!    x / V), zero beyond (or the last measured value, `preview = "hold"`), and every other
+//!    channel held at its current value. A law with
+//!    delay compensation du is solved at every du-th period start only, with the commands
+//!    u_app the actuators applied at the last du period starts as its committed moves; its du
+//!    moves become u_hold one period at a time;
 //! 3. actuators: the controller's allocation demands a_cmd = to_actuator·u_hold + trim (its
 //!    nominal trim); the variant's actuators give a = clip(rate_limit(a_cmd)) and
 //!    u_app = to_input·(a − trim_true) (a trim mismatch acts as a constant disturbance);
 //! 4. transport delay: u_plant = u_app from `delay_steps` steps ago (zero before);
 //! 5. outputs y = C x + D u_plant + Dw w; at a period start the Kalman predictor updates from
-//!    the measured outputs with the input it applied (u_app);
+//!    the measured outputs with the input it applied (u_app) — a law compensating du periods
+//!    with the u_app of du periods before (the input the plant receives when the delay is du
+//!    periods);
 //! 6. metrics on the signal vector [y; u_plant; u_hold; a; a_cmd]; verdict tracks on
 //!    [x; a_cmd] and the divergence tests on x (see [`crate::sim::verdict`]);
 //! 7. x ← A x + B u_plant + Bw w.
@@ -209,14 +218,21 @@ pub fn run(
     };
     let mut x_ref = DVector::zeros(nx);
     let mut w = DVector::zeros(nw);
-    // θ = [x̂; x_ref; w; u_prev].
-    let mut theta = vec![0.0; 2 * nx + nw + nu];
+    // θ = [x̂; x_ref; w; u_prev; preview; committed].
+    let lay = ld.layout;
+    let mut theta = vec![0.0; lay.len()];
+    let (du, moves) = (lay.committed, lay.moves());
+    // The moves of the last solve (one per period) and the commands of the last du periods.
+    let mut schedule = DVector::zeros(moves * nu);
+    let mut committed = vec![0.0; du * nu];
+    let mut u_est = vec![0.0; nu];
+    let period_s = ld.period_steps as f64 * dt;
     let mut u_hold = DVector::zeros(nu);
     let mut a_cmd = DVector::zeros(na);
     let mut a = DVector::from_column_slice(&ld.trim);
     let mut a_dev = DVector::zeros(na);
     let mut u_app = DVector::zeros(nu);
-    let mut fifo: Vec<DVector<f64>> = vec![DVector::zeros(nu); set.delay_steps];
+    let mut fifo: Vec<DVector<f64>> = vec![DVector::zeros(nu); ld.delay_steps];
     let mut fifo_pos = 0usize;
     let mut u_plant = DVector::zeros(nu);
     let mut y = DVector::zeros(ny);
@@ -293,27 +309,50 @@ pub fn run(
             break;
         }
         let tick = k % ld.period_steps == 0;
-        if tick {
+        let tick_index = k / ld.period_steps;
+        if tick && tick_index.is_multiple_of(moves) {
             let est = if ld.kalman.is_some() { &xe } else { &x };
             theta[..nx].copy_from_slice(est.as_slice());
             theta[nx..2 * nx].copy_from_slice(x_ref.as_slice());
             theta[2 * nx..2 * nx + nw].copy_from_slice(w.as_slice());
-            theta[2 * nx + nw..].copy_from_slice(u_hold.as_slice());
+            theta[2 * nx + nw..lay.preview_at()].copy_from_slice(u_hold.as_slice());
+            if lay.preview > 0 {
+                let block = &mut theta[lay.preview_at()..lay.committed_at()];
+                match &scenario.gust {
+                    Some(g) => {
+                        g.preview_into(&stations, t, period_s, ld.preview_hold, w.as_slice(), block)
+                    }
+                    None => {
+                        block.chunks_exact_mut(nw).for_each(|b| b.copy_from_slice(w.as_slice()))
+                    }
+                }
+            }
+            theta[lay.committed_at()..].copy_from_slice(&committed);
             match &ld.law {
-                LoopLaw::Zero => u_hold.fill(0.0),
-                LoopLaw::Affine { k, k0 } => affine(k, &theta, k0, u_hold.as_mut_slice()),
+                LoopLaw::Zero => schedule.fill(0.0),
+                LoopLaw::Affine { k, k0 } => affine(k, &theta, k0, schedule.as_mut_slice()),
                 LoopLaw::Qp(_) => {
                     if let Some(solver) = qp.as_deref_mut() {
-                        let r = solver.solve(&DVector::from_column_slice(&theta), &mut u_hold);
+                        let r = solver.solve(&DVector::from_column_slice(&theta), &mut schedule);
                         qp_counters.add(&r);
                         // The histogram times Clarabel calls (with their polish), not the
                         // shortcut's matrix-vector products.
                         if r.called_clarabel() {
                             solve_times.add(r.time_us);
                         }
+                        if !r.solved() && moves > 1 {
+                            // The previous command is held (not the last solve's moves).
+                            for m in 0..moves {
+                                schedule.rows_mut(m * nu, nu).copy_from(&u_hold);
+                            }
+                        }
                     }
                 }
             }
+        }
+        if tick {
+            let m = tick_index % moves;
+            u_hold.copy_from(&schedule.rows(m * nu, nu));
         }
         // Actuators: rate limit, then position limit, in actuator space.
         // The controller's allocation (nominal trim) demands; the true actuators respond.
@@ -355,22 +394,33 @@ pub fn run(
         } else {
             u_app.copy_from(&a);
         }
-        if set.delay_steps == 0 {
+        if ld.delay_steps == 0 {
             u_plant.copy_from(&u_app);
         } else {
             u_plant.copy_from(&fifo[fifo_pos]);
             fifo[fifo_pos].copy_from(&u_app);
-            fifo_pos = (fifo_pos + 1) % set.delay_steps;
+            fifo_pos = (fifo_pos + 1) % ld.delay_steps;
         }
         z[..nx].copy_from_slice(x.as_slice());
         z[nx..nx + nu].copy_from_slice(u_plant.as_slice());
         z[nx + nu..].copy_from_slice(w.as_slice());
         matvec(&ld.m_y, &z, y.as_mut_slice());
+        if tick {
+            // The estimator's input: the command applied now, or du periods ago; then this
+            // period's command joins the committed moves.
+            if du > 0 {
+                u_est.copy_from_slice(&committed[..nu]);
+                committed.copy_within(nu.., 0);
+                committed[(du - 1) * nu..].copy_from_slice(u_app.as_slice());
+            } else {
+                u_est.copy_from_slice(u_app.as_slice());
+            }
+        }
         if tick && let Some(kf) = &ld.kalman {
-            // x̂ ← [Ai | Bi | Bwi] [x̂; u_app; w] + L (y_m − [Ci | Di | Dwi]_m [x̂; u_app; w]),
-            // fed the input it applied (after saturation).
+            // x̂ ← [Ai | Bi | Bwi] [x̂; u_est; w] + L (y_m − [Ci | Di | Dwi]_m [x̂; u_est; w]),
+            // fed the input it applied (after saturation; du periods ago under compensation).
             ze[..nx].copy_from_slice(xe.as_slice());
-            ze[nx..nx + nu].copy_from_slice(u_app.as_slice());
+            ze[nx..nx + nu].copy_from_slice(&u_est);
             ze[nx + nu..].copy_from_slice(w.as_slice());
             for (r, &oi) in kf.measured.iter().enumerate() {
                 let pred: f64 = dot_from(0.0, &kf.m_y[r * nz..(r + 1) * nz], &ze);

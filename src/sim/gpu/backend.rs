@@ -165,8 +165,12 @@ impl Backend for GpuBackend {
     }
 
     fn supports(&self, plan: &Plan, controller: usize) -> Result<(), Unsupported> {
-        if matches!(plan.controllers[controller].nominal.law, Law::Qp(_)) {
+        let nominal = &plan.controllers[controller].nominal;
+        if matches!(nominal.law, Law::Qp(_)) {
             return Err(Unsupported::QpLaw);
+        }
+        if nominal.layout.preview > 0 || nominal.layout.committed > 0 {
+            return Err(Unsupported::PreviewOrCompensation);
         }
         if self.kernel.is_none() {
             return Err(Unsupported::NoF64 { adapter: self.ctx.adapter().name.clone() });

@@ -143,7 +143,7 @@ impl ChunkLayout {
             nm: nm as u32,
             nmet: nmet as u32,
             period: ld.period_steps.max(1) as u32,
-            delay: set.delay_steps as u32,
+            delay: ld.delay_steps as u32,
             mixer: u32::from(ld.mixer),
             zero_law: u32::from(matches!(ld.law, LoopLaw::Zero)),
             kalman: u32::from(ld.kalman.is_some()),
@@ -188,7 +188,7 @@ impl ChunkLayout {
         p.s_a = s.take(na);
         p.s_adev = s.take(na);
         p.s_uapp = s.take(nu);
-        p.s_fifo = s.take(set.delay_steps * nu);
+        p.s_fifo = s.take(ld.delay_steps * nu);
         p.s_uplant = s.take(nu);
         p.s_y = s.take(ny);
         p.s_pred = s.take(nm);
