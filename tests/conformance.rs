@@ -165,6 +165,7 @@ fn shipped(qp_laws: bool) -> Vec<Study> {
         "gla_monte_carlo.toml",
         "gla_nominal.toml",
         "gla_modal_frequency.toml",
+        "gla_mach_mismatch.toml",
     ]
     .iter()
     .map(|f| {
