@@ -12,9 +12,15 @@
 //      state advanced with the Philox normals of counter k + 1);
 //   3. the divergence stop on the state the step starts from (non-finite, beyond the bound,
 //      beyond the problem scale fixed at scale_until);
-//   4. on a controller tick, u_hold = K [x̂; x_ref; w; u_hold] + k0 (or 0);
+//   4. on a controller tick that starts a solve (every max(du, 1) ticks), the preview (the
+//      gust each station sees i periods ahead, read from the gust samples, where the
+//      probe's lead covers it; zero or the last covered value beyond; other channels held)
+//      and the moves K [x̂; x_ref; w; u_hold; preview; committed] + k0 (or 0); on every tick
+//      u_hold = the tick's move;
 //   5. allocation, rate and position limits with their counters, mixer, delay FIFO;
-//   6. outputs y = [C | D | Dw] z; on a tick the Kalman predictor update;
+//   6. outputs y = [C | D | Dw] z; on a tick the committed moves shift (the estimator's input
+//      is the applied command, or the one of du periods before), then the Kalman predictor
+//      update;
 //   7. every metric accumulator and the verdict tracks;
 //   8. x = [A | B | Bw] z.
 // A lane that stops keeps its totals and does nothing more (the CPU freezes it at zero; its
@@ -146,7 +152,19 @@ struct ClosedLoopParams {
     i_nseed_hi: u32,
     i_nstream_lo: u32,
     i_nstream_hi: u32,
-    // Pads the struct to 416 bytes, a multiple of 16.
+    // Gust preview and delay compensation (θ's last two blocks): future periods previewed,
+    // committed moves du, moves per solve max(du, 1), hold beyond the lead (0/1); their state
+    // slots (preview P·nw, committed du·nu, the estimator's input nu) and per channel the
+    // periods the probe's lead covers (NONE: not a gust station, held).
+    n_prev: u32,
+    du: u32,
+    moves: u32,
+    prev_hold: u32,
+    s_prev: u32,
+    s_comm: u32,
+    s_uest: u32,
+    i_nlead: u32,
+    // Pads the struct to 448 bytes, a multiple of 16.
     _pad0: u32,
 }
 
@@ -259,6 +277,18 @@ fn dot4(acc0: real, row: u32, s0: u32, n0: u32, s1: u32, n1: u32, s2: u32, n2: u
     return acc;
 }
 
+// The 1-cos gust of step kk on channel c, from the lane's gust samples (0 outside them).
+fn gust_at(kk: u32, c: u32) -> real {
+    if (ig(P.i_gust) == NONE) {
+        return 0.0;
+    }
+    let gb = ig(P.i_gbegin);
+    if (kk >= gb && kk - gb < ig(P.i_glen)) {
+        return reals[ig(P.i_groff) + (kk - gb) * P.nw + c];
+    }
+    return 0.0;
+}
+
 // Stops the lane at step k with `reason` (1 non-finite, 2 beyond the bound, 3 beyond the
 // scale) and state `signal`.
 fn stop(k: u32, reason: u32, signal: u32) {
@@ -277,7 +307,7 @@ fn advance(k: u32) -> bool {
     let na = P.na;
     let nm = P.nm;
     let nz = nx + nu + nw;
-    let nth = 2u * nx + nw + nu;
+    let nth = 2u * nx + nw + nu + P.n_prev * nw + P.du * nu;
 
     // 1. References due by step k, in time order.
     var next = ig(P.i_refnext);
@@ -371,23 +401,47 @@ fn advance(k: u32) -> bool {
 
     // 4. The law on a controller tick.
     let tick = (k % P.period) == 0u;
-    if (tick) {
+    let tick_index = k / P.period;
+    if (tick && (tick_index % P.moves) == 0u) {
         var est = P.s_x;
         if (P.kalman != 0u) {
             est = P.s_xe;
         }
+        for (var i = 0u; i < P.n_prev; i++) {
+            for (var c = 0u; c < nw; c++) {
+                let nl = ig(P.i_nlead + c);
+                var v = sg(P.s_w + c);
+                if (nl != NONE) {
+                    if (i < nl) {
+                        v = gust_at(k + (i + 1u) * P.period, c);
+                    } else if (P.prev_hold != 0u) {
+                        v = gust_at(k + nl * P.period, c);
+                    } else {
+                        v = 0.0;
+                    }
+                }
+                ss(P.s_prev + i * nw + c, v);
+            }
+        }
+        let nout = P.moves * nu;
+        let tail = 2u * nx + nw + nu;
         if (P.zero_law != 0u) {
-            for (var i = 0u; i < nu; i++) {
-                ss(P.s_uhold + i, 0.0);
+            for (var i = 0u; i < nout; i++) {
+                ss(P.s_unew + i, 0.0);
             }
         } else {
-            for (var i = 0u; i < nu; i++) {
-                let v = dot4(ld(P.o_k0 + i), P.o_k + i * nth, est, nx, P.s_xref, nx, P.s_w, nw, P.s_uhold, nu);
+            for (var i = 0u; i < nout; i++) {
+                let row = P.o_k + i * nth;
+                var v = dot4(ld(P.o_k0 + i), row, est, nx, P.s_xref, nx, P.s_w, nw, P.s_uhold, nu);
+                v = dot4(v, row + tail, P.s_prev, P.n_prev * nw, P.s_comm, P.du * nu, 0u, 0u, 0u, 0u);
                 ss(P.s_unew + i, v);
             }
-            for (var i = 0u; i < nu; i++) {
-                ss(P.s_uhold + i, sg(P.s_unew + i));
-            }
+        }
+    }
+    if (tick) {
+        let m = tick_index % P.moves;
+        for (var i = 0u; i < nu; i++) {
+            ss(P.s_uhold + i, sg(P.s_unew + m * nu + i));
         }
     }
 
@@ -454,9 +508,26 @@ fn advance(k: u32) -> bool {
     for (var i = 0u; i < ny; i++) {
         ss(P.s_y + i, dot4(0.0, P.o_my + i * nz, P.s_x, nx, P.s_uplant, nu, P.s_w, nw, 0u, 0u));
     }
+    if (tick) {
+        if (P.du > 0u) {
+            for (var i = 0u; i < nu; i++) {
+                ss(P.s_uest + i, sg(P.s_comm + i));
+            }
+            for (var i = 0u; i < (P.du - 1u) * nu; i++) {
+                ss(P.s_comm + i, sg(P.s_comm + nu + i));
+            }
+            for (var i = 0u; i < nu; i++) {
+                ss(P.s_comm + (P.du - 1u) * nu + i, sg(P.s_uapp + i));
+            }
+        } else {
+            for (var i = 0u; i < nu; i++) {
+                ss(P.s_uest + i, sg(P.s_uapp + i));
+            }
+        }
+    }
     if (tick && P.kalman != 0u) {
         for (var r = 0u; r < nm; r++) {
-            let pred = dot4(0.0, P.o_key + r * nz, P.s_xe, nx, P.s_uapp, nu, P.s_w, nw, 0u, 0u);
+            let pred = dot4(0.0, P.o_key + r * nz, P.s_xe, nx, P.s_uest, nu, P.s_w, nw, 0u, 0u);
             let oi = words[P.w_measured + r];
             var measured = sg(P.s_y + oi);
             // Sensor noise (SensorNoise::at): outputs pair up on one Philox block per step.
@@ -476,7 +547,7 @@ fn advance(k: u32) -> bool {
             ss(P.s_innov + r, measured - pred);
         }
         for (var i = 0u; i < nx; i++) {
-            ss(P.s_v + i, dot4(0.0, P.o_kex + i * nz, P.s_xe, nx, P.s_uapp, nu, P.s_w, nw, 0u, 0u));
+            ss(P.s_v + i, dot4(0.0, P.o_kex + i * nz, P.s_xe, nx, P.s_uest, nu, P.s_w, nw, 0u, 0u));
         }
         for (var i = 0u; i < nx; i++) {
             ss(P.s_xe + i, dot4(sg(P.s_v + i), P.o_kel + i * nm, P.s_innov, nm, 0u, 0u, 0u, 0u, 0u, 0u));

@@ -255,10 +255,6 @@ pub enum Unsupported {
     /// is f64 too (the batched kernel at f64, or the reference).
     #[error("a QP law runs in f64 lanes only (its QP data and solver are f64)")]
     QpLawF32,
-    /// A law with gust preview or delay compensation (extra θ blocks, several moves per
-    /// solve): not in the WGSL kernel yet; the CPU kernels run it.
-    #[error("gust preview and delay compensation are not in the GPU kernel yet")]
-    PreviewOrCompensation,
     /// The loop is larger than the kernel supports.
     #[error("{states} states exceed the kernel limit of {limit}")]
     StateDimension {

@@ -71,6 +71,15 @@ pub struct GustStation {
     pub lead_s: f64,
 }
 
+impl GustStation {
+    /// Whole controller periods of `period_s` the probe's lead covers: ⌊lead (1 + 1e-12) /
+    /// period⌋ (the margin lets a lead of exactly i periods cover the i-th); saturates.
+    pub fn lead_periods(&self, period_s: f64) -> usize {
+        let n = (self.lead_s * (1.0 + 1e-12) / period_s).floor();
+        if n.is_finite() && n > 0.0 { n.min(u32::MAX as f64 - 1.0) as usize } else { 0 }
+    }
+}
+
 /// A step in a state reference at `time_s`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ReferenceStep {
@@ -134,33 +143,37 @@ impl GustInput {
             .fold(self.start_s, f64::max)
     }
 
-    /// The preview of the gust at controller tick time `t`: for i = 1 … `periods`, the gust
-    /// each station will see at t + i·`period_s` where the probe has already measured it
-    /// (i·period_s ≤ its lead); beyond the lead zero (the seed's rule) or, with `hold`, the
-    /// last value the probe measured for that station; channels that are not stations keep
-    /// `held` (the current w). Written period-major into `out` (periods × nw).
+    /// The preview of the gust at the controller tick of simulation step `k`: for i = 1 …
+    /// `periods`, the gust each station will see at step k + i·`period_steps` (evaluated at
+    /// that step's time, exactly as the simulation will: 0.0 + the station's gust) where the
+    /// probe has already measured it (i ≤ the station's [`GustStation::lead_periods`]);
+    /// beyond the lead zero (the seed's rule) or, with `hold`, the last value the probe
+    /// measured for that station; channels that are not stations keep `held` (the current
+    /// w). Written period-major into `out` (periods × nw). One station per channel.
+    #[allow(clippy::too_many_arguments, reason = "the tick and what fills its preview")]
     pub fn preview_into(
         &self,
         stations: &[GustStation],
-        t: f64,
-        period_s: f64,
+        k: usize,
+        period_steps: usize,
+        dt: f64,
         hold: bool,
         held: &[f64],
         out: &mut [f64],
     ) {
         let nw = held.len();
+        let period_s = period_steps as f64 * dt;
+        let at = |s: &GustStation, i: usize| {
+            0.0 + self.gust.at_time((k + i * period_steps) as f64 * dt, s.airspeed_m_s, s.start_s)
+        };
         for (i, block) in out.chunks_exact_mut(nw.max(1)).enumerate() {
             block.copy_from_slice(held);
-            let ahead = (i + 1) as f64 * period_s;
             for s in stations {
-                // The probe saw it `lead` seconds before the station does (rounding margin:
-                // a lead of exactly i periods covers step i).
-                let lead = s.lead_s * (1.0 + 1e-12);
-                block[s.channel] = if ahead <= lead {
-                    self.gust.at_time(t + ahead, s.airspeed_m_s, s.start_s)
+                let lead = s.lead_periods(period_s);
+                block[s.channel] = if i < lead {
+                    at(s, i + 1)
                 } else if hold {
-                    let known = (lead / period_s).floor() * period_s;
-                    self.gust.at_time(t + known, s.airspeed_m_s, s.start_s)
+                    at(s, lead)
                 } else {
                     0.0
                 };

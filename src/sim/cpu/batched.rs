@@ -672,7 +672,6 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let mut preview: Vec<V<T, L>> = vec![[T::ZERO; L]; lay.preview * nw];
     let mut preview_f64 = vec![0.0f64; lay.preview * nw];
     let mut held_f64 = vec![0.0f64; nw];
-    let period_s = period as f64 * dt;
     let mut u_hold: Vec<V<T, L>> = vec![[T::ZERO; L]; nu];
     let mut a_cmd: Vec<V<T, L>> = vec![[T::ZERO; L]; na];
     let mut a: Vec<V<T, L>> = trim.clone();
@@ -955,8 +954,9 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                     match &job.scenarios[l].gust {
                         Some(g) => g.preview_into(
                             &stations[l],
-                            t,
-                            period_s,
+                            k,
+                            period,
+                            dt,
                             job.loops[l].preview_hold,
                             &held_f64,
                             &mut preview_f64,

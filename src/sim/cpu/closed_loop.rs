@@ -226,7 +226,6 @@ pub fn run(
     let mut schedule = DVector::zeros(moves * nu);
     let mut committed = vec![0.0; du * nu];
     let mut u_est = vec![0.0; nu];
-    let period_s = ld.period_steps as f64 * dt;
     let mut u_hold = DVector::zeros(nu);
     let mut a_cmd = DVector::zeros(na);
     let mut a = DVector::from_column_slice(&ld.trim);
@@ -319,9 +318,15 @@ pub fn run(
             if lay.preview > 0 {
                 let block = &mut theta[lay.preview_at()..lay.committed_at()];
                 match &scenario.gust {
-                    Some(g) => {
-                        g.preview_into(&stations, t, period_s, ld.preview_hold, w.as_slice(), block)
-                    }
+                    Some(g) => g.preview_into(
+                        &stations,
+                        k,
+                        ld.period_steps,
+                        dt,
+                        ld.preview_hold,
+                        w.as_slice(),
+                        block,
+                    ),
                     None => {
                         block.chunks_exact_mut(nw).for_each(|b| b.copy_from_slice(w.as_slice()))
                     }

@@ -169,9 +169,6 @@ impl Backend for GpuBackend {
         if matches!(nominal.law, Law::Qp(_)) {
             return Err(Unsupported::QpLaw);
         }
-        if nominal.layout.preview > 0 || nominal.layout.committed > 0 {
-            return Err(Unsupported::PreviewOrCompensation);
-        }
         if self.kernel.is_none() {
             return Err(Unsupported::NoF64 { adapter: self.ctx.adapter().name.clone() });
         }

@@ -183,7 +183,7 @@ impl ChunkLayout {
         p.s_xref = s.take(nx);
         p.s_w = s.take(nw);
         p.s_uhold = s.take(nu);
-        p.s_unew = s.take(nu);
+        p.s_unew = s.take(ld.layout.moves() * nu);
         p.s_acmd = s.take(na);
         p.s_a = s.take(na);
         p.s_adev = s.take(na);
@@ -235,6 +235,16 @@ impl ChunkLayout {
         p.i_nseed_hi = i.take(1);
         p.i_nstream_lo = i.take(1);
         p.i_nstream_hi = i.take(1);
+        p.i_nlead = i.take(nw);
+        // Gust preview and delay compensation.
+        let lay = ld.layout;
+        p.n_prev = lay.preview as u32;
+        p.du = lay.committed as u32;
+        p.moves = lay.moves() as u32;
+        p.prev_hold = u32::from(ld.preview_hold);
+        p.s_prev = s.take(lay.preview * nw);
+        p.s_comm = s.take(lay.committed * nu);
+        p.s_uest = s.take(nu);
         Ok(ChunkLayout {
             params: p,
             state_slots: s.0 as usize,
@@ -263,8 +273,15 @@ impl ChunkLayout {
             + turbulence
             + noise
             + 2 * (nx + 1)
-            + rows(nu, 2 * nx + nw + nu)
+            + u64::from(p.n_prev) * (nw + 1)
+            + 1
+            + rows(
+                u64::from(p.moves) * nu,
+                2 * nx + nw + nu + u64::from(p.n_prev) * nw + u64::from(p.du) * nu + 4,
+            )
             + (nu + 1)
+            + 3 * (nu + 1)
+            + u64::from(p.du) * nu
             + rows(na, nu)
             + (na + 1)
             + (na + 1)
@@ -634,7 +651,9 @@ fn pack<T: GpuReal>(
                 words.extend([reference_step_index(st.time_s, dt, steps), st.state as u32]);
                 reals.push(T::of(st.value));
             }
-            let (gust, gbegin, glen, groff) = match gust_samples(sc, ld, dt, steps) {
+            // A preview reads the gust up to its reach beyond the run's last step.
+            let reach = (ld.layout.preview + 1) * ld.period_steps * ld.layout.moves();
+            let (gust, gbegin, glen, groff) = match gust_samples(sc, ld, dt, steps + reach) {
                 Some((first, v)) => {
                     let off = reals.len() as u32;
                     reals.extend(v.iter().map(|&x| T::of(x)));
@@ -678,6 +697,17 @@ fn pack<T: GpuReal>(
         iput(p.i_nseed_hi, (nseed >> 32) as u32);
         iput(p.i_nstream_lo, nstream as u32);
         iput(p.i_nstream_hi, (nstream >> 32) as u32);
+        // The periods the probe's lead covers, per gust-station channel (the others held).
+        let period_s = ld.period_steps as f64 * dt;
+        for c in 0..ld.nw {
+            iput(p.i_nlead + c as u32, NONE);
+        }
+        if let Some(g) = &sc.gust {
+            for s in g.stations(&ld.field) {
+                let n = u32::try_from(s.lead_periods(period_s)).unwrap_or(NONE - 1);
+                iput(p.i_nlead + s.channel as u32, n.min(NONE - 1));
+            }
+        }
     }
     if words.is_empty() {
         words.push(0);

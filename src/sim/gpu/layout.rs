@@ -261,6 +261,22 @@ pub struct ClosedLoopParams {
     pub i_nstream_lo: u32,
     /// First `istate` slot of `nstream_hi`.
     pub i_nstream_hi: u32,
+    /// Future periods in the preview block (0: no preview).
+    pub n_prev: u32,
+    /// Committed moves du (0: no delay compensation).
+    pub du: u32,
+    /// Moves per solve, max(du, 1).
+    pub moves: u32,
+    /// Beyond a station's lead the preview holds the last covered value (1) or is zero (0).
+    pub prev_hold: u32,
+    /// First state slot of the preview (n_prev · nw).
+    pub s_prev: u32,
+    /// First state slot of the committed moves (du · nu).
+    pub s_comm: u32,
+    /// First state slot of the estimator's input (nu).
+    pub s_uest: u32,
+    /// First `istate` slot of the periods each channel's lead covers (nw; NONE: held).
+    pub i_nlead: u32,
     /// Pads to a multiple of 16 bytes.
     pub _pad0: u32,
 }
@@ -452,6 +468,14 @@ pub fn mirrors() -> Vec<MirrorLayout> {
             i_nseed_hi,
             i_nstream_lo,
             i_nstream_hi,
+            n_prev,
+            du,
+            moves,
+            prev_hold,
+            s_prev,
+            s_comm,
+            s_uest,
+            i_nlead,
             _pad0
         }),
     ]
