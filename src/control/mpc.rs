@@ -26,6 +26,10 @@ pub enum Terminal {
     Lyapunov,
     /// MPC_LQG: W_N = the DARE solution (the LQ law continues after N).
     Lqr,
+    /// MPC_LQG as Liu et al. write it (their Eq. 39): the LQ law continues after N and
+    /// W_N = Q̂ with Âᵀ Q̂ Â − Q̂ + Q = 0, Â = A − B K_r: the tail's states are weighted, its
+    /// control effort is not.
+    LqTail,
 }
 
 /// What the inputs do after the control horizon.
@@ -120,7 +124,8 @@ pub fn condense(
     let nm = nc * nu;
     let nt = layout.len();
     let (a, b, bw) = (&internal.a, &internal.b, &internal.bw);
-    let needs_lqr = s.terminal == Terminal::Lqr || s.after == AfterHorizon::Lqr;
+    let needs_lqr =
+        matches!(s.terminal, Terminal::Lqr | Terminal::LqTail) || s.after == AfterHorizon::Lqr;
     let (k_lqr, p_lqr) = if needs_lqr {
         let (k, p) = linalg::dlqr_gain(a, b, &s.q, &s.r)
             .map_err(|e| super::lqr::riccati_failure(name, internal, e))?;
@@ -131,6 +136,12 @@ pub fn condense(
     let w_terminal = match s.terminal {
         Terminal::None => s.q.clone(),
         Terminal::Lqr => p_lqr.clone().expect("computed above"),
+        Terminal::LqTail => {
+            let k = k_lqr.as_ref().expect("computed above");
+            let closed = a - b * k;
+            linalg::dlyap(&closed.transpose(), &s.q)
+                .map_err(|e| DesignError::Riccati { controller: name.into(), cause: e })?
+        }
         Terminal::Lyapunov => {
             let rho = linalg::spectral_radius(a);
             if !(rho < 1.0) {
@@ -446,6 +457,57 @@ mod tests {
             let rhs = q(&m2) - q(&m);
             assert!((lhs - rhs).abs() < 1e-9 * lhs.abs().max(1.0), "{lhs} vs {rhs}");
         }
+    }
+
+    #[test]
+    fn lq_tail_terminal_weighs_the_tail_states_and_not_its_control() {
+        // Liu et al.'s Eq. 39: after the N moves u = −K_r x forever, its states weighted by Q
+        // and its control not. The law must zero the gradient of that cost rolled out over a
+        // long tail; the DARE terminal (which also charges the tail's control) must not.
+        let p = plant2();
+        let act = Actuation::direct(&p.inputs);
+        let (q, r) = (DMatrix::identity(2, 2), matrix(&[&[0.5]]));
+        let (k, _) = linalg::dlqr_gain(&p.a, &p.b, &q, &r).expect("dare");
+        let lay = ThetaLayout::plain(2, 2, 1);
+        let theta: Vec<f64> = vec![1.0, -0.7, 0.0, 0.0, 0.0, 0.0, 0.0];
+        let cost = |m: &[f64]| {
+            let mut x = DVector::from_column_slice(&theta[..2]);
+            let mut j = 0.0;
+            for &mi in m {
+                let u = DVector::from_element(1, mi);
+                j += (u.transpose() * &r * &u)[(0, 0)];
+                x = &p.a * &x + &p.b * &u;
+                j += (x.transpose() * &q * &x)[(0, 0)];
+            }
+            for _ in 0..3000 {
+                x = &p.a * &x - &p.b * (&k * &x);
+                j += (x.transpose() * &q * &x)[(0, 0)];
+            }
+            j
+        };
+        let gradient_at = |terminal: Terminal| {
+            let mut s = settings(4, 4, terminal, AfterHorizon::Lqr);
+            s.q = q.clone();
+            s.r = r.clone();
+            let c = condense("t", &p, &act, &s).expect("condense");
+            let th = DVector::from_column_slice(&theta);
+            let m = -c.qp.h.clone().cholesky().expect("pd").solve(&(&c.qp.f * &th));
+            let h = 1e-4;
+            (0..m.len())
+                .map(|d| {
+                    let (mut mp, mut mm) = (m.clone(), m.clone());
+                    mp[d] += h;
+                    mm[d] -= h;
+                    ((cost(mp.as_slice()) - cost(mm.as_slice())) / (2.0 * h)).abs()
+                })
+                .fold(0.0, f64::max)
+        };
+        assert_eq!(lay.len(), theta.len());
+        let j0 = cost(&[0.0; 4]);
+        let seed = gradient_at(Terminal::LqTail);
+        assert!(seed < 1e-8 * j0, "lq_tail: ∂J/∂m up to {seed:e}");
+        let dare = gradient_at(Terminal::Lqr);
+        assert!(dare > 1e-4 * j0, "the DARE terminal charges the tail's control: {dare:e}");
     }
 
     #[test]

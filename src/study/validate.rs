@@ -1794,10 +1794,11 @@ fn validate_controller(
                 None | Some("none") => Terminal::None,
                 Some("lyapunov") => Terminal::Lyapunov,
                 Some("lqr") => Terminal::Lqr,
+                Some("lq_tail") => Terminal::LqTail,
                 Some(o) => {
                     return Err(ctx.err(
                         &at("terminal"),
-                        format!("unknown `{o}`; use none, lyapunov or lqr"),
+                        format!("unknown `{o}`; use none, lyapunov, lqr or lq_tail"),
                     ));
                 }
             };
