@@ -176,8 +176,8 @@ impl LoopData {
     }
 
     /// Floating-point operations per simulation step, counting a multiply-add as two (the
-    /// convention of GFLOP/s figures): the plant and outputs every step, the law, estimator
-    /// and allocation once per controller period. Limiters and metrics are not counted.
+    /// convention of GFLOP/s figures): the plant and outputs every step, the estimator and
+    /// allocation once per controller period, the law once per solve. Limiters and metrics are not counted.
     pub fn flops_per_step(&self) -> f64 {
         let nz = (self.nx + self.nu + self.nw) as f64;
         let plant = 2.0 * (self.nx + self.ny) as f64 * nz;
@@ -190,7 +190,9 @@ impl LoopData {
             .as_ref()
             .map_or(0.0, |k| 2.0 * (k.m_x.len() + k.m_y.len() + k.l.len()) as f64);
         let alloc = 2.0 * (self.alloc.len() + if self.mixer { self.back.len() } else { 0 }) as f64;
-        plant + (law + kalman + alloc) / self.period_steps.max(1) as f64
+        // The law runs once per solve (every du periods under delay compensation).
+        let periods = self.period_steps.max(1) as f64;
+        plant + law / (periods * self.layout.moves() as f64) + (kalman + alloc) / periods
     }
 
     /// Whether the law is a QP (solved online by Clarabel on the CPU).
