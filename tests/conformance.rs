@@ -283,6 +283,26 @@ fn random_case(case: u64) -> Study {
     } else {
         scenario
     };
+    // An MPC with gust preview and delay compensation beside the law, its loop delayed by the
+    // du periods it compensates (drawn last: the other draws stay as they were).
+    let du = g.int(0, 2);
+    let hold = g.next() < 0.5;
+    let period_steps = (period / dt).round() as usize;
+    let mpc_estimator = if lqg {
+        "measured = [\"y0\", \"y1\"]\ndisturbance_noise = 1.0\nstate_noise = 1e-3\n"
+    } else {
+        ""
+    };
+    let mpc = format!(
+        "[[controller]]\nname = \"mpc\"\nkind = \"mpc\"\nsample_time_s = {period}\n\
+         prediction_horizon = 6\ncontrol_horizon = 4\nterminal = \"lqr\"\n\
+         after_control_horizon = \"lqr\"\nconstrained = false\npreview = {}\n\
+         delay_compensation = {du}\ndelay_steps = {}\nq = [{}]\nr = [{}]\n{mpc_estimator}",
+        if hold { "\"hold\"" } else { "true" },
+        du * period_steps,
+        q.join(", "),
+        r.join(", ")
+    );
     let metrics = "\"peak:y0\", \"rms:y1\", \"max:cmd:u0\", \"min:u0\", \"overshoot:y0\", \"settling_time:y0\", \"peak_time:y1\", \"saturation_fraction:u0\"";
     let text = format!(
         r#"[study]
@@ -301,6 +321,7 @@ name = "law"
 sample_time_s = {period}
 q = [{}]
 r = [{}]
+{mpc}
 [metrics]
 list = [{metrics}]
 "#,
