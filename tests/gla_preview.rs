@@ -148,3 +148,43 @@ fn bad_preview_and_delay_keys_name_themselves() {
     ));
     assert!(e.contains("an open loop has no controller delay"), "{e}");
 }
+
+#[test]
+fn design_json_says_what_each_law_previews_and_compensates() {
+    let text = study_text(
+        &[
+            mpc_lqg("plain", "constrained = false"),
+            mpc_lqg(
+                "du3",
+                "constrained = false\npreview = \"hold\"\ndelay_steps = 3\ndelay_compensation = 3",
+            ),
+        ]
+        .concat(),
+    );
+    let r = run_text(&text).expect("run");
+    let d = squall::report::json::design(&r);
+    let c = |name: &str| {
+        d["controllers"]
+            .as_array()
+            .expect("controllers")
+            .iter()
+            .find(|c| c["name"] == name)
+            .expect("controller")
+            .clone()
+    };
+    let (plain, du3) = (c("plain"), c("du3"));
+    assert!(plain["preview"].is_null());
+    assert_eq!(
+        (plain["delay_compensation"].as_u64(), plain["loop_delay_steps"].as_u64()),
+        (Some(0), Some(0))
+    );
+    // du + N_p − 1 = 12 periods of preview, held beyond the lead; six rows of moves.
+    assert_eq!(du3["preview"]["periods"].as_u64(), Some(12));
+    assert_eq!(du3["preview"]["beyond_lead"], "hold");
+    assert_eq!(
+        (du3["delay_compensation"].as_u64(), du3["loop_delay_steps"].as_u64()),
+        (Some(3), Some(3))
+    );
+    assert_eq!(du3["gain"].as_array().map(Vec::len), Some(6));
+    assert!(du3["eigenvalues_note"].as_str().is_some_and(|n| n.contains("du = 3")));
+}

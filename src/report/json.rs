@@ -225,13 +225,27 @@ pub fn design(r: &Results) -> Value {
             let lay = des.layout;
             let lin = des.law.linear_part(lay);
             let gain = -lin.k.columns(lay.x(), lay.nx).into_owned();
+            let eigenvalues_note = match lay.moves() {
+                1 => "discrete-time, of the loop over one controller period (monodromy), nominal plant"
+                    .to_string(),
+                du => format!(
+                    "discrete-time, of the loop over one solve cycle of du = {du} controller \
+                     periods (monodromy), nominal plant"
+                ),
+            };
             let mut v = json!({
                 "name": c.name, "kind": c.kind,
                 "period_s": num(des.period_steps as f64 * r.study.sim.dt_s),
                 "gain": rows(&gain),
-                "gain_note": "u = −gain·x̂ + (reference, disturbance and previous-input terms); for MPC the unconstrained law",
+                "gain_note": "u = −gain·x̂ + (reference, disturbance, previous-input, preview and committed-move terms); for MPC the unconstrained law; under delay compensation du rows of moves, one per period",
                 "closed_loop_eigenvalues": c.eigenvalues.iter().map(|(re, im)| json!([num(*re), num(*im)])).collect::<Vec<_>>(),
-                "eigenvalues_note": "discrete-time, of the loop over one controller period (monodromy), nominal plant",
+                "eigenvalues_note": eigenvalues_note,
+                "loop_delay_steps": des.loop_delay(r.study.sim.delay_steps),
+                "delay_compensation": lay.committed,
+                "preview": (lay.preview > 0).then(|| json!({
+                    "periods": lay.preview,
+                    "beyond_lead": if des.preview_hold { "hold" } else { "zero" },
+                })),
                 "law": match &des.law { Law::Zero => "zero", Law::Affine(_) => "affine", Law::Qp(_) => "qp" },
             });
             if let Some(k) = &des.state_gain {
