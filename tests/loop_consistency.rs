@@ -78,6 +78,16 @@ fn plan_for(
     )
 }
 
+/// A Kalman predictor of the Citation from h, q and θ.
+fn kalman_h_q_theta() -> EstimatorSpec {
+    EstimatorSpec::Kalman(KalmanSettings {
+        measured: vec!["h".into(), "q".into(), "theta".into()],
+        disturbance_noise: 1.0,
+        state_noise: 1e-4,
+        sensor_noise: 1e-3,
+    })
+}
+
 #[test]
 fn simulated_states_follow_the_monodromy_matrix() {
     let plant = citation();
@@ -85,12 +95,7 @@ fn simulated_states_follow_the_monodromy_matrix() {
     let spec = ControllerSpec {
         name: "lqg".into(),
         period_steps: period,
-        estimator: EstimatorSpec::Kalman(KalmanSettings {
-            measured: vec!["h".into(), "q".into(), "theta".into()],
-            disturbance_noise: 1.0,
-            state_noise: 1e-4,
-            sensor_noise: 1e-3,
-        }),
+        estimator: kalman_h_q_theta(),
         law: LawSpec::Lqr {
             time: LqrTime::Discrete,
             q: diag(&[1.0, 50.0, 10.0, 1.0, 1.0]),
@@ -143,12 +148,7 @@ fn compensating_law_states_follow_its_monodromy_matrix() {
         let spec = ControllerSpec {
             name: "mpc".into(),
             period_steps: period,
-            estimator: EstimatorSpec::Kalman(KalmanSettings {
-                measured: vec!["h".into(), "q".into(), "theta".into()],
-                disturbance_noise: 1.0,
-                state_noise: 1e-4,
-                sensor_noise: 1e-3,
-            }),
+            estimator: kalman_h_q_theta(),
             law: LawSpec::Mpc(MpcSettings {
                 q_outputs: vec![],
                 prediction_horizon: 12,

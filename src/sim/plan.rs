@@ -166,10 +166,10 @@ impl GustInput {
         let at = |s: &GustStation, i: usize| {
             0.0 + self.gust.at_time((k + i * period_steps) as f64 * dt, s.airspeed_m_s, s.start_s)
         };
+        let leads: Vec<usize> = stations.iter().map(|s| s.lead_periods(period_s)).collect();
         for (i, block) in out.chunks_exact_mut(nw.max(1)).enumerate() {
             block.copy_from_slice(held);
-            for s in stations {
-                let lead = s.lead_periods(period_s);
+            for (s, &lead) in stations.iter().zip(&leads) {
                 block[s.channel] = if i < lead {
                     at(s, i + 1)
                 } else if hold {
@@ -315,6 +315,25 @@ impl Scenario {
         self.x_ref_into(f64::INFINITY, &mut r);
         r
     }
+    /// The preview block of a tick at step `k` ([`GustInput::preview_into`]); without a gust
+    /// every channel is held at `held`.
+    #[allow(clippy::too_many_arguments, reason = "the tick and what fills its preview")]
+    pub fn preview_into(
+        &self,
+        stations: &[GustStation],
+        k: usize,
+        period_steps: usize,
+        dt: f64,
+        hold: bool,
+        held: &[f64],
+        out: &mut [f64],
+    ) {
+        match &self.gust {
+            Some(g) => g.preview_into(stations, k, period_steps, dt, hold, held, out),
+            None => out.chunks_exact_mut(held.len().max(1)).for_each(|b| b.copy_from_slice(held)),
+        }
+    }
+
     /// Disturbance vector at time `t`: the gust at its `stations` (see
     /// [`GustInput::stations`]) plus the reference channels.
     pub fn w_into(

@@ -951,20 +951,17 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                     for (c, h) in held_f64.iter_mut().enumerate() {
                         *h = w[c][l].f64();
                     }
-                    match &job.scenarios[l].gust {
-                        Some(g) => g.preview_into(
-                            &stations[l],
-                            k,
-                            period,
-                            dt,
-                            job.loops[l].preview_hold,
-                            &held_f64,
-                            &mut preview_f64,
-                        ),
-                        None => preview_f64
-                            .chunks_exact_mut(nw)
-                            .for_each(|b| b.copy_from_slice(&held_f64)),
-                    }
+                    let hold = job.loops[l].preview_hold;
+                    let out = &mut preview_f64;
+                    job.scenarios[l].preview_into(
+                        &stations[l],
+                        k,
+                        period,
+                        dt,
+                        hold,
+                        &held_f64,
+                        out,
+                    );
                     for (p, &v) in preview.iter_mut().zip(&preview_f64) {
                         p[l] = T::of(v);
                     }

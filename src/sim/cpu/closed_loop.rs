@@ -317,27 +317,15 @@ pub fn run(
             theta[2 * nx + nw..lay.preview_at()].copy_from_slice(u_hold.as_slice());
             if lay.preview > 0 {
                 let block = &mut theta[lay.preview_at()..lay.committed_at()];
-                match &scenario.gust {
-                    Some(g) => g.preview_into(
-                        &stations,
-                        k,
-                        ld.period_steps,
-                        dt,
-                        ld.preview_hold,
-                        w.as_slice(),
-                        block,
-                    ),
-                    None => {
-                        block.chunks_exact_mut(nw).for_each(|b| b.copy_from_slice(w.as_slice()))
-                    }
-                }
+                let hold = ld.preview_hold;
+                scenario.preview_into(&stations, k, ld.period_steps, dt, hold, w.as_slice(), block);
             }
             theta[lay.committed_at()..].copy_from_slice(&committed);
             match &ld.law {
                 LoopLaw::Zero => schedule.fill(0.0),
                 LoopLaw::Affine { k, k0 } => affine(k, &theta, k0, schedule.as_mut_slice()),
                 LoopLaw::Qp(_) => {
-                    if let Some(solver) = qp.as_deref_mut() {
+                    let solved = qp.as_deref_mut().is_some_and(|solver| {
                         let r = solver.solve(&DVector::from_column_slice(&theta), &mut schedule);
                         qp_counters.add(&r);
                         // The histogram times Clarabel calls (with their polish), not the
@@ -345,11 +333,12 @@ pub fn run(
                         if r.called_clarabel() {
                             solve_times.add(r.time_us);
                         }
-                        if !r.solved() && moves > 1 {
-                            // The previous command is held (not the last solve's moves).
-                            for m in 0..moves {
-                                schedule.rows_mut(m * nu, nu).copy_from(&u_hold);
-                            }
+                        r.solved()
+                    });
+                    if !solved {
+                        // The previous command is held (not the last solve's moves).
+                        for m in 0..moves {
+                            schedule.rows_mut(m * nu, nu).copy_from(&u_hold);
                         }
                     }
                 }

@@ -165,8 +165,7 @@ impl Backend for GpuBackend {
     }
 
     fn supports(&self, plan: &Plan, controller: usize) -> Result<(), Unsupported> {
-        let nominal = &plan.controllers[controller].nominal;
-        if matches!(nominal.law, Law::Qp(_)) {
+        if matches!(plan.controllers[controller].nominal.law, Law::Qp(_)) {
             return Err(Unsupported::QpLaw);
         }
         if self.kernel.is_none() {

@@ -704,8 +704,8 @@ fn pack<T: GpuReal>(
         }
         if let Some(g) = &sc.gust {
             for s in g.stations(&ld.field) {
-                let n = u32::try_from(s.lead_periods(period_s)).unwrap_or(NONE - 1);
-                iput(p.i_nlead + s.channel as u32, n.min(NONE - 1));
+                // `lead_periods` saturates below NONE.
+                iput(p.i_nlead + s.channel as u32, s.lead_periods(period_s) as u32);
             }
         }
     }
