@@ -1,4 +1,4 @@
-// closed_loop.wgsl — the closed loop of an `Affine` or `Zero` law, one invocation per lane
+// closed_loop.wgsl — the closed loop of a `Zero`, `Affine` or `Qp` law, one invocation per lane
 // (sample), the twin of `run_lanes` in src/sim/cpu/batched.rs: the same operations in the
 // same order, per lane (host side: src/sim/gpu/closed_loop.rs, Rust const CLOSED_LOOP_WGSL,
 // label "closed_loop"). Composed as prelude + common.wgsl + normal_<real>.wgsl + this file.
@@ -15,8 +15,16 @@
 //   4. on a controller tick that starts a solve (every max(du, 1) ticks), the preview (the
 //      gust each station sees i periods ahead, read from the gust samples, where the
 //      probe's lead covers it; zero or the last covered value beyond; other channels held)
-//      and the moves K [x̂; x_ref; w; u_hold; preview; committed] + k0 (or 0); on every tick
-//      u_hold = the tick's move;
+//      and the moves K [x̂; x_ref; w; u_hold; preview; committed] + k0 (or 0), or for a QP
+//      law (f64 only) θ = [x̂; …; committed], then QpSolver::solve's routes in its order: the
+//      unconstrained minimiser m_u = U θ where G m_u ≤ w + S θ holds; else the region of
+//      the explicit partition that holds θ (its search tree or its regions in stored order,
+//      PwaTable::locate) and its law; else the lane *parks*: it appends itself and θ to the
+//      gather buffers and stops for this dispatch. The host solves the parked lanes on the
+//      CPU (Clarabel and the polish, src/sim/gpu/closed_loop.rs), writes their moves to
+//      `answers` and dispatches the same window again: a resumed lane reads its moves and
+//      finishes step k from here. Each lane keeps its own next step (i_k), so the lanes
+//      that did not park are never held back. On every tick u_hold = the tick's move;
 //   5. allocation, rate and position limits with their counters, mixer, delay FIFO;
 //   6. outputs y = [C | D | Dw] z; on a tick the committed moves shift (the estimator's input
 //      is the applied command, or the one of du periods before), then the Kalman predictor
@@ -43,8 +51,15 @@
 // * No private arrays: the state dimension is bounded by MAX_STATES (common.wgsl) only so
 //   that one step stays within a driver's loop budget.
 //
+// * A QP law's data sit in its loop record (U = −H⁻¹F as the CPU solver forms it, G, w, S);
+//   the partition the chunk's lanes share sits after the pools in `words` and `reals`. It is
+//   searched here only where the worst search fits the driver's loop budget with the rest
+//   of a step; otherwise the lanes the shortcut does not serve park and the host locates
+//   them with explicit_eval.wgsl (region windows) before Clarabel takes what is left.
+//
 // Bindings (group 0), declared explicitly on the host:
-//   0 uniform ClosedLoopParams, 1 words, 2 reals (read-only), 3 state, 4 istate (read-write).
+//   0 uniform ClosedLoopParams, 1 words, 2 reals (read-only), 3 state, 4 istate, 5 gather,
+//   6 gtheta (read-write), 7 answers (read-only).
 
 // Shape and layout of one chunk's dispatch: dimensions, offsets of every section. All u32.
 struct ClosedLoopParams {
@@ -164,8 +179,53 @@ struct ClosedLoopParams {
     s_comm: u32,
     s_uest: u32,
     i_nlead: u32,
-    // Pads the struct to 448 bytes, a multiple of 16.
+    // A QP law (1): on a solve tick θ is formed in s_theta (nθ), the unconstrained minimiser
+    // m_u = U θ of all `nmv` moves in s_mu, and it is applied when G m_u ≤ w + S θ holds row
+    // by row (`shortcut` = 1; ncon rows); loop-record offsets of U (nmv × nθ), G (ncon ×
+    // nmv), w (ncon) and S (ncon × nθ). Per-lane integers: the lane's next step (i_k), parked
+    // for the host's QP solver (i_park) at gather position i_pslot, and the steps served on
+    // the device by region 0 (i_qunc) and by another region of the partition (i_qexp).
+    qp: u32,
+    shortcut: u32,
+    nmv: u32,
+    ncon: u32,
+    o_ug: u32,
+    o_g: u32,
+    o_gw: u32,
+    o_gs: u32,
+    s_theta: u32,
+    s_mu: u32,
+    i_k: u32,
+    i_park: u32,
+    i_pslot: u32,
+    i_qunc: u32,
+    i_qexp: u32,
+    // The explicit partition searched on the device after the shortcut (tab = 1), from
+    // region t_first of t_regions: in `words` the row starts (regions + 1) at w_trs, the
+    // search tree's nodes (direction, child 0, child 1) at w_tnodes, its leaf starts at
+    // w_tleafs and leaf region lists at w_tleafr, its root t_root (NONE: sequential search);
+    // in `reals` the half-space normals (rows × nθ) at r_ta and bounds at r_tb, the laws'
+    // gains ((region · nout + k) × nθ) at r_tgain and offsets at r_toff, the box (lo then hi)
+    // at r_tbox, the tree's directions (nθ each) at r_tdirs and node values at r_tvals.
+    tab: u32,
+    t_first: u32,
+    t_regions: u32,
+    t_root: u32,
+    w_trs: u32,
+    w_tnodes: u32,
+    w_tleafs: u32,
+    w_tleafr: u32,
+    r_ta: u32,
+    r_tb: u32,
+    r_tgain: u32,
+    r_toff: u32,
+    r_tbox: u32,
+    r_tdirs: u32,
+    r_tvals: u32,
+    // Pads the struct to 576 bytes, a multiple of 16.
     _pad0: u32,
+    _pad1: u32,
+    _pad2: u32,
 }
 
 @group(0) @binding(0) var<uniform> P: ClosedLoopParams;
@@ -173,9 +233,21 @@ struct ClosedLoopParams {
 @group(0) @binding(2) var<storage, read> reals: array<real>;
 @group(0) @binding(3) var<storage, read_write> state: array<real>;
 @group(0) @binding(4) var<storage, read_write> istate: array<u32>;
+// The per-tick hand-off of a QP law: gather[0] counts the lanes parked in this dispatch,
+// gather[1 + q] is the q-th one's lane; its θ at gtheta[q · nθ + j]; the host's answer (the
+// nout applied moves) at answers[q · nout + i] when the lane resumes.
+@group(0) @binding(5) var<storage, read_write> gather: array<atomic<u32>>;
+@group(0) @binding(6) var<storage, read_write> gtheta: array<real>;
+@group(0) @binding(7) var<storage, read> answers: array<real>;
 
 // "No channel / no signal".
 const NONE: u32 = 0xFFFFFFFFu;
+// A search-tree child that is a leaf: TREE_LEAF | leaf index (tree.rs's LEAF).
+const TREE_LEAF: u32 = 0x80000000u;
+// What `law_step` left the lane doing.
+const STOPPED: u32 = 0u;
+const RUNNING: u32 = 1u;
+const PARKED: u32 = 2u;
 
 // Plan constants at the start of `reals` (closed_loop.rs, `PlanReals`), each rounded to
 // `real` on the host as the CPU kernel rounds it.
@@ -289,6 +361,105 @@ fn gust_at(kk: u32, c: u32) -> real {
     return 0.0;
 }
 
+// acc + Σ_j row[j] · θ[j], the loop record's row against s_theta, folded in column order.
+fn dot_theta(acc0: real, row: u32, n: u32) -> real {
+    var acc = acc0;
+    for (var j = 0u; j < n; j++) {
+        acc = acc + ld(row + j) * sg(P.s_theta + j);
+    }
+    return acc;
+}
+
+// The unconstrained minimiser m_u = U θ into s_mu (each row from its first product, as
+// nalgebra's gemv forms it), and whether G m_u ≤ w + S θ holds row by row with no allowance
+// (QpSolver::solve's shortcut; false for a non-finite m_u).
+fn qp_shortcut(nth: u32) -> bool {
+    let nmv = P.nmv;
+    for (var i = 0u; i < nmv; i++) {
+        var v: real = 0.0;
+        if (nth > 0u) {
+            let row = P.o_ug + i * nth;
+            v = ld(row) * sg(P.s_theta);
+            for (var j = 1u; j < nth; j++) {
+                v = v + ld(row + j) * sg(P.s_theta + j);
+            }
+        }
+        ss(P.s_mu + i, v);
+    }
+    for (var r = 0u; r < P.ncon; r++) {
+        let b = dot_theta(ld(P.o_gw + r), P.o_gs + r * nth, nth);
+        var g: real = 0.0;
+        for (var j = 0u; j < nmv; j++) {
+            g = g + ld(P.o_g + r * nmv + j) * sg(P.s_mu + j);
+        }
+        if (!(g <= b)) {
+            return false;
+        }
+    }
+    return true;
+}
+
+// Σ_j reals[at + j] · θ[j] from 0 (a table row against s_theta).
+fn table_dot(at: u32, n: u32) -> real {
+    var d: real = 0.0;
+    for (var j = 0u; j < n; j++) {
+        d = d + reals[at + j] * sg(P.s_theta + j);
+    }
+    return d;
+}
+
+// Whether θ satisfies every row of region r of the table (PwaTable::contains).
+fn table_holds(r: u32, n: u32) -> bool {
+    let row_end = words[P.w_trs + r + 1u];
+    for (var i = words[P.w_trs + r]; i < row_end; i++) {
+        if (!(table_dot(P.r_ta + i * n, n) <= reals[P.r_tb + i])) {
+            return false;
+        }
+    }
+    return true;
+}
+
+// The region of the table that holds θ (PwaTable::locate from t_first: the box, then the
+// tree's leaf or the regions in stored order), NONE where there is none.
+fn table_locate(n: u32) -> u32 {
+    for (var j = 0u; j < n; j++) {
+        let t = sg(P.s_theta + j);
+        if (!(t >= reals[P.r_tbox + j] && t <= reals[P.r_tbox + n + j])) {
+            return NONE;
+        }
+    }
+    if (P.t_root == NONE) {
+        for (var r = P.t_first; r < P.t_regions; r++) {
+            if (table_holds(r, n)) {
+                return r;
+            }
+        }
+        return NONE;
+    }
+    var at = P.t_root;
+    loop {
+        if ((at & TREE_LEAF) != 0u) {
+            break;
+        }
+        let node = P.w_tnodes + 3u * at;
+        let d = table_dot(P.r_tdirs + words[node] * n, n);
+        if (d <= reals[P.r_tvals + at]) {
+            at = words[node + 1u];
+        } else {
+            at = words[node + 2u];
+        }
+    }
+    let leaf = P.w_tleafs + (at & ~TREE_LEAF);
+    let leaf_end = P.w_tleafr + words[leaf + 1u];
+    for (var q = P.w_tleafr + words[leaf]; q < leaf_end; q++) {
+        let r = words[q];
+        if (r >= P.t_first && table_holds(r, n)) {
+            return r;
+        }
+    }
+    return NONE;
+}
+
 // Stops the lane at step k with `reason` (1 non-finite, 2 beyond the bound, 3 beyond the
 // scale) and state `signal`.
 fn stop(k: u32, reason: u32, signal: u32) {
@@ -298,8 +469,9 @@ fn stop(k: u32, reason: u32, signal: u32) {
     iset(P.i_stop_sig, signal);
 }
 
-// One step of the lane; false once it has stopped.
-fn advance(k: u32) -> bool {
+// Steps 1–4 of step k: STOPPED once the lane has stopped, PARKED when its QP law needs the
+// host's solver (θ gathered, the step to be finished by `plant_step` on resume), else RUNNING.
+fn law_step(k: u32) -> u32 {
     let nx = P.nx;
     let nu = P.nu;
     let nw = P.nw;
@@ -376,10 +548,10 @@ fn advance(k: u32) -> bool {
     let scale_until = ig(P.i_scale_until);
     if (!finite) {
         stop(k, 1u, NONE);
-        return false;
+        return STOPPED;
     } else if (norm > pr(R_BOUND)) {
         stop(k, 2u, NONE);
-        return false;
+        return STOPPED;
     } else if (k <= scale_until) {
         var sigma = sg(P.s_sigma);
         for (var i = 0u; i < nx; i++) {
@@ -394,7 +566,7 @@ fn advance(k: u32) -> bool {
         for (var i = 0u; i < nx; i++) {
             if (!(abs(sg(P.s_x + i) - sg(P.s_xref + i)) <= limit)) {
                 stop(k, 3u, i);
-                return false;
+                return STOPPED;
             }
         }
     }
@@ -429,6 +601,68 @@ fn advance(k: u32) -> bool {
             for (var i = 0u; i < nout; i++) {
                 ss(P.s_unew + i, 0.0);
             }
+        } else if (P.qp != 0u) {
+            // θ = [x̂; x_ref; w; u_hold; preview; committed], as QpSolver::solve receives it.
+            var t = P.s_theta;
+            for (var i = 0u; i < nx; i++) {
+                ss(t, sg(est + i));
+                t++;
+            }
+            for (var i = 0u; i < nx; i++) {
+                ss(t, sg(P.s_xref + i));
+                t++;
+            }
+            for (var i = 0u; i < nw; i++) {
+                ss(t, sg(P.s_w + i));
+                t++;
+            }
+            for (var i = 0u; i < nu; i++) {
+                ss(t, sg(P.s_uhold + i));
+                t++;
+            }
+            for (var i = 0u; i < P.n_prev * nw; i++) {
+                ss(t, sg(P.s_prev + i));
+                t++;
+            }
+            for (var i = 0u; i < P.du * nu; i++) {
+                ss(t, sg(P.s_comm + i));
+                t++;
+            }
+            var served = false;
+            if (P.shortcut != 0u && qp_shortcut(nth)) {
+                for (var i = 0u; i < nout; i++) {
+                    ss(P.s_unew + i, sg(P.s_mu + i));
+                }
+                iset(P.i_qunc, ig(P.i_qunc) + 1u);
+                served = true;
+            }
+            if (!served && P.tab != 0u) {
+                let r = table_locate(nth);
+                if (r != NONE) {
+                    // u = offset_r + gain_r θ (PwaTable::evaluate).
+                    for (var i = 0u; i < nout; i++) {
+                        let row = r * nout + i;
+                        var v = reals[P.r_toff + row];
+                        let g = P.r_tgain + row * nth;
+                        for (var j = 0u; j < nth; j++) {
+                            v = v + reals[g + j] * sg(P.s_theta + j);
+                        }
+                        ss(P.s_unew + i, v);
+                    }
+                    iset(P.i_qexp, ig(P.i_qexp) + 1u);
+                    served = true;
+                }
+            }
+            if (!served) {
+                let q = atomicAdd(&gather[0], 1u);
+                atomicStore(&gather[1u + q], LANE);
+                for (var j = 0u; j < nth; j++) {
+                    gtheta[q * nth + j] = sg(P.s_theta + j);
+                }
+                iset(P.i_pslot, q);
+                iset(P.i_park, 1u);
+                return PARKED;
+            }
         } else {
             for (var i = 0u; i < nout; i++) {
                 let row = P.o_k + i * nth;
@@ -438,6 +672,20 @@ fn advance(k: u32) -> bool {
             }
         }
     }
+    return RUNNING;
+}
+
+// Steps 4 (the tick's move into u_hold) to 8 of step k.
+fn plant_step(k: u32) {
+    let nx = P.nx;
+    let nu = P.nu;
+    let nw = P.nw;
+    let ny = P.ny;
+    let na = P.na;
+    let nm = P.nm;
+    let nz = nx + nu + nw;
+    let tick = (k % P.period) == 0u;
+    let tick_index = k / P.period;
     if (tick) {
         let m = tick_index % P.moves;
         for (var i = 0u; i < nu; i++) {
@@ -674,7 +922,6 @@ fn advance(k: u32) -> bool {
     for (var i = 0u; i < nx; i++) {
         ss(P.s_x + i, sg(P.s_xn + i));
     }
-    return true;
 }
 
 @compute @workgroup_size(WORKGROUP_SIZE)
@@ -689,9 +936,28 @@ fn closed_loop(@builtin(global_invocation_id) gid: vec3<u32>) {
     }
     LOOPB = P.r_loops + ig(P.i_loop) * P.loop_stride;
     let k_end = P.window.step_begin + P.window.step_count;
-    for (var k = P.window.step_begin; k < k_end; k++) {
-        if (!advance(k)) {
+    // A lane's own next step: a parked lane is behind the window's until the host answers.
+    var k = ig(P.i_k);
+    if (ig(P.i_park) != 0u) {
+        // Resumed: the host's moves for step k, then the rest of the step.
+        let q = ig(P.i_pslot);
+        let nout = P.moves * P.nu;
+        for (var i = 0u; i < nout; i++) {
+            ss(P.s_unew + i, answers[q * nout + i]);
+        }
+        iset(P.i_park, 0u);
+        plant_step(k);
+        k++;
+    }
+    for (; k < k_end; k++) {
+        let st = law_step(k);
+        if (st == PARKED) {
             break;
         }
+        if (st == STOPPED) {
+            return;
+        }
+        plant_step(k);
     }
+    iset(P.i_k, k);
 }

@@ -429,7 +429,7 @@ fn gpu_f64_is_within_1e_12_of_the_reference() {
         return;
     }
     drop(ctx);
-    conformance(BackendChoice::Gpu, Precision::F64, &GPU_F64, GPU_CASES, false);
+    conformance(BackendChoice::Gpu, Precision::F64, &GPU_F64, GPU_CASES, true);
 }
 
 /// The Citation plant (limits on) closed by `ctrl`, one sample per initial altitude in `h0`,

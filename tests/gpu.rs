@@ -472,7 +472,7 @@ fn gpu_closed_loop_chunks_and_dispatch_windows_do_not_change_results() {
 }
 
 #[test]
-fn gpu_backend_refuses_loops_over_the_state_limit_and_qp_laws() {
+fn gpu_backend_refuses_loops_over_the_state_limit_and_f32_qp_laws() {
     use squall::sim::gpu::GpuBackend;
     use squall::sim::gpu::shader::MAX_STATES;
     use squall::sim::{Backend, Unsupported};
@@ -553,12 +553,18 @@ list = ["peak:y"]
         Precision::F32,
     )
     .expect("backend");
-    // The minimal study's MPC is a QP law: the CPU's.
+    // The minimal study's MPC is a QP law: f64 lanes only (its solver is f64), so the f32
+    // kernel refuses it and the f64 kernel (where the adapter has SHADER_F64) runs it.
     let minimal = repeated_plan("minimal.toml", 1);
     let mpc = minimal.controllers.iter().position(|c| c.name == "mpc").expect("mpc");
     let lqr = minimal.controllers.iter().position(|c| c.name == "lqr").expect("lqr");
-    assert_eq!(backend.supports(&minimal, mpc), Err(Unsupported::QpLaw));
+    assert_eq!(backend.supports(&minimal, mpc), Err(Unsupported::QpLawF32));
     assert_eq!(backend.supports(&minimal, lqr), Ok(()));
+    let ctx = common::gpu_or_skip("gpu_backend_refuses").expect("the adapter again");
+    if ctx.supports_f64() {
+        let backend = GpuBackend::new(ctx, Precision::F64).expect("backend");
+        assert_eq!(backend.supports(&minimal, mpc), Ok(()));
+    }
 }
 
 #[test]
@@ -1069,5 +1075,79 @@ fn gpu_explicit_bench_reports_cpu_and_gpu_rates() {
     for v in &lines[3..] {
         assert!(v["adapter"]["name"].as_str().is_some_and(|s| !s.is_empty()), "{v}");
         assert_eq!(v["parity"]["regions_differing"], 0, "{v}");
+    }
+}
+
+/// `Qp` laws in the f64 GPU closed loop: the device tries the unconstrained shortcut and
+/// searches the explicit partition (the search tree of the enumerated one, the visited
+/// regions in order), and hands only what neither serves to Clarabel on the CPU at that
+/// tick. On the Citation MPC online, hybrid and explicit, the GPU gives the batched CPU
+/// kernel's outcomes bit for bit with the same step routes, and hands off exactly the steps
+/// that called Clarabel (a device search that missed a region would hand off more; one that
+/// found a wrong region would change the metrics or the routes).
+#[test]
+fn gpu_f64_qp_laws_hand_off_exactly_the_clarabel_steps() {
+    let Some(ctx) = common::gpu_or_skip("gpu_f64_qp_laws_hand_off") else { return };
+    if !ctx.supports_f64() {
+        println!("skipped: adapter `{}` has no SHADER_F64", ctx.adapter().name);
+        return;
+    }
+    drop(ctx);
+    let mut study = common::shipped_study("citation_explicit.toml");
+    study.samples = 6;
+    study.sim.steps = 5000;
+    study.claims.clear();
+    study.criteria.clear();
+    let study = std::sync::Arc::new(study);
+    let on = |backend| {
+        let opts = squall::run::RunOptions {
+            backend,
+            precision: Some(Precision::F64),
+            ..Default::default()
+        };
+        squall::run::run(study.clone(), &opts, &squall::run::Quiet).expect("run")
+    };
+    let gpu = on(squall::sim::BackendChoice::Gpu);
+    let cpu = on(squall::sim::BackendChoice::Cpu);
+    same_outcomes(&gpu.outcomes, &cpu.outcomes).expect("GPU f64 = batched CPU f64");
+    let mut clarabel = 0;
+    let mut regions = 0;
+    for (c, ctrl) in gpu.controllers.iter().enumerate() {
+        let route = &gpu.routes[c];
+        assert!(route.backend.starts_with("gpu"), "{}: {route:?}", ctrl.name);
+        let (g, q) = (ctrl.qp.clone().expect("qp"), cpu.controllers[c].qp.clone().expect("qp"));
+        let routes = |q: &squall::run::QpResult| {
+            (q.steps, q.unconstrained, q.explicit, q.solves, q.failures, q.retries)
+        };
+        assert_eq!(routes(&g), routes(&q), "{}: step routes", ctrl.name);
+        for (s, (a, b)) in gpu.outcomes.runs[c].iter().zip(&cpu.outcomes.runs[c]).enumerate() {
+            assert_eq!(a.qp, b.qp, "{} sample {s}", ctrl.name);
+        }
+        assert_eq!(route.handed_off, Some(g.solves), "{}: {g:?}", ctrl.name);
+        assert_eq!(cpu.routes[c].handed_off, None);
+        clarabel += g.solves;
+        regions += g.explicit;
+    }
+    assert!(clarabel > 100 && regions > 200, "Clarabel {clarabel}, other regions {regions}");
+    // Both ways of locating on the device — inside the loop where the search fits its budget,
+    // `explicit_eval` over the parked lanes — give the same outcomes and hand-offs.
+    let all: Vec<usize> = (0..cpu.controllers.len()).collect();
+    for in_loop in [true, false] {
+        use squall::sim::Backend;
+        let ctx = common::gpu_or_skip("gpu_f64_qp_laws_hand_off").expect("the adapter again");
+        let settings =
+            squall::sim::gpu::ClosedLoopSettings { search_in_loop: in_loop, ..Default::default() };
+        let backend = squall::sim::gpu::GpuBackend::new(ctx, Precision::F64)
+            .expect("backend")
+            .with_settings(settings);
+        let out = backend.simulate(&cpu.plan, &all, &NoProgress).expect("simulate");
+        same_outcomes(&out, &cpu.outcomes).expect("GPU f64 = batched CPU f64");
+        for (c, ctrl) in cpu.controllers.iter().enumerate() {
+            let q = ctrl.qp.clone().expect("qp");
+            assert_eq!(out.handed_off[c], q.solves, "in loop {in_loop}: {}", ctrl.name);
+            for (s, (a, b)) in out.runs[c].iter().zip(&cpu.outcomes.runs[c]).enumerate() {
+                assert_eq!(a.qp, b.qp, "in loop {in_loop}: {} sample {s}", ctrl.name);
+            }
+        }
     }
 }

@@ -338,7 +338,12 @@ pub fn run_info(r: &Results, p: &Provenance, files: &[String]) -> Value {
         .iter()
         .zip(&r.routes)
         .map(|(c, route)| {
-            json!({"controller": c.name, "backend": route.backend, "unsupported": route.unsupported})
+            json!({
+                "controller": c.name,
+                "backend": route.backend,
+                "unsupported": route.unsupported,
+                "handed_off": route.handed_off,
+            })
         })
         .collect();
     json!({

@@ -62,6 +62,10 @@ pub struct Route {
     pub backend: String,
     /// Why the chosen backend could not run it (None: it did).
     pub unsupported: Option<String>,
+    /// A `Qp` law on the GPU: the controller steps the device handed to the CPU's solvers
+    /// (neither the unconstrained shortcut nor the device's search of the partition served
+    /// them). None where the CPU ran the whole loop.
+    pub handed_off: Option<u64>,
 }
 
 /// Summary of one metric for one controller.
@@ -539,6 +543,7 @@ pub fn run(
         .map(|c| Route {
             backend: chain[choice[c]].name(),
             unsupported: main.supports(&plan, c).err().map(|u| u.to_string()),
+            handed_off: None,
         })
         .collect();
     let groups: Vec<Vec<usize>> =
@@ -547,17 +552,28 @@ pub fn run(
     let p = progress.stage("simulate", (plan.samples() * busy) as u64);
     let mut runs: Vec<Vec<SampleOutcome>> = vec![Vec::new(); routes.len()];
     let mut solve_times = vec![crate::sim::SolveTimes::new(); routes.len()];
+    let mut handed_off = vec![0; routes.len()];
     for (backend, which) in chain.iter().zip(&groups) {
         if which.is_empty() {
             continue;
         }
         let out = backend.simulate(&plan, which, p.as_ref())?;
-        for ((&c, r), t) in which.iter().zip(out.runs).zip(out.solve_times) {
+        for (i, (&c, r)) in which.iter().zip(out.runs).enumerate() {
             runs[c] = r;
-            solve_times[c] = t;
+            solve_times[c] = out.solve_times[i].clone();
+            handed_off[c] = out.handed_off[i];
         }
     }
-    let mut outcomes = Outcomes { runs, solve_times };
+    let qp_on_gpu = |c: usize| {
+        chain[choice[c]].name().starts_with("gpu")
+            && matches!(plan.controllers[c].nominal.law, crate::control::Law::Qp(_))
+    };
+    let routes: Vec<Route> = routes
+        .into_iter()
+        .enumerate()
+        .map(|(c, r)| Route { handed_off: qp_on_gpu(c).then_some(handed_off[c]), ..r })
+        .collect();
+    let mut outcomes = Outcomes { runs, solve_times, handed_off };
     drop(p);
     let backend_of = |c: usize| -> &dyn Backend { chain[choice[c]] };
     timings.push(("simulate".into(), t1.elapsed().as_secs_f64()));

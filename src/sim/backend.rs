@@ -38,7 +38,7 @@ pub fn open_backend(
     open_backend_with(choice, precision, &QpSettings::default())
 }
 
-/// [`open_backend`] with the settings `qp` for the `Qp` laws a CPU backend solves.
+/// [`open_backend`] with the settings `qp` for the `Qp` laws a backend solves.
 pub fn open_backend_with(
     choice: BackendChoice,
     precision: Option<Precision>,
@@ -79,7 +79,7 @@ pub fn open_backend_with(
             match GpuContext::new(AdapterPolicy::HardwareOnly) {
                 Ok(ctx) => {
                     let why = format!("gpu: {}", ctx.reason());
-                    gpu(ctx, precision, why)
+                    gpu(ctx, precision, why, qp)
                 }
                 Err(e) => Ok(cpu(format!("batched CPU kernels: the GPU did not open ({e})"))),
             }
@@ -88,15 +88,21 @@ pub fn open_backend_with(
             let ctx = GpuContext::new(AdapterPolicy::AllowSoftware)
                 .map_err(|e| SimError::Backend { backend: "gpu".into(), message: e.to_string() })?;
             let why = format!("gpu, as asked: {}", ctx.reason());
-            gpu(ctx, precision, why)
+            gpu(ctx, precision, why, qp)
         }
     }
 }
 
 /// The GPU backend on `ctx` at `precision` (default f32).
-fn gpu(ctx: GpuContext, precision: Option<Precision>, why: String) -> Result<Opened, SimError> {
+fn gpu(
+    ctx: GpuContext,
+    precision: Option<Precision>,
+    why: String,
+    qp: &QpSettings,
+) -> Result<Opened, SimError> {
     let precision = precision.unwrap_or(Precision::F32);
     let backend = GpuBackend::new(ctx, precision)
-        .map_err(|e| SimError::Backend { backend: "gpu".into(), message: e.to_string() })?;
+        .map_err(|e| SimError::Backend { backend: "gpu".into(), message: e.to_string() })?
+        .with_qp(qp.clone());
     Ok(Opened { backend: Box::new(backend), why })
 }

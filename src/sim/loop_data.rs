@@ -34,8 +34,8 @@ pub enum LoopLaw {
         /// Constant term.
         k0: Vec<f64>,
     },
-    /// A QP solved online by Clarabel on the CPU (the scalar reference and the batched f64
-    /// kernel; not the GPU).
+    /// A QP: the unconstrained shortcut, the explicit partition, then Clarabel on the CPU
+    /// (every f64 backend; the GPU hands Clarabel's lanes to the host at the tick).
     Qp(Box<QpLaw>),
 }
 

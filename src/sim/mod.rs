@@ -224,6 +224,9 @@ pub struct Outcomes {
     pub runs: Vec<Vec<SampleOutcome>>,
     /// Per-solve times per controller (empty for non-QP laws).
     pub solve_times: Vec<SolveTimes>,
+    /// Per controller: `Qp`-law steps a device handed to the host's solvers (GPU runs; 0
+    /// where the host ran the whole loop).
+    pub handed_off: Vec<u64>,
 }
 
 /// Numeric precision of a backend.
@@ -248,9 +251,6 @@ impl Precision {
 /// Why a backend cannot run a controller (the run sends it to the CPU reference instead).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum Unsupported {
-    /// A QP law is solved online by Clarabel, on the CPU.
-    #[error("a QP law is solved online by Clarabel on the CPU")]
-    QpLaw,
     /// A QP law in f32 lanes: its QP data and solver are f64, so the law runs where the loop
     /// is f64 too (the batched kernel at f64, or the reference).
     #[error("a QP law runs in f64 lanes only (its QP data and solver are f64)")]

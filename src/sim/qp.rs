@@ -152,6 +152,12 @@ enum Partition {
     Learning(Box<Learner>),
 }
 
+/// −H⁻¹F (nm × nθ), the unconstrained minimiser per θ, exactly as the solver forms it (the
+/// GPU kernel's shortcut applies the same matrix); None when H is not positive definite.
+pub fn unconstrained_gain(law: &QpLaw) -> Option<DMatrix<f64>> {
+    law.h.clone().cholesky().map(|c| -c.solve(&law.f))
+}
+
 fn dense_to_csc(
     rows: usize,
     cols: usize,
@@ -185,7 +191,8 @@ impl QpSolver {
         let nm = law.h.nrows();
         let nc = law.g.nrows();
         let chol = law.h.clone().cholesky().ok_or("the QP Hessian is not positive definite")?;
-        let unconstrained_gain = -chol.solve(&law.f);
+        let unconstrained_gain =
+            unconstrained_gain(law).ok_or("the QP Hessian is not positive definite")?;
         let polisher = Polisher::new(&chol.l(), &law.g)
             .ok_or("the QP Hessian's Cholesky factor is singular")?;
         if !unconstrained_gain.iter().all(|v| v.is_finite()) {

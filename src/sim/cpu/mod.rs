@@ -113,7 +113,7 @@ impl Solvers {
 
     /// The solver of asked controller `slot` for `design` (None unless a `Qp` law), set up
     /// anew when the slot last solved another design.
-    fn for_design(
+    pub(crate) fn for_design(
         &mut self,
         slot: usize,
         design: &Arc<Controller>,
@@ -206,7 +206,8 @@ pub fn simulate_blocks<W: Send>(
             runs[slot].extend(outcomes);
         }
     }
-    Ok(Outcomes { runs, solve_times: times })
+    let handed_off = vec![0; runs.len()];
+    Ok(Outcomes { runs, solve_times: times, handed_off })
 }
 
 /// Sets up every nominal QP once, so setup errors surface before the parallel loop.

@@ -1,5 +1,8 @@
 //! [`GpuBackend`]: the [`Backend`] that runs `Affine` and `Zero` laws in the closed-loop WGSL
-//! kernel ([`super::closed_loop`]), f32 everywhere or f64 where the adapter has `SHADER_F64`.
+//! kernel ([`super::closed_loop`]), f32 everywhere or f64 where the adapter has `SHADER_F64`,
+//! and `Qp` laws in f64: the device tries the unconstrained shortcut and the explicit
+//! partition, and hands the lanes they do not serve to Clarabel on the CPU at that tick
+//! ([`super::closed_loop::GpuQp`]).
 //!
 //! It streams the plan in blocks as the CPU backends do (each block's variants built and
 //! compiled once, on rayon, then dropped), only larger ([`GPU_BLOCK_SAMPLES`]), so the device
@@ -13,11 +16,11 @@ use std::sync::atomic::{AtomicBool, Ordering};
 
 use rayon::prelude::*;
 
-use super::closed_loop::{ClosedLoopKernel, ClosedLoopSettings};
+use super::closed_loop::{ClosedLoopKernel, ClosedLoopSettings, GpuQp};
 use super::shader::MAX_STATES;
 use super::{GpuContext, GpuError};
 use crate::control::Law;
-use crate::sim::cpu::{BLOCK_SAMPLES, BatchedBackend, Block, Solvers, build_block};
+use crate::sim::cpu::{BLOCK_SAMPLES, BatchedBackend, Block, Solvers, build_block, check_qp_setup};
 use crate::sim::gpu::chunk;
 use crate::sim::loop_data::LoopData;
 use crate::sim::qp::QpSettings;
@@ -42,6 +45,8 @@ pub struct GpuBackend {
     failed: AtomicBool,
     /// Serialises runs on the device (one queue, one run at a time).
     busy: Mutex<()>,
+    /// Settings of the host's QP solvers (`Qp` laws).
+    qp: QpSettings,
 }
 
 impl std::fmt::Debug for GpuBackend {
@@ -71,7 +76,14 @@ impl GpuBackend {
             block_samples: GPU_BLOCK_SAMPLES,
             failed: AtomicBool::new(false),
             busy: Mutex::new(()),
+            qp: QpSettings::default(),
         })
+    }
+
+    /// The same backend with `qp` for the host's QP solvers.
+    pub fn with_qp(mut self, qp: QpSettings) -> Self {
+        self.qp = qp;
+        self
     }
 
     /// The same backend with other chunk and dispatch settings (tests force tiny chunks).
@@ -91,10 +103,9 @@ impl GpuBackend {
         &self.ctx
     }
 
-    /// The batched CPU kernel at this precision. The GPU refuses `Qp` laws, so what reaches
-    /// it needs no QP settings (the defaults).
+    /// The batched CPU kernel at this precision, with the same QP settings.
     fn cpu(&self) -> BatchedBackend {
-        BatchedBackend { precision: self.precision, qp: QpSettings::default() }
+        BatchedBackend { precision: self.precision, qp: self.qp.clone() }
     }
 
     /// Builds samples `range` on rayon in CPU-sized pieces and joins them into one block.
@@ -125,6 +136,8 @@ impl GpuBackend {
         plan: &Plan,
         block: &Block,
         progress: &dyn Progress,
+        solve_times: &mut [SolveTimes],
+        handed_off: &mut [u64],
     ) -> Result<Vec<Vec<SampleOutcome>>, GpuError> {
         let nc = block.loops.first().map_or(0, Vec::len);
         let n = block.scenarios.len();
@@ -141,7 +154,27 @@ impl GpuBackend {
                     reported = target;
                 }
             };
-            out.push(kernel.run(&self.ctx, plan, &loops, &scenarios, &self.settings, &mut tick)?);
+            let designs: Vec<&std::sync::Arc<crate::control::Controller>> =
+                block.designs.iter().map(|d| &d[slot]).collect();
+            let mut qp =
+                matches!(designs.first().map(|d| &d.law), Some(Law::Qp(_))).then(|| GpuQp {
+                    designs: &designs,
+                    settings: &self.qp,
+                    times: &mut solve_times[slot],
+                    handed_off: 0,
+                });
+            out.push(kernel.run(
+                &self.ctx,
+                plan,
+                &loops,
+                &scenarios,
+                qp.as_mut(),
+                &self.settings,
+                &mut tick,
+            )?);
+            if let Some(q) = qp {
+                handed_off[slot] += q.handed_off;
+            }
         }
         if (n as u64) > reported {
             progress.inc(n as u64 - reported);
@@ -165,8 +198,10 @@ impl Backend for GpuBackend {
     }
 
     fn supports(&self, plan: &Plan, controller: usize) -> Result<(), Unsupported> {
-        if matches!(plan.controllers[controller].nominal.law, Law::Qp(_)) {
-            return Err(Unsupported::QpLaw);
+        if matches!(plan.controllers[controller].nominal.law, Law::Qp(_))
+            && self.precision == Precision::F32
+        {
+            return Err(Unsupported::QpLawF32);
         }
         if self.kernel.is_none() {
             return Err(Unsupported::NoF64 { adapter: self.ctx.adapter().name.clone() });
@@ -197,15 +232,24 @@ impl Backend for GpuBackend {
         let n = plan.samples();
         let nc = controllers.len();
         let mut runs: Vec<Vec<SampleOutcome>> = (0..nc).map(|_| Vec::with_capacity(n)).collect();
+        check_qp_setup(plan, controllers, &self.qp)?;
         let _device = self.busy.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        // The CPU fallback's state (no `Qp` law reaches it: `supports` refuses them).
+        // The CPU fallback's state.
         let mut solvers = Solvers::new(nc);
         let mut solve_times = vec![SolveTimes::new(); nc];
+        let mut handed_off = vec![0u64; nc];
         for range in chunk::chunks(n, self.block_samples) {
             let len = range.len() as u64;
             let block = self.build(plan, controllers, range)?;
             let on_gpu = match (&self.kernel, self.failed.load(Ordering::Relaxed)) {
-                (Some(kernel), false) => match self.run_block(kernel, plan, &block, progress) {
+                (Some(kernel), false) => match self.run_block(
+                    kernel,
+                    plan,
+                    &block,
+                    progress,
+                    &mut solve_times,
+                    &mut handed_off,
+                ) {
                     Ok(out) => Some(out),
                     Err(e) if e.is_device_failure() => {
                         eprintln!("{}", e.fallback_line());
@@ -233,7 +277,7 @@ impl Backend for GpuBackend {
                 runs[slot].extend(outcomes);
             }
         }
-        Ok(Outcomes { runs, solve_times })
+        Ok(Outcomes { runs, solve_times, handed_off })
     }
 
     /// The few recorded re-runs (nominal and worst-case figures) go to the batched CPU

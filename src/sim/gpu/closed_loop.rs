@@ -1,5 +1,25 @@
-//! Host of `shaders/closed_loop.wgsl`: the closed loop of an `Affine` or `Zero` law on the
-//! GPU, the twin of `run_lanes` in [`crate::sim::cpu::batched`] (one invocation per lane).
+//! Host of `shaders/closed_loop.wgsl`: the closed loop of a `Zero`, `Affine` or `Qp` law on
+//! the GPU, the twin of `run_lanes` in [`crate::sim::cpu::batched`] (one invocation per lane).
+//!
+//! A `Qp` law (f64; [`GpuQp`]) is the batched kernel's `qp_tick` split between device and
+//! host. On each solve tick the device forms θ, tries the unconstrained shortcut (m_u = U θ
+//! with U = −H⁻¹F exactly as [`crate::sim::qp::QpSolver`] forms it, applied where G m_u ≤
+//! w + S θ holds with no allowance) and then searches the explicit partition the lanes share
+//! (its tree or stored order, the arithmetic of [`PwaTable::locate`] and
+//! [`PwaTable::evaluate`]); a lane neither serves parks with its θ in the gather buffers.
+//! After each dispatch the host reads the parked count, solves those lanes on rayon with one
+//! reused solver per worker (the lane's own design: its shortcut, partition, Clarabel and the
+//! polish), writes their moves back and dispatches the same window again until no lane is
+//! parked. In f64 on a driver that does not contract (llvmpipe) every decision and command
+//! is the CPU's bit for bit, so the routes, QP counters and metrics equal the batched
+//! kernel's (`tests/gpu.rs`, `tests/conformance.rs`); [`GpuQp::handed_off`] counts the steps
+//! handed to the host: exactly the Clarabel calls. The partition is searched inside the loop
+//! when every lane of the chunk shares it and its worst search fits the driver's
+//! loop-iteration budget together with one step (llvmpipe: 65 535 iterations); otherwise the
+//! lanes the shortcut leaves park, the `explicit_eval` kernel ([`super::explicit`], which cuts
+//! the table into region windows) locates them on the device, and only the lanes it locates
+//! nowhere go to the host's solvers. A chunk whose lanes do not share one partition hands
+//! its constrained lanes to the host's solvers, which search each lane's own.
 //!
 //! Owns: the buffer layout of one chunk of lanes ([`ChunkLayout`], mirrored in the shader's
 //! `ClosedLoopParams`), packing the lanes' [`LoopData`] and [`Scenario`]s into it (a pool of
@@ -23,15 +43,23 @@ use bytemuck::Pod;
 use super::GpuError;
 use super::chunk::{self, ChunkLimits};
 use super::context::{Binding, GpuContext, GpuKernel};
+use super::explicit::{ExplicitGpuSettings, ExplicitKernel, GpuPwaTable, NO_REGION as NOWHERE};
 use super::layout::{ClosedLoopParams, StepWindow};
 use super::shader::{Kernel, MAX_STATES, WORKGROUP_SIZE};
+use crate::control::Controller;
+use crate::control::explicit::{ExplicitLaw, PwaTable};
+use crate::sim::cpu::Solvers;
 use crate::sim::cpu::batched::Real;
 use crate::sim::cpu::closed_loop::{dot_from, limit_tolerances};
 use crate::sim::loop_data::{LoopData, LoopLaw};
 use crate::sim::outcome::{LaneTotals, MetricTotals};
 use crate::sim::plan::{GustInput, Plan, Scenario};
+use crate::sim::qp::{QpSettings, QpStep};
 use crate::sim::verdict::{Reason, Segments, Track};
-use crate::sim::{Precision, SampleOutcome};
+use crate::sim::{Precision, QpCounters, SampleOutcome, SolveTimes};
+use nalgebra::DVector;
+use rayon::prelude::*;
+use std::sync::{Arc, Mutex};
 
 /// "No channel / no signal / never" in the kernel's integer slots.
 const NONE: u32 = u32::MAX;
@@ -57,6 +85,10 @@ pub struct ClosedLoopSettings {
     pub max_chunk_bytes: u64,
     /// Cap on lanes per chunk; `None` (default) leaves it to the device limits and budget.
     pub max_chunk_lanes: Option<usize>,
+    /// Search a `Qp` law's partition inside the loop where it fits the loop budget (default
+    /// true); false always parks the lanes the shortcut leaves and locates them with
+    /// `explicit_eval` (tests cover both paths).
+    pub search_in_loop: bool,
 }
 
 impl Default for ClosedLoopSettings {
@@ -66,6 +98,7 @@ impl Default for ClosedLoopSettings {
             max_steps_per_dispatch: 4096,
             max_chunk_bytes: 1 << 30,
             max_chunk_lanes: None,
+            search_in_loop: true,
         }
     }
 }
@@ -84,11 +117,14 @@ impl GpuReal for f64 {
     const MAX_FINITE: f64 = f64::MAX;
 }
 
-/// The `closed_loop` pipeline for one precision, built once and reused.
+/// The `closed_loop` pipeline for one precision, built once and reused, with the
+/// `explicit_eval` pipeline that locates the parked lanes of a partition too large to search
+/// inside the loop.
 #[derive(Debug)]
 pub struct ClosedLoopKernel {
     precision: Precision,
     kernel: GpuKernel,
+    explicit: ExplicitKernel,
 }
 
 /// Slot allocator: hands out consecutive ranges.
@@ -160,7 +196,15 @@ impl ChunkLayout {
         [
             p.o_mx, p.o_my, p.o_k, p.o_k0, p.o_kex, p.o_key, p.o_kel, p.o_alloc, p.o_atrim,
             p.o_dlo, p.o_dhi, p.o_lo, p.o_hi, p.o_back, p.o_trim, p.o_rstep, p.o_rfin, p.o_ltol,
+            p.o_ug, p.o_g, p.o_gw, p.o_gs,
         ] = offs.try_into().map_err(|_| GpuError::Unsupported("loop record".into()))?;
+        if let LoopLaw::Qp(q) = &ld.law {
+            p.qp = 1;
+            p.shortcut = 1;
+            p.nmv = q.h.nrows() as u32;
+            p.ncon = q.g.nrows() as u32;
+        }
+        p.t_root = NONE;
         p.loop_stride = r.0.max(1);
         // `reals`: the plan constants and metric limits, then the loop pool.
         p.r_loops = (PLAN_REALS + 2 * nmet) as u32;
@@ -214,7 +258,12 @@ impl ChunkLayout {
         p.i_anyat = i.take(1);
         p.i_macc = i.take(M_WORDS * nmet);
         p.i_track = i.take(T_WORDS * ntrack);
+        p.i_qunc = i.take(1);
+        p.i_qexp = i.take(1);
         let istate_totals = i.0 as usize;
+        p.i_k = i.take(1);
+        p.i_park = i.take(1);
+        p.i_pslot = i.take(1);
         p.i_loop = i.take(1);
         p.i_refnext = i.take(1);
         p.i_refcount = i.take(1);
@@ -245,6 +294,8 @@ impl ChunkLayout {
         p.s_prev = s.take(lay.preview * nw);
         p.s_comm = s.take(lay.committed * nu);
         p.s_uest = s.take(nu);
+        p.s_theta = s.take(if p.qp != 0 { lay.len() } else { 0 });
+        p.s_mu = s.take(p.nmv as usize);
         Ok(ChunkLayout {
             params: p,
             state_slots: s.0 as usize,
@@ -297,14 +348,38 @@ impl ChunkLayout {
             + rows(nx, nz)
             + (nx + 1)
             + 8
+            + self.qp_iterations()
+    }
+
+    /// Loop iterations of a QP law's solve tick on the device without the partition search:
+    /// forming θ, m_u = U θ, the constraint rows, the applied moves.
+    fn qp_iterations(&self) -> u64 {
+        let p = &self.params;
+        if p.qp == 0 {
+            return 0;
+        }
+        let nth = self.theta_len() as u64;
+        let (nmv, ncon) = (u64::from(p.nmv), u64::from(p.ncon));
+        let nout = u64::from(p.moves * p.nu);
+        (nth + 6) + nmv * (nth + 2) + 1 + ncon * (nth + nmv + 3) + 1 + (nout + 1) + 2
+    }
+
+    /// Length of θ.
+    pub fn theta_len(&self) -> usize {
+        let p = &self.params;
+        (2 * p.nx + p.nw + p.nu + p.n_prev * p.nw + p.du * p.nu) as usize
     }
 }
 
 /// Lengths of the blocks of a loop record, in record order.
-fn loop_lens(ld: &LoopData) -> [usize; 18] {
+fn loop_lens(ld: &LoopData) -> [usize; 22] {
     let (k, k0) = match &ld.law {
         LoopLaw::Affine { k, k0 } => (k.len(), k0.len()),
         _ => (0, 0),
+    };
+    let (ug, g, gw, gs) = match &ld.law {
+        LoopLaw::Qp(q) => (q.f.len(), q.g.len(), q.w.len(), q.s.len()),
+        _ => (0, 0, 0, 0),
     };
     let (kex, key, kel) =
         ld.kalman.as_ref().map_or((0, 0, 0), |k| (k.m_x.len(), k.m_y.len(), k.l.len()));
@@ -328,6 +403,10 @@ fn loop_lens(ld: &LoopData) -> [usize; 18] {
         na,
         na,
         na,
+        ug,
+        g,
+        gw,
+        gs,
     ]
 }
 
@@ -365,6 +444,82 @@ fn pack_loop<T: GpuReal>(plan: &Plan, ld: &LoopData, out: &mut Vec<T>) {
     out.extend(ld.rate_per_s.iter().map(|&r| T::of(if (r * dt).is_finite() { 1.0 } else { 0.0 })));
     let tols = limit_tolerances(&ld.lower, &ld.upper, plan.settings.limit_tolerance);
     out.extend(tols.iter().map(|&v| T::of(v)));
+    // A QP law: U = −H⁻¹F as its solver forms it, G, w and S, matrices row-major.
+    if let LoopLaw::Qp(q) = &ld.law {
+        let u = crate::sim::qp::unconstrained_gain(q).unwrap_or_else(|| q.f.map(|_| f64::NAN));
+        for m in [&u, &q.g] {
+            for i in 0..m.nrows() {
+                out.extend(m.row(i).iter().map(|&v| T::of(v)));
+            }
+        }
+        out.extend(q.w.iter().map(|&v| T::of(v)));
+        for i in 0..q.s.nrows() {
+            out.extend(q.s.row(i).iter().map(|&v| T::of(v)));
+        }
+    }
+}
+
+/// Appends `table` to the chunk's pools (the layout of the `t_*`, `w_t*` and `r_t*` fields of
+/// `ClosedLoopParams`), searched from region `first`, and sets those fields in `p`.
+fn pack_table<T: GpuReal>(
+    table: &PwaTable,
+    first: usize,
+    p: &mut ClosedLoopParams,
+    words: &mut Vec<u32>,
+    reals: &mut Vec<T>,
+) {
+    let put_r = |v: &[f64], reals: &mut Vec<T>| {
+        let at = reals.len() as u32;
+        reals.extend(v.iter().map(|&x| T::of(x)));
+        at
+    };
+    let put_w = |v: &[u32], words: &mut Vec<u32>| {
+        let at = words.len() as u32;
+        words.extend_from_slice(v);
+        at
+    };
+    p.tab = 1;
+    p.t_first = first as u32;
+    p.t_regions = table.regions() as u32;
+    p.w_trs = put_w(&table.row_start, words);
+    p.r_ta = put_r(&table.a, reals);
+    p.r_tb = put_r(&table.b, reals);
+    p.r_tgain = put_r(&table.gain, reals);
+    p.r_toff = put_r(&table.offset, reals);
+    let bx: Vec<f64> = table.theta_lo.iter().chain(&table.theta_hi).copied().collect();
+    p.r_tbox = put_r(&bx, reals);
+    p.t_root = NONE;
+    if let Some(t) = &table.tree {
+        let nodes: Vec<u32> =
+            (0..t.dir.len()).flat_map(|i| [t.dir[i], t.child[i][0], t.child[i][1]]).collect();
+        p.t_root = t.root;
+        p.w_tnodes = put_w(&nodes, words);
+        p.w_tleafs = put_w(&t.leaf_start, words);
+        p.w_tleafr = put_w(&t.leaf_regions, words);
+        p.r_tdirs = put_r(&t.dirs, reals);
+        p.r_tvals = put_r(&t.value, reals);
+    }
+}
+
+/// Loop iterations of the worst search of `table` from region `first` and the evaluation of
+/// the law found (the box, the tree's descent and its fullest leaf, or every region).
+fn table_iterations(table: &PwaTable, first: usize) -> u64 {
+    let n = table.n_theta as u64;
+    let region = |r: usize| {
+        let rows = u64::from(table.row_start[r + 1] - table.row_start[r]);
+        rows * (n + 2) + 2
+    };
+    let search = match &table.tree {
+        Some(t) => {
+            let leaf = (0..t.leaves())
+                .map(|l| t.leaf(l).iter().map(|&r| region(r as usize)).sum::<u64>() + 1)
+                .max()
+                .unwrap_or(0);
+            t.depth as u64 * (n + 3) + 1 + leaf
+        }
+        None => (first..table.regions()).map(region).sum::<u64>() + 1,
+    };
+    (n + 1) + search + table.nu as u64 * (n + 2) + 2
 }
 
 /// The first step k with `k · dt + 1e-12 >= time_s` (the CPU's test), or `u32::MAX` when no
@@ -417,7 +572,11 @@ pub fn gust_samples(
 impl ClosedLoopKernel {
     /// Compiles `closed_loop` for `precision` (f64 needs `SHADER_F64`).
     pub fn new(ctx: &GpuContext, precision: Precision) -> Result<Self, GpuError> {
-        Ok(ClosedLoopKernel { precision, kernel: Kernel::ClosedLoop.compile(ctx, precision)? })
+        Ok(ClosedLoopKernel {
+            precision,
+            kernel: Kernel::ClosedLoop.compile(ctx, precision)?,
+            explicit: ExplicitKernel::new(ctx, precision)?,
+        })
     }
 
     /// The kernel's precision.
@@ -426,26 +585,111 @@ impl ClosedLoopKernel {
     }
 
     /// Runs lanes `loops[i]` under `scenarios[i]` for the whole window of `plan`; one outcome
-    /// per lane, in order. `progress(done)` is called as dispatch windows complete with the
-    /// fraction of this call's work done (0..=1). Any device failure is an `Err`.
+    /// per lane, in order. Lanes of a `Qp` law need `qp` (their designs, for the host's
+    /// solvers). `progress(done)` is called as dispatch windows complete with the fraction
+    /// of this call's work done (0..=1). Any device failure is an `Err`.
+    #[allow(clippy::too_many_arguments, reason = "a run's plan, lanes, QP host side and knobs")]
     pub fn run(
         &self,
         ctx: &GpuContext,
         plan: &Plan,
         loops: &[&LoopData],
         scenarios: &[&Scenario],
+        qp: Option<&mut GpuQp<'_>>,
         settings: &ClosedLoopSettings,
         progress: &mut dyn FnMut(f64),
     ) -> Result<Vec<SampleOutcome>, GpuError> {
+        let lanes = Lanes { plan, loops, scenarios };
+        let k = (&self.kernel, &self.explicit);
         match self.precision {
-            Precision::F32 => {
-                run::<f32>(&self.kernel, ctx, plan, loops, scenarios, settings, progress)
-            }
-            Precision::F64 => {
-                run::<f64>(&self.kernel, ctx, plan, loops, scenarios, settings, progress)
-            }
+            Precision::F32 => run::<f32>(k, ctx, &lanes, qp, settings, progress),
+            Precision::F64 => run::<f64>(k, ctx, &lanes, qp, settings, progress),
         }
     }
+}
+
+/// The lanes of one run: the plan, per lane its loop and scenario.
+struct Lanes<'a> {
+    plan: &'a Plan,
+    loops: &'a [&'a LoopData],
+    scenarios: &'a [&'a Scenario],
+}
+
+/// The host side of a `Qp` law's lanes: per lane the design its loop was compiled from (the
+/// solver is set up for it and searches its explicit partition), the QP settings, and the
+/// histogram the Clarabel calls are timed into.
+pub struct GpuQp<'a> {
+    /// Per lane (as `loops`).
+    pub designs: &'a [&'a Arc<Controller>],
+    /// Settings of the solvers (the shortcut's switch applies on the device too).
+    pub settings: &'a QpSettings,
+    /// Wall times of the steps that called Clarabel.
+    pub times: &'a mut SolveTimes,
+    /// Controller steps the device handed to the host (counted up by the run): the steps
+    /// neither the shortcut nor the device's search of the partition served.
+    pub handed_off: u64,
+}
+
+/// The partition every lane of `designs` searches (one shared `Arc`), if there is one.
+fn shared_partition(designs: &[&Arc<Controller>]) -> Option<Arc<ExplicitLaw>> {
+    let first = designs.first()?.explicit.clone()?;
+    designs
+        .iter()
+        .all(|d| d.explicit.as_ref().is_some_and(|x| Arc::ptr_eq(x, &first)))
+        .then_some(first)
+}
+
+/// One parked lane solved on the host: its moves and how they were found.
+type Solved = (Vec<f64>, QpStep);
+
+/// Solves the parked lanes of one hand-off on the CPU, in parallel: lane `parked[q]` (of the
+/// chunk starting at `start`) at θ = `theta[q · nθ ..]`, through its design's solver (the
+/// shortcut, its partition, Clarabel and the polish: the batched kernel's `qp_tick` for one
+/// lane). Returns per parked lane its `nout` moves (a failed solve holds the previous
+/// command, once per move) and its step.
+fn solve_parked(
+    qp: &GpuQp<'_>,
+    pool: &[Mutex<Solvers>],
+    start: usize,
+    parked: &[u32],
+    theta: &[f64],
+    (nout, nu, hold_at): (usize, usize, usize),
+) -> Result<Vec<Solved>, GpuError> {
+    let nth = theta.len() / parked.len().max(1);
+    let per = parked.len().div_ceil(pool.len().max(1)).max(1);
+    let pieces: Vec<Result<Vec<Solved>, GpuError>> = parked
+        .par_chunks(per)
+        .zip(pool.par_iter())
+        .enumerate()
+        .map(|(i, (lanes, solvers))| {
+            let mut solvers = solvers.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+            let mut out = Vec::with_capacity(lanes.len());
+            let mut th = DVector::zeros(nth);
+            let mut u = DVector::zeros(nout);
+            for (j, &lane) in lanes.iter().enumerate() {
+                let q = i * per + j;
+                th.copy_from_slice(&theta[q * nth..(q + 1) * nth]);
+                for (m, um) in u.iter_mut().enumerate() {
+                    *um = th[hold_at + m % nu];
+                }
+                let design = qp.designs[start + lane as usize];
+                let solver = solvers
+                    .for_design(0, design, qp.settings)
+                    .map_err(|e| GpuError::Unsupported(e.to_string()))?
+                    .ok_or_else(|| {
+                        GpuError::Unsupported("closed_loop: a QP lane without a QP law".into())
+                    })?;
+                let step = solver.solve(&th, &mut u);
+                out.push((u.iter().copied().collect(), step));
+            }
+            Ok(out)
+        })
+        .collect();
+    let mut all = Vec::with_capacity(parked.len());
+    for p in pieces {
+        all.extend(p?);
+    }
+    Ok(all)
 }
 
 /// The packed inputs of one chunk.
@@ -735,14 +979,14 @@ fn steps_per_dispatch(
 }
 
 fn run<T: GpuReal>(
-    kernel: &GpuKernel,
+    (kernel, explicit): (&GpuKernel, &ExplicitKernel),
     ctx: &GpuContext,
-    plan: &Plan,
-    loops: &[&LoopData],
-    scenarios: &[&Scenario],
+    lanes: &Lanes<'_>,
+    mut qp: Option<&mut GpuQp<'_>>,
     settings: &ClosedLoopSettings,
     progress: &mut dyn FnMut(f64),
 ) -> Result<Vec<SampleOutcome>, GpuError> {
+    let Lanes { plan, loops, scenarios } = *lanes;
     let total = loops.len();
     if total == 0 {
         return Ok(Vec::new());
@@ -750,7 +994,24 @@ fn run<T: GpuReal>(
     if scenarios.len() != total {
         return Err(GpuError::Unsupported("closed_loop: one scenario per loop".into()));
     }
-    let layout = ChunkLayout::new(plan, loops[0])?;
+    let mut layout = ChunkLayout::new(plan, loops[0])?;
+    let is_qp = layout.params.qp != 0;
+    if is_qp && qp.as_ref().is_none_or(|q| q.designs.len() != total) {
+        return Err(GpuError::Unsupported(
+            "closed_loop: a QP law's lanes need their designs".into(),
+        ));
+    }
+    if let Some(q) = &qp {
+        layout.params.shortcut = u32::from(q.settings.unconstrained_shortcut);
+    }
+    let nth = layout.theta_len();
+    let nout = (layout.params.moves * layout.params.nu) as usize;
+    let first = usize::from(layout.params.shortcut != 0);
+    // The partition the lanes share, searched on the device where its worst search fits.
+    let partition = qp
+        .as_ref()
+        .and_then(|q| shared_partition(q.designs))
+        .filter(|x| x.table.n_theta == nth && x.table.nu == nout);
     let size = std::mem::size_of::<T>() as u64;
     let steps = plan.settings.steps;
     // Per lane: its state, and (at worst, every lane its own loop and scenario) a loop
@@ -764,25 +1025,51 @@ fn run<T: GpuReal>(
         })
         .max()
         .unwrap_or(0);
+    let hand_off = if is_qp { (nth + nout) as u64 * size + 4 } else { 0 };
     let per_lane = [
         ("state", layout.state_slots as u64 * size),
         ("istate", layout.istate_slots as u64 * 4),
         ("reals", (u64::from(layout.params.loop_stride) + pool_per_lane) * size),
         ("words", 2 * pool_per_lane * 4),
+        ("hand-off", hand_off),
     ];
     let limits =
         ChunkLimits::for_device(&ctx.limits(), settings.max_chunk_bytes, settings.max_chunk_lanes);
     let per_chunk = chunk::lanes_per_chunk(&per_lane, &limits)?.min(total);
+    // The host's solvers, one per worker, reused over the run's hand-offs.
+    let pool: Vec<Mutex<Solvers>> =
+        (0..rayon::current_num_threads().max(1)).map(|_| Mutex::new(Solvers::new(1))).collect();
+    let hold_at = (2 * layout.params.nx + layout.params.nw) as usize;
+    let nu = layout.params.nu as usize;
+    // The partition on the device for `explicit_eval`, uploaded when a chunk first needs it.
+    let mut uploaded: Option<GpuPwaTable> = None;
     let mut out = Vec::with_capacity(total);
     let mut done_lanes = 0usize;
     for range in chunk::chunks(total, per_chunk) {
         let len = range.len();
-        let packed: Packed<T> =
+        let mut packed: Packed<T> =
             pack(plan, &layout, &loops[range.clone()], &scenarios[range.clone()])?;
-        let per_step = layout.loop_iterations_per_step(packed.max_refs);
+        let mut params = layout.params;
+        let mut per_step = layout.loop_iterations_per_step(packed.max_refs);
+        // Where the worst search does not fit one step's loop budget, the lanes the shortcut
+        // leaves park and `explicit_eval` (which cuts the table into windows) locates them.
+        let mut locate_parked = None;
+        if let Some(x) = &partition {
+            let search = table_iterations(&x.table, first);
+            let limit = ctx.loop_iteration_limit();
+            let fits = limit.is_none_or(|l| per_step + search <= (l - l / 10).saturating_sub(16));
+            if settings.search_in_loop && fits {
+                pack_table(&x.table, first, &mut params, &mut packed.words, &mut packed.reals);
+                per_step += search;
+            } else {
+                if uploaded.is_none() {
+                    uploaded = Some(explicit.upload(ctx, &x.table)?);
+                }
+                locate_parked = uploaded.as_ref();
+            }
+        }
         let spd = steps_per_dispatch(settings, len, steps, per_step, ctx.loop_iteration_limit());
         let passes = steps.div_ceil(spd);
-        let mut params = layout.params;
         params.lanes = len as u32;
         let words =
             ctx.buffer_from("closed_loop words", Binding::ReadOnlyStorage, &packed.words)?;
@@ -791,7 +1078,15 @@ fn run<T: GpuReal>(
         let state = ctx.buffer_from("closed_loop state", Binding::Storage, &packed.state)?;
         let istate = ctx.buffer_from("closed_loop istate", Binding::Storage, &packed.istate)?;
         let uniform = ctx.buffer_from("closed_loop params", Binding::Uniform, &[params])?;
-        let bindings = ctx.bind(kernel, &[&uniform, &words, &reals, &state, &istate])?;
+        let (gl, tl, al) = if is_qp { (1 + len, len * nth, len * nout) } else { (1, 1, 1) };
+        let gather = ctx.buffer_zeroed("closed_loop gather", Binding::Storage, 4 * gl as u64)?;
+        let gtheta = ctx.buffer_zeroed("closed_loop gtheta", Binding::Storage, size * tl as u64)?;
+        let answers =
+            ctx.buffer_zeroed("closed_loop answers", Binding::ReadOnlyStorage, size * al as u64)?;
+        let bindings = ctx.bind(
+            kernel,
+            &[&uniform, &words, &reals, &state, &istate, &gather, &gtheta, &answers],
+        )?;
         let window = |i: usize| {
             let begin = i * spd;
             StepWindow {
@@ -801,30 +1096,109 @@ fn run<T: GpuReal>(
                 _pad: 0,
             }
         };
-        ctx.dispatch_passes(
-            kernel,
-            &bindings,
-            (len as u32).div_ceil(WORKGROUP_SIZE),
-            passes,
-            |i| {
+        let groups = (len as u32).div_ceil(WORKGROUP_SIZE);
+        let mut report = |i: usize| {
+            let w = window(i);
+            let frac = (w.step_begin + w.step_count) as f64 / steps.max(1) as f64;
+            progress((done_lanes as f64 + frac * len as f64) / total as f64);
+        };
+        let mut counters = vec![QpCounters::default(); if is_qp { len } else { 0 }];
+        if let Some(q) = qp.as_mut() {
+            // Per window: dispatch, then while lanes parked, solve them on the host, write
+            // their moves back and dispatch again (the others are done or parked again).
+            for i in 0..passes {
                 let mut pi = params;
                 pi.window = window(i);
-                ctx.write(&uniform, 0, &[pi])
-            },
-            |i| {
-                let w = window(i);
-                let frac = (w.step_begin + w.step_count) as f64 / steps.max(1) as f64;
-                progress((done_lanes as f64 + frac * len as f64) / total as f64);
-            },
-        )?;
+                ctx.write(&uniform, 0, &[pi])?;
+                loop {
+                    ctx.dispatch_passes(kernel, &bindings, groups, 1, |_| Ok(()), |_| {})?;
+                    let count = ctx.read_back::<u32>(&gather, 1)?[0] as usize;
+                    if count == 0 {
+                        break;
+                    }
+                    if count > len {
+                        return Err(GpuError::Internal {
+                            label: "closed_loop".into(),
+                            message: format!("{count} lanes parked of {len}"),
+                        });
+                    }
+                    let parked: Vec<u32> = ctx.read_back::<u32>(&gather, 1 + count)?[1..].to_vec();
+                    let theta: Vec<f64> =
+                        ctx.read_back::<T>(&gtheta, count * nth)?.iter().map(|v| v.f64()).collect();
+                    let mut moves: Vec<T> = vec![T::ZERO; count * nout];
+                    // The partition on the device for the parked lanes, where the loop could
+                    // not search it; the lanes it locates nowhere go to the host's solvers.
+                    let mut to_host: Vec<usize> = (0..count).collect();
+                    if let Some(table) = locate_parked {
+                        let eg = ExplicitGpuSettings::default();
+                        let located = explicit.evaluate(ctx, table, first, &theta, &eg)?;
+                        to_host.retain(|&p| located.regions[p] == NOWHERE);
+                        for (p, &r) in located.regions.iter().enumerate() {
+                            if r != NOWHERE {
+                                counters[parked[p] as usize].explicit += 1;
+                                let u = &located.commands[p * nout..(p + 1) * nout];
+                                for (m, &v) in moves[p * nout..(p + 1) * nout].iter_mut().zip(u) {
+                                    *m = T::of(v);
+                                }
+                            }
+                        }
+                    }
+                    let host_lanes: Vec<u32> = to_host.iter().map(|&p| parked[p]).collect();
+                    let host_theta: Vec<f64> = to_host
+                        .iter()
+                        .flat_map(|&p| &theta[p * nth..(p + 1) * nth])
+                        .copied()
+                        .collect();
+                    let solved = solve_parked(
+                        q,
+                        &pool,
+                        range.start,
+                        &host_lanes,
+                        &host_theta,
+                        (nout, nu, hold_at),
+                    )?;
+                    q.handed_off += to_host.len() as u64;
+                    for (&p, (u, step)) in to_host.iter().zip(&solved) {
+                        counters[parked[p] as usize].add(step);
+                        if step.called_clarabel() {
+                            q.times.add(step.time_us);
+                        }
+                        for (m, &v) in moves[p * nout..(p + 1) * nout].iter_mut().zip(u) {
+                            *m = T::of(v);
+                        }
+                    }
+                    ctx.write(&answers, 0, &moves)?;
+                    ctx.write(&gather, 0, &[0u32])?;
+                }
+                report(i);
+            }
+        } else {
+            ctx.dispatch_passes(
+                kernel,
+                &bindings,
+                groups,
+                passes,
+                |i| {
+                    let mut pi = params;
+                    pi.window = window(i);
+                    ctx.write(&uniform, 0, &[pi])
+                },
+                &mut report,
+            )?;
+        }
         let st: Vec<T> = ctx.read_back(&state, layout.state_totals * len)?;
         let ist: Vec<u32> = ctx.read_back(&istate, layout.istate_totals * len)?;
         for l in 0..len {
             let lane = range.start + l;
-            out.push(
-                totals(plan, &layout, &st, &ist, len, l, loops[lane], scenarios[lane])
-                    .outcome(plan),
-            );
+            let t = totals(plan, &layout, &st, &ist, len, l, loops[lane], scenarios[lane]);
+            let counts = is_qp.then(|| {
+                let mut c = counters[l].clone();
+                let w = |slot: u32| u64::from(ist[slot as usize * len + l]);
+                c.unconstrained += w(layout.params.i_qunc);
+                c.explicit += w(layout.params.i_qexp);
+                c
+            });
+            out.push(t.outcome_with(plan, counts));
         }
         done_lanes += len;
     }

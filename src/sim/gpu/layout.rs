@@ -277,8 +277,72 @@ pub struct ClosedLoopParams {
     pub s_uest: u32,
     /// First `istate` slot of the periods each channel's lead covers (nw; NONE: held).
     pub i_nlead: u32,
+    /// A QP law (1) or not (0).
+    pub qp: u32,
+    /// The unconstrained shortcut is tried first (1).
+    pub shortcut: u32,
+    /// Rows of the unconstrained gain U (all moves).
+    pub nmv: u32,
+    /// Constraint rows of the QP.
+    pub ncon: u32,
+    /// Loop-record offset of U (nmv × nθ, row-major).
+    pub o_ug: u32,
+    /// Loop-record offset of G (ncon × nmv).
+    pub o_g: u32,
+    /// Loop-record offset of w (ncon).
+    pub o_gw: u32,
+    /// Loop-record offset of S (ncon × nθ).
+    pub o_gs: u32,
+    /// First state slot of θ (nθ).
+    pub s_theta: u32,
+    /// First state slot of m_u (nmv).
+    pub s_mu: u32,
+    /// `istate` slot of the lane's next step.
+    pub i_k: u32,
+    /// `istate` slot: parked for the host's QP solver (1).
+    pub i_park: u32,
+    /// `istate` slot: the parked lane's gather position.
+    pub i_pslot: u32,
+    /// `istate` total: steps served on the device by region 0.
+    pub i_qunc: u32,
+    /// `istate` total: steps served on the device by another region.
+    pub i_qexp: u32,
+    /// The partition is searched on the device (1).
+    pub tab: u32,
+    /// First region searched.
+    pub t_first: u32,
+    /// Regions of the partition.
+    pub t_regions: u32,
+    /// Root of the search tree (NONE: sequential search).
+    pub t_root: u32,
+    /// `words` offset of the row starts (regions + 1).
+    pub w_trs: u32,
+    /// `words` offset of the tree's nodes (direction, child 0, child 1).
+    pub w_tnodes: u32,
+    /// `words` offset of the leaf starts (leaves + 1).
+    pub w_tleafs: u32,
+    /// `words` offset of the leaf region lists.
+    pub w_tleafr: u32,
+    /// `reals` offset of the half-space normals (rows × nθ).
+    pub r_ta: u32,
+    /// `reals` offset of the half-space bounds.
+    pub r_tb: u32,
+    /// `reals` offset of the laws' gains ((region · nout + k) × nθ).
+    pub r_tgain: u32,
+    /// `reals` offset of the laws' offsets.
+    pub r_toff: u32,
+    /// `reals` offset of the box (lo, then hi).
+    pub r_tbox: u32,
+    /// `reals` offset of the tree's directions (nθ each).
+    pub r_tdirs: u32,
+    /// `reals` offset of the tree's node values.
+    pub r_tvals: u32,
     /// Pads to a multiple of 16 bytes.
     pub _pad0: u32,
+    /// Padding.
+    pub _pad1: u32,
+    /// Padding.
+    pub _pad2: u32,
 }
 
 /// `ExplicitParams` (explicit_eval.wgsl): the uniform of one `explicit_eval` dispatch — the
@@ -476,7 +540,39 @@ pub fn mirrors() -> Vec<MirrorLayout> {
             s_comm,
             s_uest,
             i_nlead,
-            _pad0
+            qp,
+            shortcut,
+            nmv,
+            ncon,
+            o_ug,
+            o_g,
+            o_gw,
+            o_gs,
+            s_theta,
+            s_mu,
+            i_k,
+            i_park,
+            i_pslot,
+            i_qunc,
+            i_qexp,
+            tab,
+            t_first,
+            t_regions,
+            t_root,
+            w_trs,
+            w_tnodes,
+            w_tleafs,
+            w_tleafr,
+            r_ta,
+            r_tb,
+            r_tgain,
+            r_toff,
+            r_tbox,
+            r_tdirs,
+            r_tvals,
+            _pad0,
+            _pad1,
+            _pad2
         }),
     ]
 }

@@ -13,7 +13,7 @@ use crate::sim::gpu::context::{Binding, GpuContext, GpuKernel, KernelSpec};
 pub const COMMON_WGSL: &str = include_str!("../../../shaders/common.wgsl");
 /// `shaders/lti_step.wgsl`: batched open-loop LTI propagation.
 pub const LTI_STEP_WGSL: &str = include_str!("../../../shaders/lti_step.wgsl");
-/// `shaders/closed_loop.wgsl`: the closed loop of an `Affine` or `Zero` law.
+/// `shaders/closed_loop.wgsl`: the closed loop of a `Zero`, `Affine` or `Qp` law.
 pub const CLOSED_LOOP_WGSL: &str = include_str!("../../../shaders/closed_loop.wgsl");
 /// `shaders/explicit_eval.wgsl`: point location and evaluation of an explicit MPC law.
 pub const EXPLICIT_EVAL_WGSL: &str = include_str!("../../../shaders/explicit_eval.wgsl");
@@ -76,8 +76,8 @@ impl Kernel {
         match self {
             // params, a, b, c, w, state, acc
             Kernel::LtiStep => &[U, R, R, R, R, W, W],
-            // params, words, reals, state, istate
-            Kernel::ClosedLoop => &[U, R, R, W, W],
+            // params, words, reals, state, istate, gather, gtheta, answers
+            Kernel::ClosedLoop => &[U, R, R, W, W, W, W, R],
             // params, row_start, rows, laws, bounds, theta, region, u
             Kernel::ExplicitEval => &[U, R, R, R, R, R, W, W],
         }
