@@ -29,7 +29,7 @@ struct Cli {
 enum BackendChoice {
     /// A hardware GPU adapter when there is one, else the batched CPU kernels.
     Auto,
-    /// The batched CPU kernels (QP laws too in f64; on the scalar reference in f32).
+    /// The batched CPU kernels (QP laws in f64, also in an f32 run).
     Cpu,
     /// The scalar f64 reference for every controller.
     CpuScalar,

@@ -100,7 +100,7 @@ fn minimal_study_runs_end_to_end_and_writes_every_output() {
     assert_eq!(out.status.code(), Some(0), "{}", String::from_utf8_lossy(&out.stderr));
     let report = std::fs::read_to_string(f32_dir.join("report.md")).expect("report.md");
     assert!(
-        report.contains("- `mpc` ran on `cpu-scalar`: a QP law runs in f64 lanes only"),
+        report.contains("- `mpc` ran on `cpu-batched-f64`: a QP law runs in f64 lanes only"),
         "the report names a controller the chosen backend could not run"
     );
     assert!(

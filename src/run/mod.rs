@@ -489,16 +489,23 @@ pub fn run(
     let main: &dyn Backend = opened.backend.as_ref();
     let reference = CpuBackend { qp: opts.qp.clone() };
     let batched = BatchedBackend { precision: main.precision(), qp: opts.qp.clone() };
+    let batched_f64 = BatchedBackend { precision: Precision::F64, qp: opts.qp.clone() };
     // Where a controller goes: the chosen backend when it can run it; after a device backend
-    // (a GPU) the batched CPU kernels at its precision; last the scalar reference (QP laws).
-    // `cpu-scalar` is the reference itself: it runs everything, with the run's QP settings.
-    let chain: Vec<&dyn Backend> = if opts.backend == BackendChoice::CpuScalar {
-        vec![&reference]
-    } else if main.adapter().is_some() {
-        vec![main, &batched, &reference]
-    } else {
-        vec![main, &reference]
-    };
+    // (a GPU) the batched CPU kernels at its precision; in an f32 run the batched f64 kernels
+    // (QP laws: their solver is f64, and batched f64 equals the reference bit for bit); last
+    // the scalar reference. `cpu-scalar` is the reference itself: it runs everything, with the
+    // run's QP settings.
+    let mut chain: Vec<&dyn Backend> = vec![main];
+    if main.adapter().is_some() {
+        chain.push(&batched);
+    }
+    if main.precision() == Precision::F32 {
+        chain.push(&batched_f64);
+    }
+    chain.push(&reference);
+    if opts.backend == BackendChoice::CpuScalar {
+        chain = vec![&reference];
+    }
     let mut timings = Vec::new();
     let seed = opts.seed.unwrap_or(study.seed);
     let size = plan_size(&study, opts);

@@ -13,7 +13,7 @@ pub enum BackendChoice {
     /// A hardware GPU adapter when there is one, else the batched CPU kernels.
     #[default]
     Auto,
-    /// The batched CPU kernels (every law in f64; in f32, QP laws on the scalar reference).
+    /// The batched CPU kernels (every law in f64; in f32, QP laws on the batched f64 kernels).
     Cpu,
     /// The scalar f64 CPU reference for every controller.
     CpuScalar,
