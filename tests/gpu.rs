@@ -1129,6 +1129,14 @@ fn gpu_f64_qp_laws_hand_off_exactly_the_clarabel_steps() {
         regions += g.explicit;
     }
     assert!(clarabel > 100 && regions > 200, "Clarabel {clarabel}, other regions {regions}");
+    // The report says how many steps went to the CPU.
+    let report = squall::report::markdown::report(&gpu);
+    let online = gpu.controllers.iter().position(|c| c.name == "mpc_fast_online").expect("online");
+    let line = format!(
+        "- `mpc_fast_online` (QP law) ran on `gpu-f64`: {} controller steps handed to Clarabel",
+        gpu.controllers[online].qp.clone().expect("qp").solves
+    );
+    assert!(report.contains(&line), "{line}");
     // Both ways of locating on the device — inside the loop where the search fits its budget,
     // `explicit_eval` over the parked lanes — give the same outcomes and hand-offs.
     let all: Vec<usize> = (0..cpu.controllers.len()).collect();

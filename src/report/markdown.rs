@@ -302,7 +302,19 @@ pub fn report(r: &Results) -> String {
         let why = route.unsupported.as_deref().unwrap_or("");
         let _ = writeln!(o, "- `{}` ran on `{}`: {why}", r.plan.controllers[c].name, route.backend);
     }
-    if r.routes.iter().any(|rt| rt.backend != r.backend) {
+    // QP laws on the GPU: the steps the device handed to Clarabel on the CPU.
+    for (c, route) in r.routes.iter().enumerate() {
+        if let Some(n) = route.handed_off {
+            let name = &r.plan.controllers[c].name;
+            let _ = writeln!(
+                o,
+                "- `{name}` (QP law) ran on `{}`: {n} controller steps handed to Clarabel on the \
+                 CPU (the others served on the device by the unconstrained law or the partition)",
+                route.backend
+            );
+        }
+    }
+    if r.routes.iter().any(|rt| rt.backend != r.backend || rt.handed_off.is_some()) {
         let _ = writeln!(o);
     }
     // Controllers designed on another internal model than the study's.
