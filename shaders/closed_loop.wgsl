@@ -475,10 +475,6 @@ fn law_step(k: u32) -> u32 {
     let nx = P.nx;
     let nu = P.nu;
     let nw = P.nw;
-    let ny = P.ny;
-    let na = P.na;
-    let nm = P.nm;
-    let nz = nx + nu + nw;
     let nth = 2u * nx + nw + nu + P.n_prev * nw + P.du * nu;
 
     // 1. References due by step k, in time order.

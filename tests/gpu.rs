@@ -425,6 +425,17 @@ fn repeated_plan(file: &str, n: usize) -> squall::sim::Plan {
     )
 }
 
+/// `study` run through `squall::run::run` on `backend` at `precision`.
+fn run_study(
+    study: &std::sync::Arc<squall::study::Study>,
+    backend: squall::sim::BackendChoice,
+    precision: Precision,
+) -> squall::run::Results {
+    let opts =
+        squall::run::RunOptions { backend, precision: Some(precision), ..Default::default() };
+    squall::run::run(study.clone(), &opts, &squall::run::Quiet).expect("run")
+}
+
 fn same_outcomes(a: &squall::sim::Outcomes, b: &squall::sim::Outcomes) -> Result<(), String> {
     for (c, (ra, rb)) in a.runs.iter().zip(&b.runs).enumerate() {
         if ra.len() != rb.len() {
@@ -534,14 +545,7 @@ list = ["peak:y"]
     // reference), naming the limit, and gives the CPU's outcome.
     drop(backend);
     let study = std::sync::Arc::new(study);
-    let on = |backend| {
-        let opts = squall::run::RunOptions {
-            backend,
-            precision: Some(Precision::F32),
-            ..Default::default()
-        };
-        squall::run::run(study.clone(), &opts, &squall::run::Quiet).expect("run")
-    };
+    let on = |backend| run_study(&study, backend, Precision::F32);
     let gpu = on(squall::sim::BackendChoice::Gpu);
     let cpu = on(squall::sim::BackendChoice::Cpu);
     assert_eq!(gpu.routes[0].backend, "cpu-batched-f32");
@@ -1099,14 +1103,7 @@ fn gpu_f64_qp_laws_hand_off_exactly_the_clarabel_steps() {
     study.claims.clear();
     study.criteria.clear();
     let study = std::sync::Arc::new(study);
-    let on = |backend| {
-        let opts = squall::run::RunOptions {
-            backend,
-            precision: Some(Precision::F64),
-            ..Default::default()
-        };
-        squall::run::run(study.clone(), &opts, &squall::run::Quiet).expect("run")
-    };
+    let on = |backend| run_study(&study, backend, Precision::F64);
     let gpu = on(squall::sim::BackendChoice::Gpu);
     let cpu = on(squall::sim::BackendChoice::Cpu);
     same_outcomes(&gpu.outcomes, &cpu.outcomes).expect("GPU f64 = batched CPU f64");
@@ -1152,7 +1149,7 @@ fn gpu_f64_qp_laws_hand_off_exactly_the_clarabel_steps() {
         same_outcomes(&out, &cpu.outcomes).expect("GPU f64 = batched CPU f64");
         for (c, ctrl) in cpu.controllers.iter().enumerate() {
             let q = ctrl.qp.clone().expect("qp");
-            assert_eq!(out.handed_off[c], q.solves, "in loop {in_loop}: {}", ctrl.name);
+            assert_eq!(out.handed_off[c], Some(q.solves), "in loop {in_loop}: {}", ctrl.name);
             for (s, (a, b)) in out.runs[c].iter().zip(&cpu.outcomes.runs[c]).enumerate() {
                 assert_eq!(a.qp, b.qp, "in loop {in_loop}: {} sample {s}", ctrl.name);
             }

@@ -546,7 +546,7 @@ pub fn run(
     let choice: Vec<usize> = (0..plan.controllers.len())
         .map(|c| chain.iter().position(|b| b.supports(&plan, c).is_ok()).unwrap_or(chain.len() - 1))
         .collect();
-    let routes: Vec<Route> = (0..plan.controllers.len())
+    let mut routes: Vec<Route> = (0..plan.controllers.len())
         .map(|c| Route {
             backend: chain[choice[c]].name(),
             unsupported: main.supports(&plan, c).err().map(|u| u.to_string()),
@@ -559,27 +559,20 @@ pub fn run(
     let p = progress.stage("simulate", (plan.samples() * busy) as u64);
     let mut runs: Vec<Vec<SampleOutcome>> = vec![Vec::new(); routes.len()];
     let mut solve_times = vec![crate::sim::SolveTimes::new(); routes.len()];
-    let mut handed_off = vec![0; routes.len()];
+    let mut handed_off = vec![None; routes.len()];
     for (backend, which) in chain.iter().zip(&groups) {
         if which.is_empty() {
             continue;
         }
         let out = backend.simulate(&plan, which, p.as_ref())?;
-        for (i, (&c, r)) in which.iter().zip(out.runs).enumerate() {
+        for (((&c, r), t), h) in which.iter().zip(out.runs).zip(out.solve_times).zip(out.handed_off)
+        {
             runs[c] = r;
-            solve_times[c] = out.solve_times[i].clone();
-            handed_off[c] = out.handed_off[i];
+            solve_times[c] = t;
+            handed_off[c] = h;
+            routes[c].handed_off = h;
         }
     }
-    let qp_on_gpu = |c: usize| {
-        chain[choice[c]].name().starts_with("gpu")
-            && matches!(plan.controllers[c].nominal.law, crate::control::Law::Qp(_))
-    };
-    let routes: Vec<Route> = routes
-        .into_iter()
-        .enumerate()
-        .map(|(c, r)| Route { handed_off: qp_on_gpu(c).then_some(handed_off[c]), ..r })
-        .collect();
     let mut outcomes = Outcomes { runs, solve_times, handed_off };
     drop(p);
     let backend_of = |c: usize| -> &dyn Backend { chain[choice[c]] };

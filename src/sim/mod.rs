@@ -224,9 +224,9 @@ pub struct Outcomes {
     pub runs: Vec<Vec<SampleOutcome>>,
     /// Per-solve times per controller (empty for non-QP laws).
     pub solve_times: Vec<SolveTimes>,
-    /// Per controller: `Qp`-law steps a device handed to the host's solvers (GPU runs; 0
-    /// where the host ran the whole loop).
-    pub handed_off: Vec<u64>,
+    /// Per controller: the `Qp`-law steps a device handed to the host's solvers (None where
+    /// the host ran the whole loop: CPU backends, laws that are not QPs).
+    pub handed_off: Vec<Option<u64>>,
 }
 
 /// Numeric precision of a backend.

@@ -206,7 +206,7 @@ pub fn simulate_blocks<W: Send>(
             runs[slot].extend(outcomes);
         }
     }
-    let handed_off = vec![0; runs.len()];
+    let handed_off = vec![None; runs.len()];
     Ok(Outcomes { runs, solve_times: times, handed_off })
 }
 

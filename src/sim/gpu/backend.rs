@@ -137,7 +137,7 @@ impl GpuBackend {
         block: &Block,
         progress: &dyn Progress,
         solve_times: &mut [SolveTimes],
-        handed_off: &mut [u64],
+        handed_off: &mut [Option<u64>],
     ) -> Result<Vec<Vec<SampleOutcome>>, GpuError> {
         let nc = block.loops.first().map_or(0, Vec::len);
         let n = block.scenarios.len();
@@ -173,7 +173,7 @@ impl GpuBackend {
                 &mut tick,
             )?);
             if let Some(q) = qp {
-                handed_off[slot] += q.handed_off;
+                *handed_off[slot].get_or_insert(0) += q.handed_off;
             }
         }
         if (n as u64) > reported {
@@ -237,7 +237,7 @@ impl Backend for GpuBackend {
         // The CPU fallback's state.
         let mut solvers = Solvers::new(nc);
         let mut solve_times = vec![SolveTimes::new(); nc];
-        let mut handed_off = vec![0u64; nc];
+        let mut handed_off = vec![None; nc];
         for range in chunk::chunks(n, self.block_samples) {
             let len = range.len() as u64;
             let block = self.build(plan, controllers, range)?;

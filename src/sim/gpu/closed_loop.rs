@@ -43,18 +43,20 @@ use bytemuck::Pod;
 use super::GpuError;
 use super::chunk::{self, ChunkLimits};
 use super::context::{Binding, GpuContext, GpuKernel};
-use super::explicit::{ExplicitGpuSettings, ExplicitKernel, GpuPwaTable, NO_REGION as NOWHERE};
+use super::explicit::{
+    ExplicitGpuRun, ExplicitGpuSettings, ExplicitKernel, GpuPwaTable, NO_REGION as NOWHERE,
+};
 use super::layout::{ClosedLoopParams, StepWindow};
 use super::shader::{Kernel, MAX_STATES, WORKGROUP_SIZE};
-use crate::control::Controller;
 use crate::control::explicit::{ExplicitLaw, PwaTable};
+use crate::control::{Controller, ThetaLayout};
 use crate::sim::cpu::Solvers;
 use crate::sim::cpu::batched::Real;
 use crate::sim::cpu::closed_loop::{dot_from, limit_tolerances};
 use crate::sim::loop_data::{LoopData, LoopLaw};
 use crate::sim::outcome::{LaneTotals, MetricTotals};
 use crate::sim::plan::{GustInput, Plan, Scenario};
-use crate::sim::qp::{QpSettings, QpStep};
+use crate::sim::qp::{QpRoute, QpSettings, QpStep};
 use crate::sim::verdict::{Reason, Segments, Track};
 use crate::sim::{Precision, QpCounters, SampleOutcome, SolveTimes};
 use nalgebra::DVector;
@@ -152,6 +154,8 @@ pub struct ChunkLayout {
     pub state_totals: usize,
     /// Leading integer slots that hold the totals (read back).
     pub istate_totals: usize,
+    /// The law's θ (a `Qp` law's device θ and the host's solves follow it).
+    pub theta: ThetaLayout,
 }
 
 impl ChunkLayout {
@@ -302,6 +306,7 @@ impl ChunkLayout {
             istate_slots: i.0 as usize,
             state_totals,
             istate_totals,
+            theta: lay,
         })
     }
 
@@ -358,16 +363,10 @@ impl ChunkLayout {
         if p.qp == 0 {
             return 0;
         }
-        let nth = self.theta_len() as u64;
+        let nth = self.theta.len() as u64;
         let (nmv, ncon) = (u64::from(p.nmv), u64::from(p.ncon));
         let nout = u64::from(p.moves * p.nu);
         (nth + 6) + nmv * (nth + 2) + 1 + ncon * (nth + nmv + 3) + 1 + (nout + 1) + 2
-    }
-
-    /// Length of θ.
-    pub fn theta_len(&self) -> usize {
-        let p = &self.params;
-        (2 * p.nx + p.nw + p.nu + p.n_prev * p.nw + p.du * p.nu) as usize
     }
 }
 
@@ -488,7 +487,6 @@ fn pack_table<T: GpuReal>(
     p.r_toff = put_r(&table.offset, reals);
     let bx: Vec<f64> = table.theta_lo.iter().chain(&table.theta_hi).copied().collect();
     p.r_tbox = put_r(&bx, reals);
-    p.t_root = NONE;
     if let Some(t) = &table.tree {
         let nodes: Vec<u32> =
             (0..t.dir.len()).flat_map(|i| [t.dir[i], t.child[i][0], t.child[i][1]]).collect();
@@ -653,9 +651,9 @@ fn solve_parked(
     start: usize,
     parked: &[u32],
     theta: &[f64],
-    (nout, nu, hold_at): (usize, usize, usize),
+    lay: &ThetaLayout,
 ) -> Result<Vec<Solved>, GpuError> {
-    let nth = theta.len() / parked.len().max(1);
+    let (nth, nout, nu, hold_at) = (lay.len(), lay.moves() * lay.nu, lay.nu, lay.u_prev());
     let per = parked.len().div_ceil(pool.len().max(1)).max(1);
     let pieces: Vec<Result<Vec<Solved>, GpuError>> = parked
         .par_chunks(per)
@@ -690,6 +688,60 @@ fn solve_parked(
         all.extend(p?);
     }
     Ok(all)
+}
+
+/// The lanes parked in one dispatch: lane `lanes[q]` of the chunk starting at `start`, its θ
+/// at `theta[q · nθ ..]`.
+struct Parked<'a> {
+    start: usize,
+    lanes: &'a [u32],
+    theta: &'a [f64],
+}
+
+/// The moves of the parked lanes (q-major, `nout` each) and their steps counted per chunk
+/// lane in `counters`: the region `located` found on the device (the table's law), else the
+/// host's solvers ([`solve_parked`], counted in `qp.handed_off` and its Clarabel calls timed).
+fn answer_parked<T: GpuReal>(
+    qp: &mut GpuQp<'_>,
+    pool: &[Mutex<Solvers>],
+    parked: &Parked<'_>,
+    located: Option<&ExplicitGpuRun>,
+    lay: &ThetaLayout,
+    counters: &mut [QpCounters],
+) -> Result<Vec<T>, GpuError> {
+    let (nth, nout) = (lay.len(), lay.moves() * lay.nu);
+    let count = parked.lanes.len();
+    let mut moves = vec![T::ZERO; count * nout];
+    let mut put = |q: usize, u: &[f64]| {
+        for (m, &v) in moves[q * nout..(q + 1) * nout].iter_mut().zip(u) {
+            *m = T::of(v);
+        }
+    };
+    let mut to_host = Vec::new();
+    for q in 0..count {
+        match located.map(|x| (x, x.regions[q])) {
+            Some((x, r)) if r != NOWHERE => {
+                let route = QpRoute::Explicit(r as usize);
+                let step = QpStep { route, iterations: 0, retried: false, time_us: 0.0 };
+                counters[parked.lanes[q] as usize].add(&step);
+                put(q, &x.commands[q * nout..(q + 1) * nout]);
+            }
+            _ => to_host.push(q),
+        }
+    }
+    let lanes: Vec<u32> = to_host.iter().map(|&q| parked.lanes[q]).collect();
+    let theta: Vec<f64> =
+        to_host.iter().flat_map(|&q| &parked.theta[q * nth..(q + 1) * nth]).copied().collect();
+    let solved = solve_parked(qp, pool, parked.start, &lanes, &theta, lay)?;
+    qp.handed_off += to_host.len() as u64;
+    for (&q, (u, step)) in to_host.iter().zip(&solved) {
+        counters[parked.lanes[q] as usize].add(step);
+        if step.called_clarabel() {
+            qp.times.add(step.time_us);
+        }
+        put(q, u);
+    }
+    Ok(moves)
 }
 
 /// The packed inputs of one chunk.
@@ -1004,8 +1056,8 @@ fn run<T: GpuReal>(
     if let Some(q) = &qp {
         layout.params.shortcut = u32::from(q.settings.unconstrained_shortcut);
     }
-    let nth = layout.theta_len();
-    let nout = (layout.params.moves * layout.params.nu) as usize;
+    let nth = layout.theta.len();
+    let nout = layout.theta.moves() * layout.theta.nu;
     let first = usize::from(layout.params.shortcut != 0);
     // The partition the lanes share, searched on the device where its worst search fits.
     let partition = qp
@@ -1039,8 +1091,6 @@ fn run<T: GpuReal>(
     // The host's solvers, one per worker, reused over the run's hand-offs.
     let pool: Vec<Mutex<Solvers>> =
         (0..rayon::current_num_threads().max(1)).map(|_| Mutex::new(Solvers::new(1))).collect();
-    let hold_at = (2 * layout.params.nx + layout.params.nw) as usize;
-    let nu = layout.params.nu as usize;
     // The partition on the device for `explicit_eval`, uploaded when a chunk first needs it.
     let mut uploaded: Option<GpuPwaTable> = None;
     let mut out = Vec::with_capacity(total);
@@ -1122,51 +1172,28 @@ fn run<T: GpuReal>(
                             message: format!("{count} lanes parked of {len}"),
                         });
                     }
-                    let parked: Vec<u32> = ctx.read_back::<u32>(&gather, 1 + count)?[1..].to_vec();
+                    let lanes: Vec<u32> = ctx.read_back::<u32>(&gather, 1 + count)?[1..].to_vec();
                     let theta: Vec<f64> =
                         ctx.read_back::<T>(&gtheta, count * nth)?.iter().map(|v| v.f64()).collect();
-                    let mut moves: Vec<T> = vec![T::ZERO; count * nout];
-                    // The partition on the device for the parked lanes, where the loop could
-                    // not search it; the lanes it locates nowhere go to the host's solvers.
-                    let mut to_host: Vec<usize> = (0..count).collect();
-                    if let Some(table) = locate_parked {
-                        let eg = ExplicitGpuSettings::default();
-                        let located = explicit.evaluate(ctx, table, first, &theta, &eg)?;
-                        to_host.retain(|&p| located.regions[p] == NOWHERE);
-                        for (p, &r) in located.regions.iter().enumerate() {
-                            if r != NOWHERE {
-                                counters[parked[p] as usize].explicit += 1;
-                                let u = &located.commands[p * nout..(p + 1) * nout];
-                                for (m, &v) in moves[p * nout..(p + 1) * nout].iter_mut().zip(u) {
-                                    *m = T::of(v);
-                                }
-                            }
-                        }
-                    }
-                    let host_lanes: Vec<u32> = to_host.iter().map(|&p| parked[p]).collect();
-                    let host_theta: Vec<f64> = to_host
-                        .iter()
-                        .flat_map(|&p| &theta[p * nth..(p + 1) * nth])
-                        .copied()
-                        .collect();
-                    let solved = solve_parked(
+                    let parked = Parked { start: range.start, lanes: &lanes, theta: &theta };
+                    let located = match locate_parked {
+                        Some(table) => Some(explicit.evaluate(
+                            ctx,
+                            table,
+                            first,
+                            &theta,
+                            &ExplicitGpuSettings::default(),
+                        )?),
+                        None => None,
+                    };
+                    let moves: Vec<T> = answer_parked(
                         q,
                         &pool,
-                        range.start,
-                        &host_lanes,
-                        &host_theta,
-                        (nout, nu, hold_at),
+                        &parked,
+                        located.as_ref(),
+                        &layout.theta,
+                        &mut counters,
                     )?;
-                    q.handed_off += to_host.len() as u64;
-                    for (&p, (u, step)) in to_host.iter().zip(&solved) {
-                        counters[parked[p] as usize].add(step);
-                        if step.called_clarabel() {
-                            q.times.add(step.time_us);
-                        }
-                        for (m, &v) in moves[p * nout..(p + 1) * nout].iter_mut().zip(u) {
-                            *m = T::of(v);
-                        }
-                    }
                     ctx.write(&answers, 0, &moves)?;
                     ctx.write(&gather, 0, &[0u32])?;
                 }
