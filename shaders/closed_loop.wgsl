@@ -8,8 +8,9 @@
 //      with t + 1e-12 >= time_s, so the device compares integers);
 //   2. w = 0; the 1-cos gust of step k on every channel (host-precomputed in f64 station by
 //      station, rounded to `real`);
-//      the reference-driven channels; Dryden turbulence (output c·s added, then the filter
-//      state advanced with the Philox normals of counter k + 1);
+//      the reference-driven channels; Dryden turbulence (the field at index k + D is c·s,
+//      stored in the lane's ring; each station adds the value d steps behind it; then the
+//      filter state advanced with the Philox normals of counter k + D + 1);
 //   3. the divergence stop on the state the step starts from (non-finite, beyond the bound,
 //      beyond the problem scale fixed at scale_until);
 //   4. on a controller tick that starts a solve (every max(du, 1) ticks), the preview (the
@@ -156,7 +157,7 @@ struct ClosedLoopParams {
     i_gbegin: u32,
     i_glen: u32,
     i_groff: u32,
-    i_tch: u32,
+    i_tdepth: u32,
     i_seed_lo: u32,
     i_seed_hi: u32,
     i_stream_lo: u32,
@@ -222,10 +223,13 @@ struct ClosedLoopParams {
     r_tbox: u32,
     r_tdirs: u32,
     r_tvals: u32,
+    // Turbulence on stations: per channel its delay behind the probe in steps (i_tdel, nw
+    // words; NONE: not a station) and the ring of the field's values at the probe (s_tring,
+    // D + 1 slots, field index m at m mod (D + 1); D at i_tdepth, NONE without turbulence).
+    i_tdel: u32,
+    s_tring: u32,
     // Pads the struct to 576 bytes, a multiple of 16.
     _pad0: u32,
-    _pad1: u32,
-    _pad2: u32,
 }
 
 @group(0) @binding(0) var<uniform> P: ClosedLoopParams;
@@ -512,17 +516,23 @@ fn law_step(k: u32) -> u32 {
         let ch = words[P.w_refin + 2u * r + 1u];
         ss(P.s_w + ch, sg(P.s_w + ch) + sg(P.s_xref + st));
     }
-    let tch = ig(P.i_tch);
-    if (tch != NONE) {
+    let td = ig(P.i_tdepth);
+    if (td != NONE) {
         let s0 = sg(P.s_turb);
         let s1 = sg(P.s_turb + 1u);
         let tc = P.s_tcoef;
-        let out = sg(tc + 8u) * s0 + sg(tc + 9u) * s1;
-        ss(P.s_w + tch, sg(P.s_w + tch) + out);
+        let ring = td + 1u;
+        ss(P.s_tring + (k + td) % ring, sg(tc + 8u) * s0 + sg(tc + 9u) * s1);
+        for (var c = 0u; c < nw; c++) {
+            let d = ig(P.i_tdel + c);
+            if (d != NONE) {
+                ss(P.s_w + c, sg(P.s_w + c) + sg(P.s_tring + (k + td - d) % ring));
+            }
+        }
         let words4 = philox_block(
             vec2<u32>(ig(P.i_seed_lo), ig(P.i_seed_hi)),
             vec2<u32>(ig(P.i_stream_lo), ig(P.i_stream_hi)),
-            vec2<u32>(k + 1u, 0u),
+            vec2<u32>(k + td + 1u, 0u),
         );
         let e0 = normal_from_words(words4.x, words4.y);
         let e1 = normal_from_words(words4.z, words4.w);
@@ -575,17 +585,35 @@ fn law_step(k: u32) -> u32 {
         if (P.kalman != 0u) {
             est = P.s_xe;
         }
+        let td = ig(P.i_tdepth);
         for (var i = 0u; i < P.n_prev; i++) {
             for (var c = 0u; c < nw; c++) {
                 let nl = ig(P.i_nlead + c);
+                var d = NONE;
+                if (td != NONE) {
+                    d = ig(P.i_tdel + c);
+                }
                 var v = sg(P.s_w + c);
-                if (nl != NONE) {
-                    if (i < nl) {
-                        v = gust_at(k + (i + 1u) * P.period, c);
-                    } else if (P.prev_hold != 0u) {
-                        v = gust_at(k + nl * P.period, c);
-                    } else {
-                        v = 0.0;
+                if (nl != NONE || d != NONE) {
+                    // The gust's part (0 where it does not act), then the turbulence's.
+                    var g: real = 0.0;
+                    if (nl != NONE) {
+                        if (i < nl) {
+                            g = gust_at(k + (i + 1u) * P.period, c);
+                        } else if (P.prev_hold != 0u) {
+                            g = gust_at(k + nl * P.period, c);
+                        }
+                    }
+                    v = g;
+                    if (d != NONE) {
+                        let tl = d / P.period;
+                        var t: real = 0.0;
+                        if (i < tl) {
+                            t = sg(P.s_tring + (k + td - d + (i + 1u) * P.period) % (td + 1u));
+                        } else if (P.prev_hold != 0u) {
+                            t = sg(P.s_tring + (k + td - d + tl * P.period) % (td + 1u));
+                        }
+                        v = g + t;
                     }
                 }
                 ss(P.s_prev + i * nw + c, v);

@@ -166,6 +166,7 @@ fn shipped(qp_laws: bool) -> Vec<Study> {
         "gla_nominal.toml",
         "gla_modal_frequency.toml",
         "gla_mach_mismatch.toml",
+        "gla_turbulence.toml",
     ]
     .iter()
     .map(|f| {
@@ -179,6 +180,10 @@ fn shipped(qp_laws: bool) -> Vec<Study> {
         if f.starts_with("citation") {
             // 25 000 steps at 500 Hz: 10 s of it is enough to settle.
             s.sim.steps = 5000;
+        }
+        if *f == "gla_turbulence.toml" {
+            // 6 s of the 60 s window: the frozen field, its preview and the quiet start.
+            s.sim.steps = 1200;
         }
         s
     })
@@ -303,6 +308,13 @@ fn random_case(case: u64) -> Study {
         q.join(", "),
         r.join(", ")
     );
+    // Half the turbulence cases are a frozen field on both stations at the model's airspeed
+    // (`w2` sees it 25 m later, in whole steps; the MPC previews it), drawn last.
+    let scenario = if g.next() < 0.5 && scenario.contains("dryden") {
+        scenario.replace("channel = \"w\"\n", "").replace("airspeed_m_s = 100.0\n", "")
+    } else {
+        scenario
+    };
     let metrics = "\"peak:y0\", \"rms:y1\", \"max:cmd:u0\", \"min:u0\", \"overshoot:y0\", \"settling_time:y0\", \"peak_time:y1\", \"saturation_fraction:u0\"";
     let text = format!(
         r#"[study]
@@ -354,6 +366,10 @@ fn conformance(
     studies.extend((0..cases).map(random_case));
     let noisy = studies.iter().filter(|s| s.scenarios.iter().any(|c| !c.sensor_noise.is_empty()));
     assert!(cases < 24 || noisy.count() >= 2, "fewer than two randomised loops with sensor noise");
+    let field = studies.iter().filter(|s| {
+        s.scenarios.iter().any(|c| c.turbulence.as_ref().is_some_and(|t| t.channel.is_none()))
+    });
+    assert!(cases < 24 || field.count() >= 2, "fewer than two randomised turbulence fields");
     let mut total = 0;
     let mut bad = Vec::new();
     let mut worst: Vec<(String, f64)> = Vec::new();

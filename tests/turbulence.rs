@@ -68,3 +68,85 @@ fn turbulence_has_its_intensity_and_is_paired_and_reproducible() {
     let again = run_it();
     assert_eq!(again.outcomes.runs[0][3].metrics, r.outcomes.runs[0][3].metrics);
 }
+
+// Two gust stations, 25 m apart at 100 m/s; y1, y2 read the turbulence at each through D.
+fn field_model(stations_and_airspeed: &str) -> String {
+    format!(
+        r#"{{"continuous": true, "A": [[-1.0]], "B": [[1.0, 0.0, 0.0]],
+  "C": [[0.0], [0.0]], "D": [[0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], "states": ["x"],
+  "inputs": ["u", "w1", "w2"], "outputs": ["y1", "y2"], "disturbance_inputs": ["w1", "w2"]
+  {stations_and_airspeed}}}"#
+    )
+}
+
+const FIELD: &str = r#", "gust_stations": {"w1": 0.0, "w2": 25.0}, "airspeed_m_s": 100.0"#;
+
+fn field_study(turbulence: &str) -> String {
+    format!(
+        r#"
+[study]
+name = "field"
+samples = 2
+dt_s = 0.01
+duration_s = 4.0
+[plant]
+file = "m.json"
+[[scenario]]
+name = "dryden"
+[scenario.turbulence]
+{turbulence}
+[[controller]]
+name = "a"
+kind = "open_loop"
+[metrics]
+list = ["rms:y1", "rms:y2"]
+plot = ["y1", "y2"]
+"#
+    )
+}
+
+#[test]
+fn a_frozen_turbulence_field_reaches_each_station_its_delay_later() {
+    for (start, quiet) in [("", false), ("start = \"quiet\"\n", true)] {
+        let text = field_study(&format!("sigma_m_s = 2.0\nlength_m = 300.0\n{start}"));
+        let model = field_model(FIELD);
+        let s =
+            common::parse_with_files("field.toml", &text, &[("m.json", &model)]).expect("study");
+        let r = run::run(Arc::new(s), &RunOptions::default(), &Quiet).expect("run");
+        let tr = &r.controllers[0].nominal[0].trajectory;
+        assert_eq!(tr.stride, 1);
+        let index = |n: &str| r.plan.signals.index(n).expect("signal");
+        let (i1, i2) = (index("y1"), index("y2"));
+        let (y1, y2) = (&tr.signals[i1], &tr.signals[i2]);
+        assert_eq!(y1.len(), 400);
+        // The station 25 m aft sees, 25 steps later, the value the probe saw: bit for bit.
+        for k in 25..400 {
+            assert_eq!(y2[k].to_bits(), y1[k - 25].to_bits(), "step {k}");
+        }
+        // Before that it sees the field the probe met before t = 0: turbulence already (a
+        // stationary start), or the quiet start's fade-in (zero at the first step only).
+        assert!(y2[..25].iter().skip(1).all(|v| *v != 0.0), "{:?}", &y2[..25]);
+        assert_eq!(y2[0] == 0.0, quiet, "{}", y2[0]);
+        assert!(y1[0] != 0.0, "the probe is 25 steps into the field at t = 0");
+    }
+}
+
+#[test]
+fn turbulence_keys_are_checked_by_name() {
+    let bad = |turbulence: &str, model: &str| {
+        let text = field_study(turbulence);
+        match common::parse_with_files("field.toml", &text, &[("m.json", model)]) {
+            Ok(_) => panic!("accepted: {turbulence}"),
+            Err(e) => e.to_string(),
+        }
+    };
+    let e = bad("sigma_m_s = 1.0\nstart = \"calm\"\n", &field_model(FIELD));
+    assert!(e.contains("start") && e.contains("quiet"), "{e}");
+    let e = bad("sigma_m_s = 1.0\nchannel = \"w3\"\n", &field_model(FIELD));
+    assert!(e.contains("channel") && e.contains("w1, w2"), "{e}");
+    // A model without stations or airspeed: name the channel, give the airspeed.
+    let e = bad("sigma_m_s = 1.0\n", &field_model(r#", "airspeed_m_s": 100.0"#));
+    assert!(e.contains("gust stations") && e.contains("channel"), "{e}");
+    let e = bad("sigma_m_s = 1.0\nchannel = \"w1\"\n", &field_model(""));
+    assert!(e.contains("airspeed_m_s"), "{e}");
+}

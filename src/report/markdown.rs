@@ -466,7 +466,11 @@ pub fn report(r: &Results) -> String {
                 let params: Vec<String> =
                     mr.worst_params.iter().map(|(n, v)| format!("{n}={}", fmt(*v))).collect();
                 let value = format!("{}{}", fmt(sm.worst_value), unit::suffix(&m_unit));
-                format!("#{w} = {value} ({})", params.join(", "))
+                if params.is_empty() {
+                    format!("#{w} = {value}")
+                } else {
+                    format!("#{w} = {value} ({})", params.join(", "))
+                }
             });
             let _ = writeln!(
                 o,

@@ -66,9 +66,11 @@ pub fn scenario_instance(
             .map(|&(time_s, state, value)| ReferenceStep { time_s, state, value })
             .collect(),
         gust,
-        turbulence: spec.turbulence.map(|(filter, channel)| TurbulenceInput {
-            channel,
-            filter,
+        turbulence: spec.turbulence.map(|t| TurbulenceInput {
+            channel: t.channel,
+            filter: t.filter,
+            airspeed_m_s: t.airspeed_m_s,
+            quiet_start: t.quiet_start,
             seed,
             stream,
         }),

@@ -189,26 +189,147 @@ impl GustInput {
     }
 }
 
-/// Dryden turbulence on one disturbance channel, one realisation per (seed, stream).
+/// Dryden turbulence, one realisation per (seed, stream): on one disturbance channel the
+/// study names, or as a frozen field on every gust station of the plant.
+///
+/// **Frozen field.** The filter runs at the reference point (the probe, distance 0); a
+/// station x m aft of it sees the value the probe saw d = round(x / (V·dt)) steps earlier
+/// (whole steps: the field is a sampled sequence), V the turbulence's airspeed. So that every
+/// station sees one field from the first step, the field starts D = max d steps before the
+/// simulation: field index m = k + D at simulation step k, η\[m\] drives index m (m = 0 is
+/// the stationary start). On one named channel D = 0 and the field is the filter's output at
+/// step k, as before stations existed.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TurbulenceInput {
-    /// Disturbance channel.
-    pub channel: usize,
+    /// Disturbance channel named by the study; `None`: the variant's gust stations.
+    pub channel: Option<usize>,
     /// The discrete filter at the simulation step.
     pub filter: DrydenVertical,
+    /// True airspeed the field is penetrated at (m/s): the filter's, and the stations' delays.
+    pub airspeed_m_s: f64,
+    /// The filter starts from rest (field index 0 is 0) instead of its stationary
+    /// distribution: the field then fades in over a few L / V instead of meeting the plant,
+    /// at rest, as a step of size σ at t = 0.
+    pub quiet_start: bool,
     /// Seed of the noise.
     pub seed: u64,
-    /// Realisation: white noise η\[k\] = normal_pair(seed, stream, k), so every controller of
+    /// Realisation: white noise η\[m\] = normal_pair(seed, stream, m), so every controller of
     /// a sample sees the same turbulence (paired comparison) and runs are reproducible.
     pub stream: u64,
 }
 
+/// Where the turbulence field acts on one loop: a disturbance channel and its delay behind
+/// the probe in whole simulation steps.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct TurbulenceStation {
+    /// Disturbance channel.
+    pub channel: usize,
+    /// Steps the station sees the field after the probe.
+    pub delay_steps: usize,
+}
+
+impl TurbulenceStation {
+    /// Whole controller periods of `period_steps` the probe's lead covers: ⌊d / period⌋.
+    pub fn lead_periods(&self, period_steps: usize) -> usize {
+        self.delay_steps / period_steps.max(1)
+    }
+}
+
 impl TurbulenceInput {
-    /// The two standard normals driving step `k` (k = 0 draws the stationary start): both
-    /// from the one Philox block at counter `k` ([`normal_pair`]), so a device draws one
+    /// The two standard normals driving field index `m` (m = 0 draws the stationary start):
+    /// both from the one Philox block at counter `m` ([`normal_pair`]), so a device draws one
     /// block per lane and step.
-    pub fn eta(&self, k: usize) -> [f64; 2] {
-        normal_pair(self.seed, self.stream, k as u64)
+    pub fn eta(&self, m: usize) -> [f64; 2] {
+        normal_pair(self.seed, self.stream, m as u64)
+    }
+
+    /// Where the field acts on a variant with `field` at simulation step `dt_s`, in station
+    /// order (the named channel with no delay, or every gust station).
+    pub fn stations(&self, field: &FrozenField, dt_s: f64) -> Vec<TurbulenceStation> {
+        match self.channel {
+            Some(channel) => vec![TurbulenceStation { channel, delay_steps: 0 }],
+            None => field
+                .stations
+                .iter()
+                .map(|&(channel, x)| {
+                    let d = (x / (self.airspeed_m_s * dt_s)).round();
+                    let delay_steps = if d.is_finite() && d > 0.0 { d as usize } else { 0 };
+                    TurbulenceStation { channel, delay_steps }
+                })
+                .collect(),
+        }
+    }
+}
+
+/// The turbulence field of one loop while it runs (f64, on every backend's host side): the
+/// filter state at the current field index and the last D + 1 values it took at the probe.
+#[derive(Debug, Clone)]
+pub struct TurbulenceField {
+    state: [f64; 2],
+    /// Field values by index m mod (D + 1).
+    ring: Vec<f64>,
+    /// Current field index (k + D at simulation step k).
+    m: usize,
+}
+
+impl TurbulenceField {
+    /// The field at simulation step 0 for stations at most `depth` = D steps behind the
+    /// probe: the stationary start at index 0 advanced to index D.
+    pub fn new(tb: &TurbulenceInput, depth: usize) -> Self {
+        let state = if tb.quiet_start { [0.0; 2] } else { tb.filter.stationary_state(tb.eta(0)) };
+        let mut f = TurbulenceField { state, ring: vec![0.0; depth + 1], m: 0 };
+        f.ring[0] = f.output(tb);
+        for _ in 0..depth {
+            f.advance(tb);
+        }
+        f
+    }
+
+    /// The deepest delay of `stations` (the D of [`Self::new`]).
+    pub fn depth(stations: &[TurbulenceStation]) -> usize {
+        stations.iter().map(|s| s.delay_steps).max().unwrap_or(0)
+    }
+
+    fn output(&self, tb: &TurbulenceInput) -> f64 {
+        tb.filter.c[0] * self.state[0] + tb.filter.c[1] * self.state[1]
+    }
+
+    /// Field index the filter state stands at.
+    pub fn index(&self) -> usize {
+        self.m
+    }
+
+    /// The filter state (what a device continues from).
+    pub fn state(&self) -> [f64; 2] {
+        self.state
+    }
+
+    /// The field value `behind` indices before the current one (0 ≤ behind ≤ D): what a
+    /// station `behind` steps aft of the probe sees now.
+    pub fn behind(&self, behind: usize) -> f64 {
+        let r = self.ring.len();
+        self.ring[(self.m + r - behind % r) % r]
+    }
+
+    /// Adds the field at each station to `w` (per channel).
+    pub fn add_to(&self, stations: &[TurbulenceStation], w: &mut [f64]) {
+        for s in stations {
+            w[s.channel] += self.behind(s.delay_steps);
+        }
+    }
+
+    /// Advances the filter one step (η of the next index) and stores the new value.
+    pub fn advance(&mut self, tb: &TurbulenceInput) {
+        self.m += 1;
+        tb.filter.step(&mut self.state, tb.eta(self.m));
+        let r = self.ring.len();
+        self.ring[self.m % r] = self.output(tb);
+    }
+
+    /// The turbulence station `s` will see `ahead` steps from now where the probe has already
+    /// measured it (ahead ≤ its delay), else `None`.
+    pub fn ahead(&self, s: &TurbulenceStation, ahead: usize) -> Option<f64> {
+        (ahead <= s.delay_steps).then(|| self.behind(s.delay_steps - ahead))
     }
 }
 
@@ -316,11 +437,16 @@ impl Scenario {
         r
     }
     /// The preview block of a tick at step `k` ([`GustInput::preview_into`]); without a gust
-    /// every channel is held at `held`.
+    /// every channel is held at `held`. With turbulence on stations, each turbulence station's
+    /// channel previews the gust's part (0 where the gust does not act) plus the field the
+    /// probe has measured for it `(i + 1)·period_steps` steps ahead, i < its
+    /// [`TurbulenceStation::lead_periods`], and beyond that lead 0 or, with `hold`, the last
+    /// covered value.
     #[allow(clippy::too_many_arguments, reason = "the tick and what fills its preview")]
     pub fn preview_into(
         &self,
         stations: &[GustStation],
+        turbulence: Option<(&[TurbulenceStation], &TurbulenceField)>,
         k: usize,
         period_steps: usize,
         dt: f64,
@@ -331,6 +457,22 @@ impl Scenario {
         match &self.gust {
             Some(g) => g.preview_into(stations, k, period_steps, dt, hold, held, out),
             None => out.chunks_exact_mut(held.len().max(1)).for_each(|b| b.copy_from_slice(held)),
+        }
+        let Some((turb, field)) = turbulence else { return };
+        let gust_on = |c: usize| self.gust.is_some() && stations.iter().any(|g| g.channel == c);
+        for (i, block) in out.chunks_exact_mut(held.len().max(1)).enumerate() {
+            for s in turb {
+                let lead = s.lead_periods(period_steps);
+                let t = if i < lead {
+                    field.ahead(s, (i + 1) * period_steps)
+                } else if hold {
+                    field.ahead(s, lead * period_steps)
+                } else {
+                    None
+                };
+                let g = if gust_on(s.channel) { block[s.channel] } else { 0.0 };
+                block[s.channel] = g + t.unwrap_or(0.0);
+            }
         }
     }
 
@@ -534,5 +676,130 @@ mod tests {
             sensor_noise: None,
         };
         assert_eq!(sc.gust_steps(&field, 0.01, 1000), Some(99..166));
+    }
+
+    fn turbulence(channel: Option<usize>) -> TurbulenceInput {
+        TurbulenceInput {
+            channel,
+            filter: DrydenVertical::new(2.0, 300.0, 100.0, 0.01).expect("filter"),
+            airspeed_m_s: 100.0,
+            quiet_start: false,
+            seed: 7,
+            stream: 3,
+        }
+    }
+
+    #[test]
+    fn turbulence_stations_see_the_probes_field_their_delay_later() {
+        // Stations 0, 25.3 m and 40 m aft at 100 m/s and 10 ms: 0, 25 (rounded) and 40 steps.
+        let field =
+            FrozenField { airspeed_m_s: None, stations: vec![(0, 0.0), (1, 25.3), (2, 40.0)] };
+        let tb = turbulence(None);
+        let st = tb.stations(&field, 0.01);
+        let delays: Vec<usize> = st.iter().map(|s| s.delay_steps).collect();
+        assert_eq!(delays, vec![0, 25, 40]);
+        assert_eq!(TurbulenceField::depth(&st), 40);
+        // The probe's own sequence: the filter from its stationary start, η[m] at index m.
+        let mut state = tb.filter.stationary_state(tb.eta(0));
+        let mut probe = vec![tb.filter.c[0] * state[0] + tb.filter.c[1] * state[1]];
+        for m in 1..300 {
+            probe.push(tb.filter.step(&mut state, tb.eta(m)));
+        }
+        let mut f = TurbulenceField::new(&tb, 40);
+        let mut w = [0.0; 3];
+        for k in 0..250 {
+            if k > 0 {
+                f.advance(&tb);
+            }
+            assert_eq!(f.index(), k + 40);
+            w.fill(0.0);
+            f.add_to(&st, &mut w);
+            // Station d steps aft sees index k + 40 − d, bit for bit.
+            for (c, d) in [(0, 0), (1, 25), (2, 40)] {
+                assert_eq!(w[c].to_bits(), (0.0 + probe[k + 40 - d]).to_bits(), "k {k} ch {c}");
+            }
+            // What the probe has measured for a station, `ahead` steps from now, is what the
+            // station will see then; beyond its delay it is not known.
+            for ahead in [0, 7, 25] {
+                assert_eq!(f.ahead(&st[1], ahead), Some(probe[k + 40 - 25 + ahead]));
+            }
+            assert_eq!(f.ahead(&st[1], 26), None);
+        }
+        // On one named channel the field is the filter's own output from step 0.
+        let tb = turbulence(Some(1));
+        let st = tb.stations(&field, 0.01);
+        assert_eq!(st, vec![TurbulenceStation { channel: 1, delay_steps: 0 }]);
+        let mut f = TurbulenceField::new(&tb, TurbulenceField::depth(&st));
+        for (k, p) in probe.iter().enumerate().take(100) {
+            if k > 0 {
+                f.advance(&tb);
+            }
+            assert_eq!(f.behind(0).to_bits(), p.to_bits());
+        }
+        // A quiet start: index 0 is zero and index m follows the filter from rest.
+        let tb = TurbulenceInput { quiet_start: true, ..turbulence(None) };
+        let mut state = [0.0; 2];
+        let quiet: Vec<f64> = (0..=40)
+            .map(|m| if m == 0 { 0.0 } else { tb.filter.step(&mut state, tb.eta(m)) })
+            .collect();
+        let f = TurbulenceField::new(&tb, 40);
+        for d in 0..=40 {
+            assert_eq!(f.behind(d).to_bits(), quiet[40 - d].to_bits());
+        }
+    }
+
+    #[test]
+    fn turbulence_preview_is_what_each_station_will_see_within_the_lead() {
+        // Station 1 is 25 steps aft: with a 4-step period the probe covers 6 periods of it.
+        let field = FrozenField { airspeed_m_s: None, stations: vec![(0, 0.0), (1, 25.0)] };
+        let tb = turbulence(None);
+        let st = tb.stations(&field, 0.01);
+        assert_eq!(st[1].lead_periods(4), 6);
+        let sc = Scenario {
+            name: "t".into(),
+            x0: DVector::zeros(1),
+            reference: vec![],
+            gust: None,
+            turbulence: Some(tb.clone()),
+            sensor_noise: None,
+        };
+        let (periods, p) = (8, 4);
+        // What each station sees at every step, from a field run ahead.
+        let mut f = TurbulenceField::new(&tb, 25);
+        let mut seen = Vec::new();
+        for k in 0..200 {
+            if k > 0 {
+                f.advance(&tb);
+            }
+            let mut w = [0.0; 3];
+            f.add_to(&st, &mut w);
+            seen.push(w);
+        }
+        let mut f = TurbulenceField::new(&tb, 25);
+        let held = [9.0, 9.0, 9.0];
+        for k in 0..100 {
+            if k > 0 {
+                f.advance(&tb);
+            }
+            for hold in [false, true] {
+                let mut out = vec![f64::NAN; periods * 3];
+                sc.preview_into(&[], Some((&st, &f)), k, p, 0.01, hold, &held, &mut out);
+                for i in 0..periods {
+                    // Channel 2 is no station: held.
+                    assert_eq!(out[i * 3 + 2].to_bits(), 9.0f64.to_bits());
+                    // The probe itself has no lead: 0, or with hold its current value.
+                    let probe = if hold { seen[k][0] } else { 0.0 };
+                    assert_eq!(out[i * 3].to_bits(), probe.to_bits(), "k {k} i {i}");
+                    let want = if i < 6 {
+                        seen[k + (i + 1) * p][1]
+                    } else if hold {
+                        seen[k + 6 * p][1]
+                    } else {
+                        0.0
+                    };
+                    assert_eq!(out[i * 3 + 1].to_bits(), want.to_bits(), "k {k} i {i} hold {hold}");
+                }
+            }
+        }
     }
 }

@@ -301,15 +301,23 @@ pub struct GustSection {
 #[derive(Debug, Clone, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TurbulenceSection {
-    /// Disturbance channel name.
-    pub channel: String,
+    /// Disturbance channel name; without it the turbulence is a frozen field on every gust
+    /// station of the plant, each seeing it x / V later (whole steps).
+    #[serde(default)]
+    pub channel: Option<String>,
     /// RMS intensity σ (m/s).
     pub sigma_m_s: f64,
     /// Scale length L (m); default 533.4 m (1750 ft, MIL-F-8785C above 2000 ft).
     #[serde(default)]
     pub length_m: Option<f64>,
-    /// True airspeed (m/s).
-    pub airspeed_m_s: f64,
+    /// True airspeed (m/s) of the filter and the field; default the nominal plant's.
+    #[serde(default)]
+    pub airspeed_m_s: Option<f64>,
+    /// `"stationary"` (default): the field starts in its stationary distribution, so a plant
+    /// at rest meets it as a step at t = 0; `"quiet"`: the filter starts from rest and the
+    /// field fades in over a few L / V.
+    #[serde(default)]
+    pub start: Option<String>,
 }
 
 /// `[[controller]]`.

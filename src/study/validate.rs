@@ -83,12 +83,25 @@ pub struct ScenarioSpec {
     pub initial: Vec<(usize, f64)>,
     /// Gust.
     pub gust: Option<GustSpec>,
-    /// Dryden turbulence (filter at the simulation step, channel).
-    pub turbulence: Option<(DrydenVertical, usize)>,
+    /// Dryden turbulence.
+    pub turbulence: Option<TurbulenceSpec>,
     /// Sensor-noise standard deviation per plant output (empty: none).
     pub sensor_noise: Vec<f64>,
     /// Used by the Monte Carlo (otherwise nominal run only).
     pub monte_carlo: bool,
+}
+
+/// A scenario's Dryden turbulence, checked.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TurbulenceSpec {
+    /// The filter at the simulation step.
+    pub filter: DrydenVertical,
+    /// The channel it acts on (`None`: every gust station of the plant).
+    pub channel: Option<usize>,
+    /// The airspeed the field is penetrated at (m/s).
+    pub airspeed_m_s: f64,
+    /// The filter starts from rest instead of its stationary distribution.
+    pub quiet_start: bool,
 }
 
 /// A statistic a check reads.
@@ -635,21 +648,52 @@ pub fn validate(
             None => None,
             Some(t) => {
                 let tp = at(&[k("turbulence")]);
-                let channel =
-                    m.disturbances.iter().position(|d| d == &t.channel).ok_or_else(|| {
-                        ctx.err(
-                            &[&tp[..], &[k("channel")]].concat(),
+                let channel = match &t.channel {
+                    Some(name) => {
+                        Some(m.disturbances.iter().position(|d| d == name).ok_or_else(|| {
+                            ctx.err(
+                                &[&tp[..], &[k("channel")]].concat(),
+                                format!(
+                                    "`{name}` is not a disturbance input; the model has: {}",
+                                    m.disturbances.join(", ")
+                                ),
+                            )
+                        })?)
+                    }
+                    None if nominal_plant.gust_stations.is_empty() => {
+                        return Err(ctx.err(
+                            &tp,
                             format!(
-                                "`{}` is not a disturbance input; the model has: {}",
-                                t.channel,
+                                "the model has no gust stations: name the disturbance channel the turbulence acts on (`channel = \"…\"`, one of: {})",
                                 m.disturbances.join(", ")
                             ),
-                        )
-                    })?;
+                        ));
+                    }
+                    None => None,
+                };
+                let airspeed = match t.airspeed_m_s.or(nominal_plant.airspeed_m_s) {
+                    Some(v) => v,
+                    None => {
+                        return Err(ctx.err(
+                            &tp,
+                            "the model has no airspeed: give the turbulence's `airspeed_m_s` (true airspeed, m/s)",
+                        ));
+                    }
+                };
                 let length = t.length_m.unwrap_or(533.4);
-                let filter = DrydenVertical::new(t.sigma_m_s, length, t.airspeed_m_s, dt_s)
+                let filter = DrydenVertical::new(t.sigma_m_s, length, airspeed, dt_s)
                     .map_err(|e| ctx.err(&tp, e))?;
-                Some((filter, channel))
+                let quiet = match t.start.as_deref() {
+                    None | Some("stationary") => false,
+                    Some("quiet") => true,
+                    Some(other) => {
+                        return Err(ctx.err(
+                            &[&tp[..], &[k("start")]].concat(),
+                            format!("`{other}`: the turbulence starts \"stationary\" or \"quiet\""),
+                        ));
+                    }
+                };
+                Some(TurbulenceSpec { filter, channel, airspeed_m_s: airspeed, quiet_start: quiet })
             }
         };
         // The verdict judges the last two segments of the window: the excitation must be

@@ -41,7 +41,9 @@ use super::closed_loop::limit_tolerances;
 use super::simd::{Isa, IsaKernels, run_isa};
 use crate::sim::loop_data::{LoopData, LoopLaw};
 use crate::sim::outcome::{LaneTotals, MetricTotals};
-use crate::sim::plan::{GustStation, Plan, Scenario, TurbulenceInput};
+use crate::sim::plan::{
+    GustStation, Plan, Scenario, TurbulenceField, TurbulenceInput, TurbulenceStation,
+};
 use crate::sim::qp::QpSolver;
 use crate::sim::signal::MetricKind;
 use crate::sim::trajectory::{Recorder, Trajectory};
@@ -651,10 +653,17 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             next: 0,
         })
         .collect();
+    // Per lane: the turbulence, its stations on the lane's variant and its field (f64).
     let turb: Vec<Option<&TurbulenceInput>> =
         job.scenarios.iter().map(|s| s.turbulence.as_ref()).collect();
-    let mut turb_state: Vec<Option<[f64; 2]>> =
-        turb.iter().map(|t| t.map(|tb| tb.filter.stationary_state(tb.eta(0)))).collect();
+    let turb_stations: Vec<Vec<TurbulenceStation>> = (0..L)
+        .map(|l| turb[l].map_or(Vec::new(), |tb| tb.stations(&job.loops[l].field, set.dt_s)))
+        .collect();
+    let mut turb_field: Vec<Option<TurbulenceField>> = (0..L)
+        .map(|l| {
+            turb[l].map(|tb| TurbulenceField::new(tb, TurbulenceField::depth(&turb_stations[l])))
+        })
+        .collect();
     let final_ref: Vec<Vec<f64>> =
         job.scenarios.iter().map(|s| s.final_reference(nx).iter().copied().collect()).collect();
 
@@ -853,10 +862,15 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         }
         if any_turbulence {
             for l in 0..L {
-                if let (Some(tb), Some(st)) = (turb[l], turb_state[l].as_mut()) {
-                    let out = tb.filter.c[0] * st[0] + tb.filter.c[1] * st[1];
-                    w[tb.channel][l] = T::of(w[tb.channel][l].f64() + out);
-                    tb.filter.step(st, tb.eta(k + 1));
+                if let (Some(tb), Some(f)) = (turb[l], turb_field[l].as_mut()) {
+                    // Field index k + D.
+                    if k > 0 {
+                        f.advance(tb);
+                    }
+                    for st in &turb_stations[l] {
+                        let c = st.channel;
+                        w[c][l] = T::of(w[c][l].f64() + f.behind(st.delay_steps));
+                    }
                 }
             }
         }
@@ -953,8 +967,10 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                     }
                     let hold = job.loops[l].preview_hold;
                     let out = &mut preview_f64;
+                    let tf = turb_field[l].as_ref().map(|f| (&turb_stations[l][..], f));
                     job.scenarios[l].preview_into(
                         &stations[l],
+                        tf,
                         k,
                         period,
                         dt,

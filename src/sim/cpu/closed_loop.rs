@@ -31,7 +31,7 @@ use nalgebra::DVector;
 
 use super::super::loop_data::{LoopData, LoopLaw};
 use super::super::outcome::{LaneTotals, MetricTotals};
-use super::super::plan::{Plan, Scenario};
+use super::super::plan::{Plan, Scenario, TurbulenceField};
 use super::super::qp::QpSolver;
 use super::super::trajectory::{Recorder, Trajectory};
 use super::super::verdict::{Reason, ScaleWatch, Segments, Track, VerdictSettings};
@@ -280,17 +280,25 @@ pub fn run(
     let n_act_sig = plan.signals.actuators;
 
     let stations = scenario.gust.as_ref().map_or(Vec::new(), |g| g.stations(&ld.field));
-    // Turbulence starts from its stationary distribution (no quiet-start transient).
-    let mut turb_state =
-        scenario.turbulence.as_ref().map(|tb| tb.filter.stationary_state(tb.eta(0)));
+    // Turbulence starts from its stationary distribution (no quiet-start transient), D steps
+    // ahead of the stations (`TurbulenceInput`).
+    let turb_stations = scenario.turbulence.as_ref().map(|tb| tb.stations(&ld.field, dt));
+    let mut turb_field = scenario.turbulence.as_ref().map(|tb| {
+        TurbulenceField::new(tb, TurbulenceField::depth(turb_stations.as_deref().unwrap_or(&[])))
+    });
 
     for k in 0..set.steps {
         let t = k as f64 * dt;
         scenario.x_ref_into(t, &mut x_ref);
         scenario.w_into(t, &stations, &x_ref, &ld.reference_inputs, &mut w);
-        if let (Some(tb), Some(st)) = (&scenario.turbulence, turb_state.as_mut()) {
-            w[tb.channel] += tb.filter.c[0] * st[0] + tb.filter.c[1] * st[1];
-            tb.filter.step(st, tb.eta(k + 1));
+        if let (Some(f), Some(ts), Some(tb)) =
+            (turb_field.as_mut(), &turb_stations, &scenario.turbulence)
+        {
+            // Field index k + D.
+            if k > 0 {
+                f.advance(tb);
+            }
+            f.add_to(ts, w.as_mut_slice());
         }
         // Divergence of the state the step starts from.
         let norm = x.amax();
@@ -318,7 +326,17 @@ pub fn run(
             if lay.preview > 0 {
                 let block = &mut theta[lay.preview_at()..lay.committed_at()];
                 let hold = ld.preview_hold;
-                scenario.preview_into(&stations, k, ld.period_steps, dt, hold, w.as_slice(), block);
+                let turb = turb_stations.as_deref().zip(turb_field.as_ref());
+                scenario.preview_into(
+                    &stations,
+                    turb,
+                    k,
+                    ld.period_steps,
+                    dt,
+                    hold,
+                    w.as_slice(),
+                    block,
+                );
             }
             theta[lay.committed_at()..].copy_from_slice(&committed);
             match &ld.law {

@@ -55,7 +55,7 @@ use crate::sim::cpu::batched::Real;
 use crate::sim::cpu::closed_loop::{dot_from, limit_tolerances};
 use crate::sim::loop_data::{LoopData, LoopLaw};
 use crate::sim::outcome::{LaneTotals, MetricTotals};
-use crate::sim::plan::{GustInput, Plan, Scenario};
+use crate::sim::plan::{GustInput, Plan, Scenario, TurbulenceField};
 use crate::sim::qp::{QpRoute, QpSettings, QpStep};
 use crate::sim::verdict::{Reason, Segments, Track};
 use crate::sim::{Precision, QpCounters, SampleOutcome, SolveTimes};
@@ -159,8 +159,9 @@ pub struct ChunkLayout {
 }
 
 impl ChunkLayout {
-    /// The layout for loops shaped like `ld` under `plan`.
-    pub fn new(plan: &Plan, ld: &LoopData) -> Result<Self, GpuError> {
+    /// The layout for loops shaped like `ld` under `plan`, with `turbulence_ring` slots per
+    /// lane for the turbulence field (the deepest lane's D + 1; 0 without turbulence).
+    pub fn new(plan: &Plan, ld: &LoopData, turbulence_ring: usize) -> Result<Self, GpuError> {
         let (nx, nu, nw, ny, na) = (ld.nx, ld.nu, ld.nw, ld.ny, ld.na);
         if nx > MAX_STATES {
             return Err(GpuError::Unsupported(format!(
@@ -277,7 +278,7 @@ impl ChunkLayout {
         p.i_gbegin = i.take(1);
         p.i_glen = i.take(1);
         p.i_groff = i.take(1);
-        p.i_tch = i.take(1);
+        p.i_tdepth = i.take(1);
         p.i_seed_lo = i.take(1);
         p.i_seed_hi = i.take(1);
         p.i_stream_lo = i.take(1);
@@ -289,6 +290,8 @@ impl ChunkLayout {
         p.i_nstream_lo = i.take(1);
         p.i_nstream_hi = i.take(1);
         p.i_nlead = i.take(nw);
+        p.i_tdel = i.take(nw);
+        p.s_tring = s.take(turbulence_ring);
         // Gust preview and delay compensation.
         let lay = ld.layout;
         p.n_prev = lay.preview as u32;
@@ -320,7 +323,7 @@ impl ChunkLayout {
         let nz = nx + nu + nw;
         let dot = |n: u64| n + 4;
         let rows = |r: u64, n: u64| (r + 1) + r * dot(n);
-        let turbulence = 11 + 2 * 13;
+        let turbulence = 11 + 2 * 13 + (nw + 1);
         // Sensor noise: per measured output one Philox block and up to two normals.
         let noise = nm * (11 + 2 * 13);
         1 + (max_refs as u64 + 1)
@@ -928,9 +931,15 @@ fn pack<T: GpuReal>(
             for (i, c) in coef.iter().enumerate() {
                 put(p.s_tcoef + i as u32, T::of(*c));
             }
-            let st = f.stationary_state(tb.eta(0));
+            // The field at index D (the device stores its value at step 0), the ring before it.
+            let depth = TurbulenceField::depth(&tb.stations(&ld.field, dt));
+            let field = TurbulenceField::new(tb, depth);
+            let st = field.state();
             put(p.s_turb, T::of(st[0]));
             put(p.s_turb + 1, T::of(st[1]));
+            for m in 0..depth {
+                put(p.s_tring + m as u32, T::of(field.behind(depth - m)));
+            }
         }
         if let Some(n) = &sc.sensor_noise {
             for (i, &sd) in n.std.iter().enumerate() {
@@ -962,8 +971,11 @@ fn pack<T: GpuReal>(
         max_refs = max_refs.max(sc.reference.len());
         let scale_until = (((sc.excitation_end_s(&ld.field) + window_s) / dt).ceil() as usize)
             .min(steps.saturating_sub(1));
-        let (tch, seed, stream) =
-            sc.turbulence.as_ref().map_or((NONE, 0, 0), |t| (t.channel as u32, t.seed, t.stream));
+        let turb_stations = sc.turbulence.as_ref().map(|tb| tb.stations(&ld.field, dt));
+        let (tdepth, seed, stream) = match (&sc.turbulence, &turb_stations) {
+            (Some(t), Some(st)) => (TurbulenceField::depth(st) as u32, t.seed, t.stream),
+            _ => (NONE, 0, 0),
+        };
         let mut iput = |slot: u32, v: u32| istate[slot as usize * lanes + l] = v;
         iput(p.i_alive, 1);
         iput(p.i_stop_sig, NONE);
@@ -978,7 +990,13 @@ fn pack<T: GpuReal>(
         iput(p.i_gbegin, sp[4]);
         iput(p.i_glen, sp[5]);
         iput(p.i_groff, sp[6]);
-        iput(p.i_tch, tch);
+        iput(p.i_tdepth, tdepth);
+        for c in 0..ld.nw {
+            iput(p.i_tdel + c as u32, NONE);
+        }
+        for st in turb_stations.iter().flatten() {
+            iput(p.i_tdel + st.channel as u32, st.delay_steps as u32);
+        }
         iput(p.i_seed_lo, seed as u32);
         iput(p.i_seed_hi, (seed >> 32) as u32);
         iput(p.i_stream_lo, stream as u32);
@@ -1046,7 +1064,17 @@ fn run<T: GpuReal>(
     if scenarios.len() != total {
         return Err(GpuError::Unsupported("closed_loop: one scenario per loop".into()));
     }
-    let mut layout = ChunkLayout::new(plan, loops[0])?;
+    let dt = plan.settings.dt_s;
+    let ring = scenarios
+        .iter()
+        .zip(loops)
+        .filter_map(|(s, ld)| {
+            let tb = s.turbulence.as_ref()?;
+            Some(TurbulenceField::depth(&tb.stations(&ld.field, dt)) + 1)
+        })
+        .max()
+        .unwrap_or(0);
+    let mut layout = ChunkLayout::new(plan, loops[0], ring)?;
     let is_qp = layout.params.qp != 0;
     if is_qp && qp.as_ref().is_none_or(|q| q.designs.len() != total) {
         return Err(GpuError::Unsupported(

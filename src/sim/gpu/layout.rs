@@ -239,8 +239,9 @@ pub struct ClosedLoopParams {
     pub i_glen: u32,
     /// First `istate` slot of `groff`.
     pub i_groff: u32,
-    /// First `istate` slot of `tch`.
-    pub i_tch: u32,
+    /// `istate` slot of the turbulence field's depth D (its ring holds D + 1 values; NONE:
+    /// no turbulence).
+    pub i_tdepth: u32,
     /// First `istate` slot of `seed_lo`.
     pub i_seed_lo: u32,
     /// First `istate` slot of `seed_hi`.
@@ -337,12 +338,13 @@ pub struct ClosedLoopParams {
     pub r_tdirs: u32,
     /// `reals` offset of the tree's node values.
     pub r_tvals: u32,
+    /// First `istate` slot of each channel's turbulence delay behind the probe (nw; NONE:
+    /// not a turbulence station).
+    pub i_tdel: u32,
+    /// First `state` slot of the turbulence ring: field index m at m mod (D + 1).
+    pub s_tring: u32,
     /// Pads to a multiple of 16 bytes.
     pub _pad0: u32,
-    /// Padding.
-    pub _pad1: u32,
-    /// Padding.
-    pub _pad2: u32,
 }
 
 /// `ExplicitParams` (explicit_eval.wgsl): the uniform of one `explicit_eval` dispatch — the
@@ -521,7 +523,7 @@ pub fn mirrors() -> Vec<MirrorLayout> {
             i_gbegin,
             i_glen,
             i_groff,
-            i_tch,
+            i_tdepth,
             i_seed_lo,
             i_seed_hi,
             i_stream_lo,
@@ -570,9 +572,9 @@ pub fn mirrors() -> Vec<MirrorLayout> {
             r_tbox,
             r_tdirs,
             r_tvals,
-            _pad0,
-            _pad1,
-            _pad2
+            i_tdel,
+            s_tring,
+            _pad0
         }),
     ]
 }
