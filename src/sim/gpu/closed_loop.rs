@@ -914,6 +914,7 @@ fn pack<T: GpuReal>(
         for (t, &r) in final_ref[..nx].iter().chain(&ld.alloc_trim[..na]).enumerate() {
             put(p.s_tref + t as u32, T::of(r));
         }
+        let turb_stations = sc.turbulence.as_ref().map(|tb| tb.stations(&ld.field, dt));
         if let Some(tb) = &sc.turbulence {
             let f = &tb.filter;
             let coef = [
@@ -932,7 +933,7 @@ fn pack<T: GpuReal>(
                 put(p.s_tcoef + i as u32, T::of(*c));
             }
             // The field at index D (the device stores its value at step 0), the ring before it.
-            let depth = TurbulenceField::depth(&tb.stations(&ld.field, dt));
+            let depth = TurbulenceField::depth(turb_stations.as_deref().unwrap_or(&[]));
             let field = TurbulenceField::new(tb, depth);
             let st = field.state();
             put(p.s_turb, T::of(st[0]));
@@ -971,7 +972,6 @@ fn pack<T: GpuReal>(
         max_refs = max_refs.max(sc.reference.len());
         let scale_until = (((sc.excitation_end_s(&ld.field) + window_s) / dt).ceil() as usize)
             .min(steps.saturating_sub(1));
-        let turb_stations = sc.turbulence.as_ref().map(|tb| tb.stations(&ld.field, dt));
         let (tdepth, seed, stream) = match (&sc.turbulence, &turb_stations) {
             (Some(t), Some(st)) => (TurbulenceField::depth(st) as u32, t.seed, t.stream),
             _ => (NONE, 0, 0),
