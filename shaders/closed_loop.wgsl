@@ -589,10 +589,7 @@ fn law_step(k: u32) -> u32 {
         for (var i = 0u; i < P.n_prev; i++) {
             for (var c = 0u; c < nw; c++) {
                 let nl = ig(P.i_nlead + c);
-                var d = NONE;
-                if (td != NONE) {
-                    d = ig(P.i_tdel + c);
-                }
+                let d = ig(P.i_tdel + c);
                 var v = sg(P.s_w + c);
                 if (nl != NONE || d != NONE) {
                     // The gust's part (0 where it does not act), then the turbulence's.

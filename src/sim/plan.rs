@@ -273,9 +273,10 @@ pub struct TurbulenceField {
 }
 
 impl TurbulenceField {
-    /// The field at simulation step 0 for stations at most `depth` = D steps behind the
-    /// probe: the stationary start at index 0 advanced to index D.
-    pub fn new(tb: &TurbulenceInput, depth: usize) -> Self {
+    /// The field at simulation step 0 for `stations`: the stationary (or quiet) start at
+    /// index 0 advanced to index D, the deepest station's delay.
+    pub fn new(tb: &TurbulenceInput, stations: &[TurbulenceStation]) -> Self {
+        let depth = Self::depth(stations);
         let state = if tb.quiet_start { [0.0; 2] } else { tb.filter.stationary_state(tb.eta(0)) };
         let mut f = TurbulenceField { state, ring: vec![0.0; depth + 1], m: 0 };
         f.ring[0] = f.output(tb);
@@ -705,7 +706,7 @@ mod tests {
         for m in 1..300 {
             probe.push(tb.filter.step(&mut state, tb.eta(m)));
         }
-        let mut f = TurbulenceField::new(&tb, 40);
+        let mut f = TurbulenceField::new(&tb, &st);
         let mut w = [0.0; 3];
         for k in 0..250 {
             if k > 0 {
@@ -729,7 +730,7 @@ mod tests {
         let tb = turbulence(Some(1));
         let st = tb.stations(&field, 0.01);
         assert_eq!(st, vec![TurbulenceStation { channel: 1, delay_steps: 0 }]);
-        let mut f = TurbulenceField::new(&tb, TurbulenceField::depth(&st));
+        let mut f = TurbulenceField::new(&tb, &st);
         for (k, p) in probe.iter().enumerate().take(100) {
             if k > 0 {
                 f.advance(&tb);
@@ -742,7 +743,7 @@ mod tests {
         let quiet: Vec<f64> = (0..=40)
             .map(|m| if m == 0 { 0.0 } else { tb.filter.step(&mut state, tb.eta(m)) })
             .collect();
-        let f = TurbulenceField::new(&tb, 40);
+        let f = TurbulenceField::new(&tb, &tb.stations(&field, 0.01));
         for d in 0..=40 {
             assert_eq!(f.behind(d).to_bits(), quiet[40 - d].to_bits());
         }
@@ -765,7 +766,7 @@ mod tests {
         };
         let (periods, p) = (8, 4);
         // What each station sees at every step, from a field run ahead.
-        let mut f = TurbulenceField::new(&tb, 25);
+        let mut f = TurbulenceField::new(&tb, &st);
         let mut seen = Vec::new();
         for k in 0..200 {
             if k > 0 {
@@ -775,7 +776,7 @@ mod tests {
             f.add_to(&st, &mut w);
             seen.push(w);
         }
-        let mut f = TurbulenceField::new(&tb, 25);
+        let mut f = TurbulenceField::new(&tb, &st);
         let held = [9.0, 9.0, 9.0];
         for k in 0..100 {
             if k > 0 {

@@ -568,6 +568,29 @@ pub fn validate(
                 ctx.err(key, format!("`{n}` is not a state; states are: {}", m.states.join(", ")))
             })
         };
+        // The channel a gust or turbulence (`what`, at `key`) names, or `None` for every gust
+        // station of the model (an error when it has none).
+        let field_channel = |key: &[Seg], name: &Option<String>, what: &str| {
+            match name {
+            Some(name) => m.disturbances.iter().position(|d| d == name).map(Some).ok_or_else(|| {
+                ctx.err(
+                    &[key, &[k("channel")]].concat(),
+                    format!(
+                        "`{name}` is not a disturbance input; the model has: {}",
+                        m.disturbances.join(", ")
+                    ),
+                )
+            }),
+            None if nominal_plant.gust_stations.is_empty() => Err(ctx.err(
+                key,
+                format!(
+                    "the model has no gust stations: name the disturbance channel the {what} acts on (`channel = \"…\"`, one of: {})",
+                    m.disturbances.join(", ")
+                ),
+            )),
+            None => Ok(None),
+        }
+        };
         let t0 = s.reference_time_s.unwrap_or(0.0);
         if !(t0 >= 0.0 && t0.is_finite()) {
             return Err(ctx.err(&at(&[k("reference_time_s")]), "must be ≥ 0"));
@@ -596,29 +619,7 @@ pub fn validate(
             None => None,
             Some(g) => {
                 let gp = at(&[k("gust")]);
-                let channel = match &g.channel {
-                    Some(name) => {
-                        Some(m.disturbances.iter().position(|d| d == name).ok_or_else(|| {
-                            ctx.err(
-                                &[&gp[..], &[k("channel")]].concat(),
-                                format!(
-                                    "`{name}` is not a disturbance input; the model has: {}",
-                                    m.disturbances.join(", ")
-                                ),
-                            )
-                        })?)
-                    }
-                    None if nominal_plant.gust_stations.is_empty() => {
-                        return Err(ctx.err(
-                            &gp,
-                            format!(
-                                "the model has no gust stations: name the disturbance channel the gust acts on (`channel = \"…\"`, one of: {})",
-                                m.disturbances.join(", ")
-                            ),
-                        ));
-                    }
-                    None => None,
-                };
+                let channel = field_channel(&gp, &g.channel, "gust")?;
                 if g.airspeed_m_s.is_none() && nominal_plant.airspeed_m_s.is_none() {
                     return Err(ctx.err(
                         &gp,
@@ -648,29 +649,7 @@ pub fn validate(
             None => None,
             Some(t) => {
                 let tp = at(&[k("turbulence")]);
-                let channel = match &t.channel {
-                    Some(name) => {
-                        Some(m.disturbances.iter().position(|d| d == name).ok_or_else(|| {
-                            ctx.err(
-                                &[&tp[..], &[k("channel")]].concat(),
-                                format!(
-                                    "`{name}` is not a disturbance input; the model has: {}",
-                                    m.disturbances.join(", ")
-                                ),
-                            )
-                        })?)
-                    }
-                    None if nominal_plant.gust_stations.is_empty() => {
-                        return Err(ctx.err(
-                            &tp,
-                            format!(
-                                "the model has no gust stations: name the disturbance channel the turbulence acts on (`channel = \"…\"`, one of: {})",
-                                m.disturbances.join(", ")
-                            ),
-                        ));
-                    }
-                    None => None,
-                };
+                let channel = field_channel(&tp, &t.channel, "turbulence")?;
                 let airspeed = match t.airspeed_m_s.or(nominal_plant.airspeed_m_s) {
                     Some(v) => v,
                     None => {

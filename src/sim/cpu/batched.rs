@@ -659,11 +659,8 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let turb_stations: Vec<Vec<TurbulenceStation>> = (0..L)
         .map(|l| turb[l].map_or(Vec::new(), |tb| tb.stations(&job.loops[l].field, set.dt_s)))
         .collect();
-    let mut turb_field: Vec<Option<TurbulenceField>> = (0..L)
-        .map(|l| {
-            turb[l].map(|tb| TurbulenceField::new(tb, TurbulenceField::depth(&turb_stations[l])))
-        })
-        .collect();
+    let mut turb_field: Vec<Option<TurbulenceField>> =
+        (0..L).map(|l| turb[l].map(|tb| TurbulenceField::new(tb, &turb_stations[l]))).collect();
     let final_ref: Vec<Vec<f64>> =
         job.scenarios.iter().map(|s| s.final_reference(nx).iter().copied().collect()).collect();
 

@@ -280,12 +280,13 @@ pub fn run(
     let n_act_sig = plan.signals.actuators;
 
     let stations = scenario.gust.as_ref().map_or(Vec::new(), |g| g.stations(&ld.field));
-    // Turbulence starts from its stationary distribution (no quiet-start transient), D steps
-    // ahead of the stations (`TurbulenceInput`).
+    // Turbulence: its stations on this variant and its field, D steps ahead of them
+    // (`TurbulenceInput`).
     let turb_stations = scenario.turbulence.as_ref().map(|tb| tb.stations(&ld.field, dt));
-    let mut turb_field = scenario.turbulence.as_ref().map(|tb| {
-        TurbulenceField::new(tb, TurbulenceField::depth(turb_stations.as_deref().unwrap_or(&[])))
-    });
+    let mut turb_field = scenario
+        .turbulence
+        .as_ref()
+        .map(|tb| TurbulenceField::new(tb, turb_stations.as_deref().unwrap_or(&[])));
 
     for k in 0..set.steps {
         let t = k as f64 * dt;

@@ -933,8 +933,9 @@ fn pack<T: GpuReal>(
                 put(p.s_tcoef + i as u32, T::of(*c));
             }
             // The field at index D (the device stores its value at step 0), the ring before it.
-            let depth = TurbulenceField::depth(turb_stations.as_deref().unwrap_or(&[]));
-            let field = TurbulenceField::new(tb, depth);
+            let stations = turb_stations.as_deref().unwrap_or(&[]);
+            let (depth, field) =
+                (TurbulenceField::depth(stations), TurbulenceField::new(tb, stations));
             let st = field.state();
             put(p.s_turb, T::of(st[0]));
             put(p.s_turb + 1, T::of(st[1]));
