@@ -317,6 +317,33 @@ impl Needs {
     }
 }
 
+/// One value per lane from `f(lane)`. A plain loop, not `std::array::from_fn`: that one is
+/// not always inlined, and out of line it runs without the kernel's target features.
+#[inline(always)]
+fn lanes<T: Copy + Default, const L: usize>(mut f: impl FnMut(usize) -> T) -> V<T, L> {
+    let mut out = [T::default(); L];
+    for (l, o) in out.iter_mut().enumerate() {
+        *o = f(l);
+    }
+    out
+}
+
+/// `field(items[i])[l] = f(l, field(items[i])[l])` for every lane, the new values written to
+/// `items[i + zero]` with `zero` = 0 unknown to the compiler (see `zero` in [`run_lanes`]):
+/// one accumulator per call, so the old and new values fit the registers.
+#[inline(always)]
+fn update<S, T: Copy + Default, const L: usize>(
+    items: &mut [S],
+    i: usize,
+    zero: usize,
+    field: impl Fn(&mut S) -> &mut V<T, L>,
+    mut f: impl FnMut(usize, T) -> T,
+) {
+    let old = *field(&mut items[i]);
+    let new = lanes(|l| f(l, old[l]));
+    *field(&mut items[i + zero]) = new;
+}
+
 #[inline(always)]
 fn sel_max<T: Real>(a: T, b: T) -> T {
     if b > a { b } else { a }
@@ -777,7 +804,9 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         (((job.scenarios[l].excitation_end_s(&job.loops[l].field) + window_s) / dt).ceil() as usize)
             .min(steps.saturating_sub(1))
     });
-    let mut sigma: V<T, L> = std::array::from_fn(|l| {
+    // Two slots: read from 0, written to `zero` (0; see `zero`), so the bounds check does not
+    // tell the compiler the slots are one.
+    let sigma0: V<T, L> = std::array::from_fn(|l| {
         let s = job.scenarios[l];
         T::of(
             s.x0.iter()
@@ -785,6 +814,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                 .fold(0.0f64, |m, v| m.max(v.abs())),
         )
     });
+    let mut sigma: [V<T, L>; 2] = [sigma0; 2];
     let mut scale_limit: V<T, L> = [T::of(f64::INFINITY); L];
     let factor = T::of(vs.divergence_factor);
     let bound = T::of(vs.divergence_bound);
@@ -796,6 +826,11 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let mut recorder = job.record.map(|n| Recorder::new(nsig, n.min(steps)));
     let mut row0 = vec![0.0f64; nsig];
     let mut count = 0u64;
+    // 0, unknown to the compiler. The accumulators are read at index i and written back at
+    // i + zero: LLVM 22 folds "load p, per-lane select, store p" into a masked store
+    // (`vmaskmovpd`), which AMD Zen microcodes (llvm/llvm-project#213195, fixed after LLVM
+    // 22). Different address expressions keep it a plain load, min/max or blend, and store.
+    let zero = std::hint::black_box(0usize);
 
     // Per-lane work that most steps skip: the earliest pending reference step of any lane,
     // the steps where some lane's gust can be non-zero (outside them it is exactly 0, as `w`
@@ -887,12 +922,17 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             scaling[l] = k <= scale_until[l];
         }
         if k <= scale_last {
+            // The largest |x_i − x_ref,i| of the step in registers, then one update: the same
+            // value as the running maximum over i (every term is ≥ +0 or NaN, which neither
+            // selects).
+            let mut err: V<T, L> = [T::ZERO; L];
             for (xi, ri) in x.iter().zip(&x_ref) {
                 for l in 0..L {
-                    let err = (xi[l] - ri[l]).abs();
-                    sigma[l] = if scaling[l] { sel_max(sigma[l], err) } else { sigma[l] };
+                    err[l] = sel_max(err[l], (xi[l] - ri[l]).abs());
                 }
             }
+            let cur = sigma[0];
+            sigma[zero] = lanes(|l| if scaling[l] { sel_max(cur[l], err[l]) } else { cur[l] });
         }
         let mut beyond: V<bool, L> = [false; L];
         if k > scale_first {
@@ -918,7 +958,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                 continue;
             }
             if scaling[l] && k == scale_until[l] {
-                scale_limit[l] = factor * sel_max(sigma[l], T::of(f64::MIN_POSITIVE));
+                scale_limit[l] = factor * sel_max(sigma[0][l], T::of(f64::MIN_POSITIVE));
             }
             let finite = x.iter().all(|xi| xi[l].is_finite());
             let norm = x.iter().fold(T::ZERO, |m, xi| sel_max(m, xi[l].abs()));
@@ -1151,9 +1191,9 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         let one = T::of(1.0);
         for (mi, m) in plan.metrics.iter().enumerate() {
             let s = &sig[m.signal];
-            let acc = &mut accs[mi];
             let need = needs[mi];
             if k == 0 {
+                let acc = &mut accs[mi];
                 for l in 0..L {
                     acc.first[l] = s[l];
                     let step = (acc.reference[l] - s[l]).abs();
@@ -1166,47 +1206,70 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                     };
                 }
             }
+            // Each accumulator is read at `mi` and written at `mi + zero` (see `zero`).
             if need.peak {
-                let (peak, peak_t) = (&mut acc.peak, &mut acc.peak_t);
-                for l in 0..L {
-                    let mag = s[l].abs();
-                    let gt = mag > peak[l];
-                    peak[l] = if gt { mag } else { peak[l] };
-                    peak_t[l] = if gt { t } else { peak_t[l] };
-                }
+                let peak = accs[mi].peak;
+                update(
+                    &mut accs,
+                    mi,
+                    zero,
+                    |a| &mut a.peak_t,
+                    |l, p| {
+                        if s[l].abs() > peak[l] { t } else { p }
+                    },
+                );
+                update(
+                    &mut accs,
+                    mi,
+                    zero,
+                    |a| &mut a.peak,
+                    |l, p| {
+                        if s[l].abs() > p { s[l].abs() } else { p }
+                    },
+                );
             }
             if need.sum_sq {
-                for l in 0..L {
-                    acc.sum_sq[l] = acc.sum_sq[l] + s[l] * s[l];
-                }
+                update(&mut accs, mi, zero, |a| &mut a.sum_sq, |l, q| q + s[l] * s[l]);
             }
             if need.max_min {
-                for l in 0..L {
-                    acc.max[l] = sel_max(acc.max[l], s[l]);
-                    acc.min[l] = sel_min(acc.min[l], s[l]);
-                }
+                update(&mut accs, mi, zero, |a| &mut a.max, |l, v| sel_max(v, s[l]));
+                update(&mut accs, mi, zero, |a| &mut a.min, |l, v| sel_min(v, s[l]));
             }
             if need.error {
-                for l in 0..L {
-                    let e = s[l] - acc.reference[l];
-                    acc.err_max[l] = sel_max(acc.err_max[l], e);
-                    acc.err_min[l] = sel_min(acc.err_min[l], e);
-                }
+                let reference = accs[mi].reference;
+                let e = |l: usize| s[l] - reference[l];
+                update(&mut accs, mi, zero, |a| &mut a.err_max, |l, v| sel_max(v, e(l)));
+                update(&mut accs, mi, zero, |a| &mut a.err_min, |l, v| sel_min(v, e(l)));
             }
             if need.settle {
                 let kk = k as i64;
-                let (reference, err_peak) = (&acc.reference, &mut acc.err_peak);
-                let (band_step, last_out) = (&acc.band_step, &mut acc.last_out);
-                for l in 0..L {
-                    let ae = (s[l] - reference[l]).abs();
-                    err_peak[l] = if ae > err_peak[l] { ae } else { err_peak[l] };
-                    // band_step is −1 for a signal that did not step (see k == 0).
-                    let band =
-                        if band_step[l] < T::ZERO { two * err_peak[l] } else { band_step[l] };
-                    last_out[l] = if ae > band { kk } else { last_out[l] };
-                }
+                let reference = accs[mi].reference;
+                let ae = |l: usize| (s[l] - reference[l]).abs();
+                update(
+                    &mut accs,
+                    mi,
+                    zero,
+                    |a| &mut a.err_peak,
+                    |l, p| {
+                        if ae(l) > p { ae(l) } else { p }
+                    },
+                );
+                // band_step is −1 for a signal that did not step (see k == 0).
+                let (err_peak, band_step) = (accs[mi].err_peak, accs[mi].band_step);
+                update(
+                    &mut accs,
+                    mi,
+                    zero,
+                    |a| &mut a.last_out,
+                    |l, last| {
+                        let band =
+                            if band_step[l] < T::ZERO { two * err_peak[l] } else { band_step[l] };
+                        if ae(l) > band { kk } else { last }
+                    },
+                );
             }
             if let Some((lo, hi)) = limits[mi] {
+                let acc = &mut accs[mi];
                 for l in 0..L {
                     acc.exceed[l] += u64::from((s[l] < lo) | (s[l] > hi));
                 }
@@ -1215,36 +1278,63 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         count += 1;
         // Verdict tracks on [x; a_cmd] (the reference's `Track::push`, per lane).
         let phase = segments.phase(k);
-        for (i, tr) in tracks.iter_mut().enumerate() {
+        for i in 0..tracks.len() {
             let v = if i < nx { &x[i] } else { &a_cmd[i - nx] };
-            for l in 0..L {
-                tr.lo[l] = sel_min(tr.lo[l], v[l]);
-                tr.hi[l] = sel_max(tr.hi[l], v[l]);
-            }
+            // Each accumulator is read at `i` and written at `i + zero` (see `zero`).
+            update(&mut tracks, i, zero, |t| &mut t.lo, |l, a| sel_min(a, v[l]));
+            update(&mut tracks, i, zero, |t| &mut t.hi, |l, a| sel_max(a, v[l]));
+            let err = |l: usize, reference: &V<T, L>| (v[l] - reference[l]).abs();
             match phase {
                 crate::sim::verdict::Phase::Early => {}
                 crate::sim::verdict::Phase::S2 => {
-                    for l in 0..L {
-                        tr.lo2[l] = sel_min(tr.lo2[l], v[l]);
-                        tr.hi2[l] = sel_max(tr.hi2[l], v[l]);
-                        tr.err2[l] = sel_max(tr.err2[l], (v[l] - tr.reference[l]).abs());
-                    }
+                    let reference = tracks[i].reference;
+                    update(&mut tracks, i, zero, |t| &mut t.lo2, |l, a| sel_min(a, v[l]));
+                    update(&mut tracks, i, zero, |t| &mut t.hi2, |l, a| sel_max(a, v[l]));
+                    update(
+                        &mut tracks,
+                        i,
+                        zero,
+                        |t| &mut t.err2,
+                        |l, a| sel_max(a, err(l, &reference)),
+                    );
                 }
                 crate::sim::verdict::Phase::S3 => {
+                    let reference = tracks[i].reference;
+                    update(&mut tracks, i, zero, |t| &mut t.lo3, |l, a| sel_min(a, v[l]));
+                    update(&mut tracks, i, zero, |t| &mut t.hi3, |l, a| sel_max(a, v[l]));
+                    update(
+                        &mut tracks,
+                        i,
+                        zero,
+                        |t| &mut t.err3,
+                        |l, a| sel_max(a, err(l, &reference)),
+                    );
+                    // The side of the band v is on (0 inside it); a change of side is one
+                    // crossing. Selects, not branches.
                     let (half, quarter) = (T::of(0.5), T::of(0.25));
-                    for l in 0..L {
-                        tr.lo3[l] = sel_min(tr.lo3[l], v[l]);
-                        tr.hi3[l] = sel_max(tr.hi3[l], v[l]);
-                        tr.err3[l] = sel_max(tr.err3[l], (v[l] - tr.reference[l]).abs());
-                        let mid = half * (tr.lo2[l] + tr.hi2[l]);
-                        let width = quarter * (tr.hi2[l] - tr.lo2[l]);
-                        // The side of the band v is on (0 inside it); a change of side is
-                        // one crossing. Selects, not branches.
-                        let side = i8::from(v[l] > mid + width) - i8::from(v[l] < mid - width);
-                        let old = tr.side[l];
-                        tr.crossings[l] += u32::from((side != 0) & (old != 0) & (side != old));
-                        tr.side[l] = if side != 0 { side } else { old };
-                    }
+                    let (lo2, hi2) = (tracks[i].lo2, tracks[i].hi2);
+                    let side: V<i8, L> = lanes(|l| {
+                        let mid = half * (lo2[l] + hi2[l]);
+                        let width = quarter * (hi2[l] - lo2[l]);
+                        i8::from(v[l] > mid + width) - i8::from(v[l] < mid - width)
+                    });
+                    let old = tracks[i].side;
+                    update(
+                        &mut tracks,
+                        i,
+                        zero,
+                        |t| &mut t.crossings,
+                        |l, c| c + u32::from((side[l] != 0) & (old[l] != 0) & (side[l] != old[l])),
+                    );
+                    update(
+                        &mut tracks,
+                        i,
+                        zero,
+                        |t| &mut t.side,
+                        |l, o| {
+                            if side[l] != 0 { side[l] } else { o }
+                        },
+                    );
                 }
             }
         }
