@@ -107,6 +107,17 @@
 //!   variant is for fast studies near the nominal point only. The parameter
 //!   `wing_torsion_inertia_per_m = 6` restores MODELS.md's value.
 //!
+//! # The worst CS-25 gust
+//!
+//! MODELS.md asks for a worst gust for root bending with H ≤ 20 m (the seed: 9 m). With the
+//! Küssner lag on the gust lift (the default, `gust_lag = 1`) the open-loop peaks are flat over
+//! H, 2.07e5 N m at 9 m and 2.20e5 at 30 m (the worst): the lag takes 28% off the 9 m gust's
+//! peak and 11% off the 30 m one. `gust_lag = 0` makes the gust lift follow the gust at once
+//! (Wagner stays on the motion); then the worst gust is the shortest, 2.87e5 N m at 9 m falling
+//! to 1.79e5 at 107 m, as the seed finds. The seed's finding fits a model with little or no
+//! gust-penetration lag; the seed does not say which gust aerodynamics it used, and the default
+//! keeps the 2-D Sears–Sparks lag (tests: `transport_worst_cs25_gust_*`).
+//!
 //! # Assumptions where MODELS.md is silent
 //!
 //! - Section centres of mass lie on the elastic axis (no static unbalance), so bending and
@@ -239,6 +250,12 @@ fn parameters() -> Vec<ParamInfo> {
         p("tail_mass_per_m", 12.0, "tail running mass, kg/m"),
         p("tail_torsion_inertia_per_m", 1.47, "tail running torsional inertia, kg m²/m (assumed)"),
         p("structural_damping", 0.02, "structural damping ratio of every elastic mode"),
+        p(
+            "gust_lag",
+            1.0,
+            "1: Küssner (Sears–Sparks) lag on the gust lift (unsteady variant); 0: the gust \
+             lift follows the gust at once (see the module notes)",
+        ),
         p("wing_strips", 6.0, "aerodynamic strips per wing semispan (integer)"),
         p("tail_strips", 2.0, "aerodynamic strips per tail semispan (integer)"),
         p("probe_ahead_of_wing_m", 7.0, "alpha probe ahead of the wing aerodynamic centre, m"),
@@ -368,6 +385,8 @@ struct Aircraft {
     tail_mass: f64,
     tail_inertia: f64,
     damping: f64,
+    /// Küssner lag on the gust lift (unsteady variant; `gust_lag = 1`).
+    gust_lag: bool,
     wing_strips: usize,
     tail_strips: usize,
     probe_ahead: f64,
@@ -397,6 +416,13 @@ impl Aircraft {
             } else {
                 Err(bad(n, "must be a whole number from 1 to 50"))
             }
+        };
+        let gust_lag = if g("gust_lag") == 0.0 {
+            false
+        } else if g("gust_lag") - 1.0 == 0.0 {
+            true
+        } else {
+            return Err(bad("gust_lag", "must be 0 or 1"));
         };
         let mach = g("mach");
         if !(mach > 0.0 && mach < 0.95) {
@@ -447,6 +473,7 @@ impl Aircraft {
             tail_mass: positive("tail_mass_per_m")? * ms,
             tail_inertia: positive("tail_torsion_inertia_per_m")? * ms,
             damping,
+            gust_lag,
             wing_strips: strips("wing_strips")?,
             tail_strips: strips("tail_strips")?,
             probe_ahead: positive("probe_ahead_of_wing_m")?,
@@ -958,7 +985,10 @@ fn assemble(air: &Aircraft, modes: &ModeSet, aero: Aero) -> StateSpace {
     let (v, qbar, nx) = (air.v, air.qbar, lay.nx);
     let mut derivs = vec![lay.zero(); nx];
 
-    // Gust angles of attack at the stations, through Küssner in the unsteady variant.
+    // Gust angles of attack at the stations, through Küssner in the unsteady variant. With
+    // `gust_lag = 0` the Küssner states keep their dynamics (stable, driven by the gust) but
+    // nothing reads them, so the layout and the state names stay those of the variant.
+    let kussner = if air.gust_lag { KUSSNER } else { (1.0, KUSSNER.1.map(|(_, b)| (0.0, b))) };
     let gust = |s: Surface, derivs: &mut Vec<Row>| {
         let (k, chord) =
             if s == Surface::Wing { (WG_WING, air.wing_chord) } else { (WG_TAIL, air.tail_chord) };
@@ -967,7 +997,7 @@ fn assemble(air: &Aircraft, modes: &ModeSet, aero: Aero) -> StateSpace {
             Aero::QuasiSteady => input,
             Aero::Unsteady => {
                 let states = [lay.kussner(s, 0), lay.kussner(s, 1)];
-                lagged(KUSSNER, &input, states, v / (0.5 * chord), &lay, derivs)
+                lagged(kussner, &input, states, v / (0.5 * chord), &lay, derivs)
             }
         }
     };
@@ -1304,13 +1334,9 @@ mod tests {
         assert!(e.contains("`wing_strips`"), "{e}");
     }
 
-    #[test]
-    #[ignore = "open: the peaks are flat over H (N m: H 9 m 2.07e5, 15 m 2.15e5, 20 m 2.07e5, \
-                30 m 2.20e5, 50 m 2.17e5, 75 m 1.96e5, 107 m 1.66e5); worst H = 30 m, not ≤ 20 m"]
-    fn transport_worst_cs25_gust_for_root_bending_is_short() {
-        // Open loop, unsteady model, ZOH at 2 ms with each station's gust sampled at mid-step
-        // at its own delay (distance / V); CS-25.341(a) amplitudes at 5 km, F_g = 1.
-        let p = build(Aero::Unsteady, &[]);
+    /// Open-loop peak |M_bend| per CS-25.341(a) gust gradient H (m, N m) at 5 km, F_g = 1: ZOH
+    /// at 2 ms with each station's gust sampled at mid-step at its own delay (distance / V).
+    fn cs25_root_bending_peaks(p: &Plant) -> Vec<(f64, f64)> {
         let v = atmosphere::true_airspeed(0.4, 5000.0).expect("V");
         let dt = 0.002;
         let d = p.model.discretise(dt).expect("zoh");
@@ -1335,8 +1361,56 @@ mod tests {
             peaks.push((h, peak));
         }
         println!("peak |M_bend| per gust gradient H (m, N m): {peaks:?}");
-        let worst = peaks.iter().max_by(|a, b| a.1.total_cmp(&b.1)).expect("peaks");
-        assert!(worst.0 <= 20.0, "worst gust H = {} m: {peaks:?}", worst.0);
+        peaks
+    }
+
+    fn worst_gust(peaks: &[(f64, f64)]) -> f64 {
+        peaks.iter().max_by(|a, b| a.1.total_cmp(&b.1)).expect("peaks").0
+    }
+
+    #[test]
+    #[ignore = "open: the peaks are flat over H (N m: H 9 m 2.07e5, 15 m 2.15e5, 20 m 2.07e5, \
+                30 m 2.20e5, 50 m 2.17e5, 75 m 1.96e5, 107 m 1.66e5); worst H = 30 m, not ≤ 20 m. \
+                The Küssner lag on the gust lift does it: without it (`gust_lag = 0`, next test) \
+                the worst gust is H = 9 m, as in the seed"]
+    fn transport_worst_cs25_gust_for_root_bending_is_short() {
+        let peaks = cs25_root_bending_peaks(&build(Aero::Unsteady, &[]));
+        assert!(worst_gust(&peaks) <= 20.0, "{peaks:?}");
+    }
+
+    #[test]
+    fn transport_worst_cs25_gust_is_the_shortest_when_the_gust_lift_has_no_lag() {
+        // Wagner on the motion, the gust lift at once (`gust_lag = 0`), and the quasi-steady
+        // variant: the peaks fall with H from the shortest gust, the seed's finding (its
+        // Fig. 4, L_g = 9 m). Measured: 2.87e5 N m at 9 m to 1.79e5 at 107 m (gust_lag = 0),
+        // 2.91e5 to 1.94e5 (quasi-steady); with the lag, the ignored test above.
+        for p in [build(Aero::Unsteady, &[("gust_lag", 0.0)]), build(Aero::QuasiSteady, &[])] {
+            let peaks = cs25_root_bending_peaks(&p);
+            assert!((worst_gust(&peaks) - 9.0).abs() < 1e-9, "{peaks:?}");
+            assert!(peaks.windows(2).all(|w| w[1].1 < w[0].1), "not falling with H: {peaks:?}");
+        }
+        // The flag changes the gust lift only: the same states; A differs in the columns of
+        // the Küssner states alone (nothing reads them), which read nothing but the gust, so
+        // the poles are the same too.
+        let (lag, no_lag) =
+            (build(Aero::Unsteady, &[]), build(Aero::Unsteady, &[("gust_lag", 0.0)]));
+        assert_eq!(lag.model.nx(), no_lag.model.nx());
+        let kussner: Vec<usize> =
+            ["kussner1_wing", "kussner2_wing", "kussner1_tail", "kussner2_tail"]
+                .iter()
+                .map(|n| lag.model.state_index(n).expect("Küssner state"))
+                .collect();
+        for c in 0..lag.model.nx() {
+            let same = lag.model.a.column(c) == no_lag.model.a.column(c);
+            assert_eq!(same, !kussner.contains(&c), "column {c} of A");
+        }
+        for &c in &kussner {
+            assert!(no_lag.model.a.column(c).iter().enumerate().all(|(r, v)| r == c || *v == 0.0));
+        }
+        assert_ne!(lag.model.bw, no_lag.model.bw);
+        let f = family(Aero::Unsteady);
+        let e = f.build(&values(&f, &[("gust_lag", 0.5)])).expect_err("flag").to_string();
+        assert!(e.contains("`gust_lag`") && e.contains("0 or 1"), "{e}");
     }
 
     /// Küssner poles −b_k V / b of both stations: driven by the gust alone, so no input can
