@@ -572,24 +572,24 @@ pub fn validate(
         // station of the model (an error when it has none).
         let field_channel = |key: &[Seg], name: &Option<String>, what: &str| {
             match name {
-            Some(name) => m.disturbances.iter().position(|d| d == name).map(Some).ok_or_else(|| {
-                ctx.err(
-                    &[key, &[k("channel")]].concat(),
+                Some(name) => m.disturbances.iter().position(|d| d == name).map(Some).ok_or_else(|| {
+                    ctx.err(
+                        &[key, &[k("channel")]].concat(),
+                        format!(
+                            "`{name}` is not a disturbance input; the model has: {}",
+                            m.disturbances.join(", ")
+                        ),
+                    )
+                }),
+                None if nominal_plant.gust_stations.is_empty() => Err(ctx.err(
+                    key,
                     format!(
-                        "`{name}` is not a disturbance input; the model has: {}",
+                        "the model has no gust stations: name the disturbance channel the {what} acts on (`channel = \"…\"`, one of: {})",
                         m.disturbances.join(", ")
                     ),
-                )
-            }),
-            None if nominal_plant.gust_stations.is_empty() => Err(ctx.err(
-                key,
-                format!(
-                    "the model has no gust stations: name the disturbance channel the {what} acts on (`channel = \"…\"`, one of: {})",
-                    m.disturbances.join(", ")
-                ),
-            )),
-            None => Ok(None),
-        }
+                )),
+                None => Ok(None),
+            }
         };
         let t0 = s.reference_time_s.unwrap_or(0.0);
         if !(t0 >= 0.0 && t0.is_finite()) {

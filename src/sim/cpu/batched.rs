@@ -344,6 +344,29 @@ fn update<S, T: Copy + Default, const L: usize>(
     *field(&mut items[i + zero]) = new;
 }
 
+/// Where one verdict segment (S2 or S3) keeps its accumulators in a track.
+struct Segment<T: Real, const L: usize> {
+    lo: fn(&mut Tracks<T, L>) -> &mut V<T, L>,
+    hi: fn(&mut Tracks<T, L>) -> &mut V<T, L>,
+    err: fn(&mut Tracks<T, L>) -> &mut V<T, L>,
+}
+
+/// A segment's accumulators of track `i` for the value `v`: its extremes and its largest
+/// distance from the reference (the reference's `Track::push`), written as [`update`] does.
+#[inline(always)]
+fn push_segment<T: Real, const L: usize>(
+    tracks: &mut [Tracks<T, L>],
+    i: usize,
+    zero: usize,
+    v: &V<T, L>,
+    fields: Segment<T, L>,
+) {
+    let reference = tracks[i].reference;
+    update(tracks, i, zero, fields.lo, |l, a| sel_min(a, v[l]));
+    update(tracks, i, zero, fields.hi, |l, a| sel_max(a, v[l]));
+    update(tracks, i, zero, fields.err, |l, a| sel_max(a, (v[l] - reference[l]).abs()));
+}
+
 #[inline(always)]
 fn sel_max<T: Real>(a: T, b: T) -> T {
     if b > a { b } else { a }
@@ -1218,15 +1241,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                         if s[l].abs() > peak[l] { t } else { p }
                     },
                 );
-                update(
-                    &mut accs,
-                    mi,
-                    zero,
-                    |a| &mut a.peak,
-                    |l, p| {
-                        if s[l].abs() > p { s[l].abs() } else { p }
-                    },
-                );
+                update(&mut accs, mi, zero, |a| &mut a.peak, |l, p| sel_max(p, s[l].abs()));
             }
             if need.sum_sq {
                 update(&mut accs, mi, zero, |a| &mut a.sum_sq, |l, q| q + s[l] * s[l]);
@@ -1245,15 +1260,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                 let kk = k as i64;
                 let reference = accs[mi].reference;
                 let ae = |l: usize| (s[l] - reference[l]).abs();
-                update(
-                    &mut accs,
-                    mi,
-                    zero,
-                    |a| &mut a.err_peak,
-                    |l, p| {
-                        if ae(l) > p { ae(l) } else { p }
-                    },
-                );
+                update(&mut accs, mi, zero, |a| &mut a.err_peak, |l, p| sel_max(p, ae(l)));
                 // band_step is −1 for a signal that did not step (see k == 0).
                 let (err_peak, band_step) = (accs[mi].err_peak, accs[mi].band_step);
                 update(
@@ -1283,32 +1290,17 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             // Each accumulator is read at `i` and written at `i + zero` (see `zero`).
             update(&mut tracks, i, zero, |t| &mut t.lo, |l, a| sel_min(a, v[l]));
             update(&mut tracks, i, zero, |t| &mut t.hi, |l, a| sel_max(a, v[l]));
-            let err = |l: usize, reference: &V<T, L>| (v[l] - reference[l]).abs();
             match phase {
                 crate::sim::verdict::Phase::Early => {}
                 crate::sim::verdict::Phase::S2 => {
-                    let reference = tracks[i].reference;
-                    update(&mut tracks, i, zero, |t| &mut t.lo2, |l, a| sel_min(a, v[l]));
-                    update(&mut tracks, i, zero, |t| &mut t.hi2, |l, a| sel_max(a, v[l]));
-                    update(
-                        &mut tracks,
-                        i,
-                        zero,
-                        |t| &mut t.err2,
-                        |l, a| sel_max(a, err(l, &reference)),
-                    );
+                    let fields =
+                        Segment { lo: |t| &mut t.lo2, hi: |t| &mut t.hi2, err: |t| &mut t.err2 };
+                    push_segment(&mut tracks, i, zero, v, fields);
                 }
                 crate::sim::verdict::Phase::S3 => {
-                    let reference = tracks[i].reference;
-                    update(&mut tracks, i, zero, |t| &mut t.lo3, |l, a| sel_min(a, v[l]));
-                    update(&mut tracks, i, zero, |t| &mut t.hi3, |l, a| sel_max(a, v[l]));
-                    update(
-                        &mut tracks,
-                        i,
-                        zero,
-                        |t| &mut t.err3,
-                        |l, a| sel_max(a, err(l, &reference)),
-                    );
+                    let fields =
+                        Segment { lo: |t| &mut t.lo3, hi: |t| &mut t.hi3, err: |t| &mut t.err3 };
+                    push_segment(&mut tracks, i, zero, v, fields);
                     // The side of the band v is on (0 inside it); a change of side is one
                     // crossing. Selects, not branches.
                     let (half, quarter) = (T::of(0.5), T::of(0.25));
