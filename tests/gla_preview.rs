@@ -5,7 +5,8 @@
 //! period ahead is the one the undelayed law takes then) — which checks the preview's
 //! indexing, the committed moves and the estimator's delayed input together; the
 //! unconstrained and the constrained (Clarabel) law agree whenever no constraint is active;
-//! and bad keys name themselves.
+//! the seed's MPC_LQG > MPC_IH holds where the limits are reached, not at gla_nominal's
+//! saturation-free weight (studies/gla_weights.toml); and bad keys name themselves.
 
 use std::sync::Arc;
 
@@ -29,12 +30,18 @@ fn study_text(controllers: &str) -> String {
 
 /// The seed's MPC_LQG (N = 10) with `extra` lines.
 fn mpc_lqg(name: &str, extra: &str) -> String {
+    mpc(name, ("lqr", "lqr"), 100.0, extra)
+}
+
+/// An MPC of gla_nominal (N = 10) with the terminal cost and tail `(terminal, after)`, the
+/// control weight `r` per rad² on both surfaces, and `extra` lines.
+fn mpc(name: &str, (terminal, after): (&str, &str), r: f64, extra: &str) -> String {
     format!(
         "[[controller]]\nname = \"{name}\"\nkind = \"mpc\"\nprediction_horizon = 10\n\
-         terminal = \"lqr\"\nafter_control_horizon = \"lqr\"\n\
+         terminal = \"{terminal}\"\nafter_control_horizon = \"{after}\"\n\
          q_outputs = {{ M_bend = 1.0, A_cg = 1.0, R_pitch = 1.0 }}\n\
          output_scales = {{ M_bend = 2.202e5, A_cg = 19.33, R_pitch = 0.2857 }}\n\
-         r = [100.0, 100.0]\nmeasured = [\"A_tip\", \"A_cg\", \"R_pitch\"]\n{extra}\n"
+         r = [{r:?}, {r:?}]\nmeasured = [\"A_tip\", \"A_cg\", \"R_pitch\"]\n{extra}\n"
     )
 }
 
@@ -128,6 +135,51 @@ fn constrained_and_unconstrained_compensating_laws_agree_while_no_constraint_bin
     }
     let d = largest_difference(&r, 0, 1);
     assert!(d < 1e-9, "{d:e}");
+}
+
+#[test]
+fn the_seeds_mpc_lqg_over_mpc_ih_holds_where_the_limits_are_reached() {
+    // gla_weights.toml, measured at the worst gust (30 m): at r = 100 (gla_nominal, no limit
+    // reached) MPC_IH reduces the peak root bending moment by 17.9%, MPC_LQG by 15.8%; as
+    // constrained QPs at r = 1 (the limits reached, as the seed's MPCs reach them) MPC_LQG
+    // 39.7%, MPC_IH 38.7%.
+    let (ih, lqg) = (("lyapunov", "zero"), ("lqr", "lqr"));
+    let pre = "preview = true\nconstrained";
+    let text = study_text(
+        &[
+            mpc("ih_100", ih, 100.0, &format!("{pre} = false")),
+            mpc("lqg_100", lqg, 100.0, &format!("{pre} = false")),
+            mpc("ih_1", ih, 1.0, &format!("{pre} = true")),
+            mpc("lqg_1", lqg, 1.0, &format!("{pre} = true")),
+        ]
+        .concat(),
+    );
+    let r = run_text(&text).expect("run");
+    // Sample 1 is H = 30 m; metrics as study_text lists them.
+    let at = |c: usize, m: usize| r.outcomes.runs[c][1].metrics[m];
+    let (bend, ail, elev) = (0, 4, 5);
+    let limit = 8f64.to_radians();
+    let reaches = |c: usize| at(c, ail).max(at(c, elev)) > limit * (1.0 - 1e-6);
+    assert!(!reaches(0) && !reaches(1), "r = 100 reaches a limit");
+    assert!(reaches(2) && reaches(3), "r = 1 does not reach a limit");
+    for c in [2, 3] {
+        let q = &r.outcomes.runs[c][1].qp;
+        assert!(q.unconstrained < q.steps() && q.failures == 0, "{q:?}");
+    }
+    assert!(
+        at(0, bend) < at(1, bend),
+        "r = 100: MPC_IH {} vs MPC_LQG {}",
+        at(0, bend),
+        at(1, bend)
+    );
+    assert!(
+        at(3, bend) < at(2, bend),
+        "r = 1, QP: MPC_LQG {} vs MPC_IH {}",
+        at(3, bend),
+        at(2, bend)
+    );
+    // Reaching the limits is what buys the larger reduction.
+    assert!(at(2, bend) < at(0, bend), "{} vs {}", at(2, bend), at(0, bend));
 }
 
 #[test]

@@ -886,6 +886,17 @@ impl LayoutSpec<'_> {
     }
 }
 
+/// Row pitch and number of entries shown of an `n`-entry legend in the right margin, whose
+/// rows must fit `room` px: the usual pitch where they fit, closer rows down to the font's
+/// height, then as many entries as fit with one row left for the count of the rest.
+fn outside_rows(n: usize, room: f64) -> (f64, usize) {
+    let min_pitch = LEGEND_FONT_PX + 1.5;
+    let pitch =
+        if n == 0 { LEGEND_ROW_PX } else { (room / n as f64).clamp(min_pitch, LEGEND_ROW_PX) };
+    let fit = (room / pitch).floor().max(1.0) as usize;
+    (pitch, if n <= fit { n } else { fit - 1 })
+}
+
 /// Width and height of a boxed legend.
 fn legend_size(entries: &[LegendEntry]) -> (f64, f64) {
     let text = entries.iter().map(|e| text_width(&e.label, LEGEND_FONT_PX)).fold(0.0, f64::max);
@@ -1172,9 +1183,15 @@ impl Frame {
             }
             None => (self.right() + 14.0, self.top),
         };
+        // In the margin the rows close up to fit the figure's height; what still does not fit
+        // is counted in a last row instead of being cut off at the edge.
+        let (pitch, shown) = match spot {
+            Some(_) => (LEGEND_ROW_PX, entries.len()),
+            None => outside_rows(entries.len(), HEIGHT_PX - y0 - 10.0),
+        };
         let _ = write!(out, r#"<g font-size="{}">"#, num(LEGEND_FONT_PX));
-        for (i, e) in entries.iter().enumerate() {
-            let y = y0 + 10.0 + LEGEND_ROW_PX * i as f64;
+        for (i, e) in entries.iter().enumerate().take(shown) {
+            let y = y0 + 10.0 + pitch * i as f64;
             match e.style {
                 Swatch::Line | Swatch::Dashed => {
                     let dash =
@@ -1205,6 +1222,15 @@ impl Frame {
                 num(x0 + 32.0),
                 num(y + LEGEND_FONT_PX * 0.35),
                 escape(&e.label)
+            );
+        }
+        if shown < entries.len() {
+            let _ = write!(
+                out,
+                r#"<text x="{}" y="{}">… {} more</text>"#,
+                num(x0),
+                num(y0 + 10.0 + pitch * shown as f64 + LEGEND_FONT_PX * 0.35),
+                entries.len() - shown
             );
         }
         out.push_str("</g>\n");
@@ -1762,6 +1788,44 @@ mod tests {
         let svg = crowded.render();
         assert!(inside_legend_x(&svg).is_none());
         assert!(svg.contains(">noise</text>"));
+    }
+
+    #[test]
+    fn a_long_legend_in_the_margin_stays_inside_the_figure() {
+        // gla_weights plots 22 controllers: the 20 px rows would run past the bottom edge.
+        let text_ys = |svg: &str| -> Vec<f64> {
+            svg.split("<text x=\"")
+                .skip(1)
+                .filter_map(|t| t.split('"').nth(2)?.parse().ok())
+                .collect()
+        };
+        for n in [22usize, 40] {
+            let mut plot = LinePlot::new("many", "x", "y");
+            let t: Vec<f64> = (0..3000).map(f64::from).collect();
+            for i in 0..n {
+                let y = t.iter().map(|t| (t * 12.9898 + i as f64).sin().fract()).collect();
+                plot.series.push(Series::new(format!("law {i}"), t.clone(), y));
+            }
+            let svg = plot.render();
+            assert_valid_svg(&svg);
+            assert!(inside_legend_x(&svg).is_none(), "{n} entries: expected the margin");
+            let bottom = text_ys(&svg).into_iter().fold(0.0, f64::max);
+            assert!(bottom < HEIGHT_PX - 4.0, "{n} entries: text at y = {bottom}");
+            let shown = (0..n).filter(|i| svg.contains(&format!(">law {i}</text>"))).count();
+            if n == 22 {
+                // Closer rows fit them all.
+                assert_eq!(shown, n);
+                assert!(!svg.contains(" more</text>"));
+            } else {
+                // The rest counted, nothing lost silently; the first entries shown.
+                assert!(shown >= 20, "{shown} shown");
+                assert!(
+                    svg.contains(&format!(">… {} more</text>", n - shown)),
+                    "count of the rest"
+                );
+                assert!((0..shown).all(|i| svg.contains(&format!(">law {i}</text>"))));
+            }
+        }
     }
 
     #[test]
