@@ -159,6 +159,30 @@ pub(crate) fn uncontrollable_mode(
     b: &DMatrix<f64>,
     pick: &dyn Fn(f64, f64) -> bool,
 ) -> Option<(f64, f64)> {
+    let ratio = pbh_ratio(a, b);
+    picked_eigenvalues(a, pick).into_iter().find(|&l| ratio(l).is_some_and(|r| r <= PBH_RANK_TOL))
+}
+
+/// The least controllable mode by the PBH measure of [`uncontrollable_mode`]: over the
+/// eigenvalues λ of `A` selected by `pick`, the smallest σ_min([A − λI, B]) / (‖A‖ + ‖B‖ + |λ|)
+/// (B's columns normalised), with its λ. A mode that is uncontrollable in exact arithmetic
+/// leaves a ratio at rounding level (~1e-16); the caller picks its own threshold.
+#[cfg(test)]
+pub(crate) fn weakest_pbh_mode(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    pick: &dyn Fn(f64, f64) -> bool,
+) -> Option<((f64, f64), f64)> {
+    let ratio = pbh_ratio(a, b);
+    picked_eigenvalues(a, pick)
+        .into_iter()
+        .filter_map(|l| ratio(l).map(|r| (l, r)))
+        .min_by(|x, y| x.1.total_cmp(&y.1))
+}
+
+/// λ ↦ σ_min([A − λI, B]) / (‖A‖ + ‖B‖ + |λ|), B's columns normalised to unit length
+/// (`None` if the SVD does not converge).
+fn pbh_ratio<'a>(a: &'a DMatrix<f64>, b: &DMatrix<f64>) -> impl Fn((f64, f64)) -> Option<f64> + 'a {
     let n = a.nrows();
     let m = b.ncols();
     let mut b = b.clone();
@@ -168,16 +192,15 @@ pub(crate) fn uncontrollable_mode(
             col /= norm;
         }
     }
-    let b = &b;
     let scale = (a.norm() + b.norm()).max(f64::MIN_POSITIVE);
-    picked_eigenvalues(a, pick).into_iter().find(|&(re, im)| {
+    move |(re, im)| {
         let mut mr = DMatrix::zeros(n, n + m);
         mr.view_mut((0, 0), (n, n)).copy_from(&(a - DMatrix::identity(n, n) * re));
-        mr.view_mut((0, n), (n, m)).copy_from(b);
+        mr.view_mut((0, n), (n, m)).copy_from(&b);
         let mut mi = DMatrix::zeros(n, n + m);
         mi.view_mut((0, 0), (n, n)).fill_diagonal(-im);
-        min_singular_value(&mr, &mi).is_some_and(|s| s <= PBH_RANK_TOL * (scale + re.hypot(im)))
-    })
+        min_singular_value(&mr, &mi).map(|s| s / (scale + re.hypot(im)))
+    }
 }
 
 /// PBH observability test against the state weight: returns an eigenvalue λ of `A` selected by

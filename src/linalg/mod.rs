@@ -46,6 +46,8 @@ mod nnls;
 mod zoh;
 
 pub use care::{care, lqr_gain};
+#[cfg(test)]
+pub(crate) use checks::weakest_pbh_mode;
 pub(crate) use checks::{fmt_eig, uncontrollable_mode};
 pub use dare::{dare, dlqr_gain};
 pub use eig::{eigenvalues, spectral_radius, try_eigenvalues};
