@@ -167,11 +167,15 @@ fn shipped(qp_laws: bool) -> Vec<Study> {
         "gla_modal_frequency.toml",
         "gla_mach_mismatch.toml",
         "gla_turbulence.toml",
+        "gla_weights.toml",
     ]
     .iter()
     .map(|f| {
         let mut s = common::shipped_study(f);
-        if !qp_laws {
+        // gla_weights' ten QP laws are gla_nominal's constrained MPCs at other weights (and
+        // with their limits active, a thousand Clarabel solves per sample): its affine laws
+        // only.
+        if !qp_laws || *f == "gla_weights.toml" {
             s.controllers.retain(|c| !matches!(&c.law, LawSpec::Mpc(m) if m.constrained));
         }
         s.claims.clear();
