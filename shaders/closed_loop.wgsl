@@ -735,7 +735,9 @@ fn plant_step(k: u32) {
         let upper = ld(P.o_hi + j);
         v = select(v, lower, v < lower);
         v = select(v, upper, v > upper);
-        let c = v != cmd;
+        // squall's `clipped` (src/sim/cpu/closed_loop.rs): changed by more than CLIP_ULPS ulps
+        // of the larger magnitude, or NaN.
+        let c = v != cmd && !(abs(v - cmd) <= CLIP_REL * max(abs(v), abs(cmd)));
         iset(P.i_sat + j, ig(P.i_sat + j) + select(0u, 1u, c));
         any_clip = any_clip || c;
         let tol = ld(P.o_ltol + j);

@@ -155,7 +155,8 @@ pub enum MetricKind {
     /// Time after which |s − ref| stays within 2% of the step (or of the peak error for a
     /// zero step); NaN if it never settles within the window. Outputs only.
     SettlingTime,
-    /// Fraction of steps in which the limiter clipped this input/actuator.
+    /// Fraction of steps in which the limiter clipped this input/actuator (moved the command by
+    /// more than rounding: `closed_loop::clipped`).
     SaturationFraction,
     /// Fraction of steps in which the applied input/actuator was at a position limit
     /// (within the plan's `limit_tolerance`), whoever enforced it: limiter or QP.

@@ -37,7 +37,7 @@ use std::ops::{Add, Mul, Sub};
 
 use nalgebra::DVector;
 
-use super::closed_loop::limit_tolerances;
+use super::closed_loop::{CLIP_ULPS, limit_tolerances};
 use super::simd::{Isa, IsaKernels, run_isa};
 use crate::sim::loop_data::{LoopData, LoopLaw};
 use crate::sim::outcome::{LaneTotals, MetricTotals};
@@ -76,11 +76,14 @@ pub trait Real:
     fn is_finite(self) -> bool;
     /// −x.
     fn neg(self) -> Self;
+    /// The limiter's clip tolerance per unit magnitude: `CLIP_ULPS` ulps of this type.
+    const CLIP_REL: Self;
 }
 
 impl Real for f64 {
     const ZERO: Self = 0.0;
     const MAX: Self = f64::MAX;
+    const CLIP_REL: Self = CLIP_ULPS * f64::EPSILON;
     #[inline(always)]
     fn of(v: f64) -> Self {
         v
@@ -106,6 +109,7 @@ impl Real for f64 {
 impl Real for f32 {
     const ZERO: Self = 0.0;
     const MAX: Self = f32::MAX;
+    const CLIP_REL: Self = CLIP_ULPS as f32 * f32::EPSILON;
     #[inline(always)]
     fn of(v: f64) -> Self {
         v as f32
@@ -1097,11 +1101,11 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                 v = if v > hi { hi } else { v };
                 v = if v < lo_j[l] { lo_j[l] } else { v };
                 v = if v > hi_j[l] { hi_j[l] } else { v };
-                #[allow(
-                    clippy::float_cmp,
-                    reason = "detects whether the limiter changed the value"
-                )]
-                let c = u64::from(v != cmd[l]);
+                // The reference's `clipped`, as a select: changed by more than CLIP_REL of
+                // the larger magnitude, or NaN.
+                let (d, m) = ((v - cmd[l]).abs(), sel_max(v.abs(), cmd[l].abs()));
+                #[allow(clippy::float_cmp, reason = "an unchanged value is not clipped")]
+                let c = u64::from((v != cmd[l]) & !(d <= T::CLIP_REL * m));
                 sat_j[l] += c;
                 any[l] |= c;
                 let at = u64::from((v >= hi_j[l] - tol[l]) | (v <= lo_j[l] + tol[l]));

@@ -175,6 +175,23 @@ fn affine(m: &[f64], z: &[f64], c: &[f64], out: &mut [f64]) {
     }
 }
 
+/// How many ulps (of the larger magnitude) the limiter may move a command without it
+/// counting as clipped; see [`clipped`].
+pub(crate) const CLIP_ULPS: f64 = 64.0;
+
+/// Whether the limiter clipped: its output `v` differs from the command `cmd` by more than
+/// [`CLIP_ULPS`] ulps of the larger magnitude (or either is NaN). A constrained law at an
+/// active rate or position constraint hands over a command a few ulps past the bound (its
+/// u_prev ± rate·dt and the limiter's a ± step round differently): trimming that is neither
+/// saturation nor a nonlinearity of the loop. Measured on `gla_nominal` before this rule:
+/// 104 of the limiter's 1 137 changes were 1e-16–1e-15 of the value, the rest 1e-5 or more.
+/// Every backend applies this rule (the batched kernels in their element type's ulps).
+pub(crate) fn clipped(v: f64, cmd: f64) -> bool {
+    #[allow(clippy::float_cmp, reason = "an unchanged value is not clipped")]
+    let changed = v != cmd;
+    changed && !((v - cmd).abs() <= CLIP_ULPS * f64::EPSILON * v.abs().max(cmd.abs()))
+}
+
 /// Tolerance of `limit_fraction` per actuator: `fraction` of its range, or of its largest
 /// finite limit (at least 1) when one side is open.
 pub(crate) fn limit_tolerances(lower: &[f64], upper: &[f64], fraction: f64) -> Vec<f64> {
@@ -379,9 +396,7 @@ pub fn run(
                 v = v.clamp(a[j] - step, a[j] + step);
             }
             v = v.clamp(ld.lower[j], ld.upper[j]);
-            // Exact comparison on purpose: any change by the limiter counts as clipping.
-            #[allow(clippy::float_cmp, reason = "detects whether the limiter changed the value")]
-            let c = v != a_cmd[j];
+            let c = clipped(v, a_cmd[j]);
             if c {
                 sat_counts[j] += 1;
                 any = true;
@@ -514,6 +529,21 @@ pub fn run(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_limiter_clips_beyond_rounding_only() {
+        let bound: f64 = 0.008_726_646_259_971_648; // 100°/s over 5 ms, rad
+        // A few ulps past the bound, as a QP at an active rate constraint hands it over.
+        let past = f64::from_bits(bound.to_bits() + 3);
+        assert!(!clipped(bound, past) && !clipped(-bound, -past) && !clipped(bound, bound));
+        // The rule's edge: 64 ulps of the magnitude in, beyond it out.
+        let edge = bound * (1.0 + 64.0 * f64::EPSILON);
+        assert!(!clipped(bound, edge * (1.0 - 2.0 * f64::EPSILON)));
+        assert!(clipped(bound, bound * (1.0 + 65.0 * f64::EPSILON)));
+        // Real clips, however small against the value, and NaN.
+        assert!(clipped(bound, bound * (1.0 + 1e-12)) && clipped(0.0, 1e-300));
+        assert!(clipped(f64::NAN, f64::NAN) && clipped(bound, f64::NAN));
+    }
 
     /// The settling time by its definition, from the whole history.
     fn settling_by_definition(s: &[f64], reference: f64, dt: f64) -> f64 {

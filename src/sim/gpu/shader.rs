@@ -123,8 +123,15 @@ pub fn real_type(precision: Precision) -> &'static str {
 /// `alias real = …;` + [`COMMON_WGSL`] + `kernel_source`: a module for `precision`. Public so
 /// that kernels outside [`Kernel`] (and tests) go through the same composition.
 pub fn compose(precision: Precision, kernel_source: &str) -> String {
+    // The limiter's clip tolerance per unit magnitude: CLIP_ULPS ulps of `real` (a power of
+    // two, exact in both types).
+    let eps = match precision {
+        Precision::F32 => f64::from(f32::EPSILON),
+        Precision::F64 => f64::EPSILON,
+    };
+    let clip = crate::sim::cpu::closed_loop::CLIP_ULPS * eps;
     format!(
-        "// precision prelude (src/sim/gpu/shader.rs)\nalias real = {};\n\n{COMMON_WGSL}\n{kernel_source}",
+        "// precision prelude (src/sim/gpu/shader.rs)\nalias real = {};\nconst CLIP_REL: real = {clip:e};\n\n{COMMON_WGSL}\n{kernel_source}",
         real_type(precision)
     )
 }
