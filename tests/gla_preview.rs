@@ -144,13 +144,14 @@ fn the_seeds_mpc_lqg_over_mpc_ih_holds_where_the_limits_are_reached() {
     // constrained QPs at r = 1 (the limits reached, as the seed's MPCs reach them) MPC_LQG
     // 39.7%, MPC_IH 38.7%.
     let (ih, lqg) = (("lyapunov", "zero"), ("lqr", "lqr"));
-    let pre = "preview = true\nconstrained";
+    let (affine, qp) =
+        ("preview = true\nconstrained = false", "preview = true\nconstrained = true");
     let text = study_text(
         &[
-            mpc("ih_100", ih, 100.0, &format!("{pre} = false")),
-            mpc("lqg_100", lqg, 100.0, &format!("{pre} = false")),
-            mpc("ih_1", ih, 1.0, &format!("{pre} = true")),
-            mpc("lqg_1", lqg, 1.0, &format!("{pre} = true")),
+            mpc("ih_100", ih, 100.0, affine),
+            mpc("lqg_100", lqg, 100.0, affine),
+            mpc("ih_1", ih, 1.0, qp),
+            mpc("lqg_1", lqg, 1.0, qp),
         ]
         .concat(),
     );

@@ -805,9 +805,14 @@ impl Layout {
     fn eta_dot(i: usize) -> usize {
         3 + 2 * i
     }
-    /// Wagner lag state k of a surface's lag pair j (unsteady only).
+    /// Wagner lag pairs of a surface (unsteady only).
+    fn lag_pairs(&self, s: Surface) -> usize {
+        self.lags[usize::from(s == Surface::Tail)]
+    }
+    /// Wagner lag state k of a surface's lag pair j (unsteady only); the wing's pairs first.
     fn wagner(&self, s: Surface, j: usize, k: usize) -> usize {
-        16 + 2 * (j + if s == Surface::Wing { 0 } else { self.lags[0] }) + k
+        let before = if s == Surface::Wing { 0 } else { self.lag_pairs(Surface::Wing) };
+        16 + 2 * (before + j) + k
     }
     /// Küssner lag state k of a surface's station (unsteady only).
     fn kussner(&self, s: Surface, k: usize) -> usize {
@@ -981,7 +986,7 @@ fn wagner_lags(
     v: f64,
     derivs: &mut [Row],
 ) -> Vec<Row> {
-    let pairs = lay.lags[if surface == Surface::Wing { 0 } else { 1 }];
+    let pairs = lay.lag_pairs(surface);
     let rate = v / (0.5 * group[0].chord);
     let states = |j: usize| [lay.wagner(surface, j, 0), lay.wagner(surface, j, 1)];
     if pairs == group.len() {
@@ -1633,11 +1638,11 @@ mod tests {
             let air = Aircraft::from_values("t", &f.params, &values(&f, &overrides)).expect("air");
             let lay = Layout::new(&air, Aero::Unsteady);
             let strips = strips(&air, &ModeSet::new(&air), &lay);
-            for (k, surface) in [Surface::Wing, Surface::Tail].into_iter().enumerate() {
+            for surface in [Surface::Wing, Surface::Tail] {
                 let group: Vec<&Strip> = strips.iter().filter(|s| s.surface == surface).collect();
-                let n = group.len();
-                assert_eq!(lay.lags[k], load_shapes(surface, n));
-                let p = load_shape_basis(&group, lay.lags[k]);
+                let (n, pairs) = (group.len(), lay.lag_pairs(surface));
+                assert_eq!(pairs, load_shapes(surface, n));
+                let p = load_shape_basis(&group, pairs);
                 let pp = p.transpose() * &p;
                 // Rows of the force weights: heave, pitch and each mode, per strip.
                 let g = DMatrix::from_fn(9, n, |r, j| {
@@ -1651,8 +1656,7 @@ mod tests {
                 });
                 let lost = (&g - &g * &pp).norm() / g.norm();
                 assert!(lost < 1e-12, "{overrides:?} {surface:?}: weights off the shapes {lost:e}");
-                let orthonormal =
-                    (&p * p.transpose() - DMatrix::identity(lay.lags[k], lay.lags[k])).norm();
+                let orthonormal = (&p * p.transpose() - DMatrix::identity(pairs, pairs)).norm();
                 assert!(
                     orthonormal < 1e-12,
                     "{overrides:?}: basis not orthonormal {orthonormal:e}"

@@ -537,8 +537,7 @@ mod tests {
         let past = f64::from_bits(bound.to_bits() + 3);
         assert!(!clipped(bound, past) && !clipped(-bound, -past) && !clipped(bound, bound));
         // The rule's edge: 64 ulps of the magnitude in, beyond it out.
-        let edge = bound * (1.0 + 64.0 * f64::EPSILON);
-        assert!(!clipped(bound, edge * (1.0 - 2.0 * f64::EPSILON)));
+        assert!(!clipped(bound, bound * (1.0 + 62.0 * f64::EPSILON)));
         assert!(clipped(bound, bound * (1.0 + 65.0 * f64::EPSILON)));
         // Real clips, however small against the value, and NaN.
         assert!(clipped(bound, bound * (1.0 + 1e-12)) && clipped(0.0, 1e-300));
