@@ -167,7 +167,8 @@ enum BenchCommand {
         #[arg(long)]
         threads: Option<usize>,
     },
-    /// Closed-loop QP-in-the-loop throughput of a study's MPC controllers (prints JSON lines).
+    /// Closed-loop QP-in-the-loop throughput of a study's MPC controllers, with the samples'
+    /// warm starts and without (every constrained step to Clarabel) (prints JSON lines).
     Qp {
         /// Study file (TOML).
         study: PathBuf,

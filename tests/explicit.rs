@@ -174,7 +174,7 @@ fn enumerated_citation_partition_is_exact_covers_theta_and_starts_with_the_uncon
     assert!(cov.fraction() >= 0.999 && cov.max_error <= 1e-9, "{cov:?}");
     // Every step of the run was answered without Clarabel or by it, never approximated.
     let q = c.qp.as_ref().expect("qp statistics");
-    assert_eq!(q.steps, q.unconstrained + q.explicit + q.solves);
+    assert_eq!(q.steps, q.unconstrained + q.explicit + q.warm + q.solves);
     assert_eq!(q.failures, 0);
 }
 
@@ -292,12 +292,15 @@ fn online_visited_and_enumerated_runs_give_identical_samples() {
         }
         limit_cycles += usize::from(format!("{:?}", a.status).contains("LimitCycle"));
     }
-    // The comparison covers constrained steps: Clarabel served some online steps, the
-    // partitions took most of them over.
+    // The comparison covers constrained steps: online, Clarabel and the samples' warm starts
+    // served them (Clarabel at each sample's first active constraint and where the warm start
+    // failed), the partitions took most of them over.
     let q = |c: usize| r.controllers[c].qp.clone().expect("qp");
-    assert!(q(on).solves > 1000, "online Clarabel calls {}", q(on).solves);
-    assert!(q(vi).explicit > q(vi).solves, "visited: {:?}", q(vi));
-    assert!(q(en).explicit > 0 && q(en).solves * 100 < q(on).solves, "enumerated: {:?}", q(en));
+    let online = q(on).solves + q(on).warm;
+    assert!(online > 1000 && q(on).solves > 0, "online constrained steps: {:?}", q(on));
+    assert!(q(vi).explicit > q(vi).solves + q(vi).warm, "visited: {:?}", q(vi));
+    let en_online = q(en).solves + q(en).warm;
+    assert!(q(en).explicit > 0 && en_online * 100 < online, "enumerated: {:?}", q(en));
     // …and the loops that ride the limits all along (the hardest case for equality).
     assert!(limit_cycles > 0, "no limit-cycling sample among the {} run", runs[on].len());
 }

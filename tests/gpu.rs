@@ -1107,31 +1107,34 @@ fn gpu_f64_qp_laws_hand_off_exactly_the_clarabel_steps() {
     let gpu = on(squall::sim::BackendChoice::Gpu);
     let cpu = on(squall::sim::BackendChoice::Cpu);
     same_outcomes(&gpu.outcomes, &cpu.outcomes).expect("GPU f64 = batched CPU f64");
-    let mut clarabel = 0;
-    let mut regions = 0;
+    let (mut clarabel, mut handed, mut regions) = (0, 0, 0);
     for (c, ctrl) in gpu.controllers.iter().enumerate() {
         let route = &gpu.routes[c];
         assert!(route.backend.starts_with("gpu"), "{}: {route:?}", ctrl.name);
         let (g, q) = (ctrl.qp.clone().expect("qp"), cpu.controllers[c].qp.clone().expect("qp"));
         let routes = |q: &squall::run::QpResult| {
-            (q.steps, q.unconstrained, q.explicit, q.solves, q.failures, q.retries)
+            (q.steps, q.unconstrained, q.explicit, q.warm, q.solves, q.failures, q.retries)
         };
         assert_eq!(routes(&g), routes(&q), "{}: step routes", ctrl.name);
         for (s, (a, b)) in gpu.outcomes.runs[c].iter().zip(&cpu.outcomes.runs[c]).enumerate() {
             assert_eq!(a.qp, b.qp, "{} sample {s}", ctrl.name);
         }
-        assert_eq!(route.handed_off, Some(g.solves), "{}: {g:?}", ctrl.name);
+        assert_eq!(route.handed_off, Some(g.solves + g.warm), "{}: {g:?}", ctrl.name);
         assert_eq!(cpu.routes[c].handed_off, None);
         clarabel += g.solves;
+        handed += g.solves + g.warm;
         regions += g.explicit;
     }
-    assert!(clarabel > 100 && regions > 200, "Clarabel {clarabel}, other regions {regions}");
+    assert!(
+        handed > 100 && clarabel > 0 && regions > 200,
+        "handed to the CPU {handed} (Clarabel {clarabel}), other regions {regions}"
+    );
     // The report says how many steps went to the CPU.
     let report = squall::report::markdown::report(&gpu);
     let online = gpu.controllers.iter().position(|c| c.name == "mpc_fast_online").expect("online");
     let line = format!(
-        "- `mpc_fast_online` (QP law) ran on `gpu-f64`: {} controller steps handed to Clarabel",
-        gpu.controllers[online].qp.clone().expect("qp").solves
+        "- `mpc_fast_online` (QP law) ran on `gpu-f64`: {} controller steps handed to the CPU",
+        gpu.controllers[online].qp.clone().map(|q| q.solves + q.warm).expect("qp")
     );
     assert!(report.contains(&line), "{line}");
     // Both ways of locating on the device — inside the loop where the search fits its budget,
@@ -1149,7 +1152,12 @@ fn gpu_f64_qp_laws_hand_off_exactly_the_clarabel_steps() {
         same_outcomes(&out, &cpu.outcomes).expect("GPU f64 = batched CPU f64");
         for (c, ctrl) in cpu.controllers.iter().enumerate() {
             let q = ctrl.qp.clone().expect("qp");
-            assert_eq!(out.handed_off[c], Some(q.solves), "in loop {in_loop}: {}", ctrl.name);
+            assert_eq!(
+                out.handed_off[c],
+                Some(q.solves + q.warm),
+                "in loop {in_loop}: {}",
+                ctrl.name
+            );
             for (s, (a, b)) in out.runs[c].iter().zip(&cpu.outcomes.runs[c]).enumerate() {
                 assert_eq!(a.qp, b.qp, "in loop {in_loop}: {} sample {s}", ctrl.name);
             }

@@ -362,6 +362,56 @@ fn qp_polished_moves_do_not_depend_on_clarabel_tolerance() {
 }
 
 #[test]
+fn qp_warm_start_equals_cold_runs() {
+    // Every shipped QP law: the run that first tries each sample's last certified active set
+    // equals the run that sends those steps to Clarabel, with identical statuses, while
+    // calling Clarabel on fewer steps (gla_nominal's constrained MPCs: once per sample, at its
+    // first active constraint). Bit for bit where the optimum's active set is unique (a
+    // certified set applies its law, whichever route found it): the Citation and GLA laws.
+    // The hexacopter's QP meets degenerate vertices, 12 rows active on its 12 moves where
+    // two different certified sets (e.g. rows 26 and 28 exchanged) give the same point to
+    // 8e-15; the two runs' metrics then differ by rounding (measured 1.3e-13), as online and
+    // explicit runs do where they find different sets (tests/explicit.rs).
+    for (file, names, samples, exact) in [
+        ("citation_altitude.toml", &["mpc", "mpc_fast"][..], 4, true),
+        ("hexacopter_rotor_limits.toml", &["mpc"][..], 32, false),
+        ("gla_nominal.toml", &["mpc_lqg_qp", "mpc_lqg_du3_qp"][..], 1, true),
+    ] {
+        let warm = qp_run(file, names, samples, QpSettings::default());
+        let cold =
+            qp_run(file, names, samples, QpSettings { warm_start: false, ..QpSettings::default() });
+        let change = largest_metric_change(&warm, &cold);
+        assert!(change <= if exact { 0.0 } else { 1e-11 }, "{file}: metrics differ by {change:e}");
+        let qp_laws = warm.controllers.iter().zip(&cold.controllers);
+        for (a, b) in qp_laws.filter(|(a, _)| names.contains(&a.name.as_str())) {
+            let (qa, qb) = (a.qp.as_ref().expect("qp"), b.qp.as_ref().expect("qp"));
+            assert_eq!(qa.steps, qb.steps, "{file} {}", a.name);
+            assert_eq!(qb.warm, 0, "{file} {}: no warm start when off", a.name);
+            assert_eq!(qa.unconstrained, qb.unconstrained, "{file} {}", a.name);
+            assert_eq!(qa.solves + qa.warm, qb.solves, "{file} {}: {qa:?}", a.name);
+            for q in [qa, qb] {
+                assert_eq!((q.failures, q.polish_fallbacks), (0, 0), "{file} {}: {q:?}", a.name);
+            }
+            if qb.solves > 0 {
+                assert!(qa.warm > 0, "{file} {}: the warm start served no step: {qa:?}", a.name);
+            }
+            println!(
+                "{file} {}: Clarabel calls {} -> {}, warm {}",
+                a.name, qb.solves, qa.solves, qa.warm
+            );
+        }
+        for (ra, rb) in warm.outcomes.runs.iter().zip(&cold.outcomes.runs).filter(|_| exact) {
+            for (oa, ob) in ra.iter().zip(rb) {
+                assert_eq!(oa.metrics.len(), ob.metrics.len());
+                for (x, y) in oa.metrics.iter().zip(&ob.metrics) {
+                    assert!(x.to_bits() == y.to_bits() || (x.is_nan() && y.is_nan()), "{x} vs {y}");
+                }
+            }
+        }
+    }
+}
+
+#[test]
 fn qp_unconstrained_shortcut_equals_all_clarabel_runs() {
     // Every shipped QP law: the run that applies the feasible unconstrained minimiser without
     // Clarabel equals the run that sends every step to Clarabel and the polish, to 1e-9 on
@@ -377,7 +427,11 @@ fn qp_unconstrained_shortcut_equals_all_clarabel_runs() {
             file,
             names,
             samples,
-            QpSettings { unconstrained_shortcut: false, ..QpSettings::default() },
+            QpSettings {
+                unconstrained_shortcut: false,
+                warm_start: false,
+                ..QpSettings::default()
+            },
         );
         let change = largest_metric_change(&shortcut, &all);
         assert!(change <= 1e-9, "{file}: metrics differ by {change:e}");

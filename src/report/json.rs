@@ -151,7 +151,9 @@ pub fn summary(r: &Results) -> Value {
                 // `solves` counts Clarabel calls (the timings are theirs, polish included);
                 // `steps` every controller step, `unconstrained_steps` those the feasible
                 // unconstrained minimiser (region 0) served without Clarabel,
-                // `explicit_steps` those another region of the explicit partition served.
+                // `explicit_steps` those another region of the explicit partition served,
+                // `warm_steps` those the lane's last certified active set served (certified
+                // again by the polish's active-set steps).
                 let frac =
                     |n: u64| num(if q.steps == 0 { f64::NAN } else { n as f64 / q.steps as f64 });
                 v["qp"] = json!({
@@ -160,6 +162,8 @@ pub fn summary(r: &Results) -> Value {
                     "explicit_steps": q.explicit,
                     "region0_fraction": frac(q.unconstrained),
                     "other_regions_fraction": frac(q.explicit),
+                    "warm_steps": q.warm,
+                    "warm_fraction": frac(q.warm),
                     "clarabel_fraction": num(q.clarabel_fraction()),
                     "median_us": num(q.median_us), "p99_us": num(q.p99_us),
                     "max_us": num(q.max_us), "failures": q.failures, "retries": q.retries,

@@ -302,14 +302,15 @@ pub fn report(r: &Results) -> String {
         let why = route.unsupported.as_deref().unwrap_or("");
         let _ = writeln!(o, "- `{}` ran on `{}`: {why}", r.plan.controllers[c].name, route.backend);
     }
-    // QP laws on the GPU: the steps the device handed to Clarabel on the CPU.
+    // QP laws on the GPU: the steps the device handed to the CPU's solvers.
     for (c, route) in r.routes.iter().enumerate() {
         if let Some(n) = route.handed_off {
             let name = &r.plan.controllers[c].name;
             let _ = writeln!(
                 o,
-                "- `{name}` (QP law) ran on `{}`: {n} controller steps handed to Clarabel on the \
-                 CPU (the others served on the device by the unconstrained law or the partition)",
+                "- `{name}` (QP law) ran on `{}`: {n} controller steps handed to the CPU (its \
+                 warm start, then Clarabel: the QP table counts each), the others served on the \
+                 device by the unconstrained law or the partition",
                 route.backend
             );
         }
@@ -499,14 +500,16 @@ pub fn report(r: &Results) -> String {
             o,
             "Each controller step first tries the unconstrained minimiser (region 0), then, for a \
              controller with an explicit partition, its other regions in order of visits (or those \
-             of its search tree's leaf, the same region); Clarabel is called only when none holds, and its answer is polished on its active set (a \
+             of its search tree's leaf, the same region), then the sample's last certified active set \
+             (warm start: corrected and certified by the polish's active-set steps); Clarabel is \
+             called only when none holds, and its answer is polished on its active set (a \
              fallback applies the interior-point answer). A call that stops without a solution is \
              retried once on a solver set up for that step's data. Times are per Clarabel call, \
              polish and retry included.\n"
         );
         let _ = writeln!(
             o,
-            "| controller | variables | constraints | partition | steps | region 0 | other regions | Clarabel calls | Clarabel fraction | median µs | p99 µs | max µs | mean iterations | retries | failures | polish fallbacks |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
+            "| controller | variables | constraints | partition | steps | region 0 | other regions | warm start | Clarabel calls | Clarabel fraction | median µs | p99 µs | max µs | mean iterations | retries | failures | polish fallbacks |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
         );
         for (c, q) in qps {
             let frac =
@@ -524,7 +527,7 @@ pub fn report(r: &Results) -> String {
             };
             let _ = writeln!(
                 o,
-                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
+                "| {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} | {} |",
                 c.name,
                 q.size.0,
                 q.size.1,
@@ -532,6 +535,7 @@ pub fn report(r: &Results) -> String {
                 q.steps,
                 frac(q.unconstrained),
                 frac(q.explicit),
+                frac(q.warm),
                 q.solves,
                 fmt(q.clarabel_fraction()),
                 fmt(q.median_us),

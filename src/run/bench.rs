@@ -1,6 +1,7 @@
 //! Closed-loop benchmarks: `squall bench loop` (a study's `Affine` loops on a backend, the
 //! scalar reference beside it, same plan, same run) and `squall bench qp` (QP-in-the-loop
-//! solve times). Throughput is sample-steps/s; GFLOP/s counts the multiply-adds of the plant,
+//! solve times, with the lanes' warm starts and without: the latter sends every constrained
+//! step to Clarabel, so its per-solve times are Clarabel's own). Throughput is sample-steps/s; GFLOP/s counts the multiply-adds of the plant,
 //! law, estimator and allocation ([`LoopData::flops_per_step`]) on the nominal loop.
 
 use std::sync::Arc;
@@ -11,6 +12,7 @@ use super::{Quiet, RunOptions, draw_all, plan_size, run, with_open_loop};
 use crate::control::{Law, LawSpec};
 use crate::sim::cpu::CpuBackend;
 use crate::sim::loop_data::LoopData;
+use crate::sim::qp::QpSettings;
 use crate::sim::{Backend, BackendChoice, MetricKind, NoProgress, Precision, open_backend};
 use crate::study::Study;
 
@@ -104,22 +106,41 @@ pub fn bench_qp(study: Arc<Study>, samples: usize) -> Result<Vec<serde_json::Val
         if one.metrics.is_empty() {
             continue;
         }
-        let opts = RunOptions { samples: Some(samples), ..RunOptions::default() };
-        let r = run(Arc::new(one), &opts, &Quiet)?;
-        let sim_s = r.timings.iter().find(|(n, _)| n == "simulate").map_or(f64::NAN, |t| t.1);
+        // The default run (the lanes' warm starts on), then every constrained step to
+        // Clarabel (warm start off): its per-solve times are Clarabel's own.
+        let one = Arc::new(one);
+        let at = |warm_start| -> Result<_, crate::Error> {
+            let qp = QpSettings { warm_start, ..QpSettings::default() };
+            let opts = RunOptions { samples: Some(samples), qp, ..RunOptions::default() };
+            let r = run(one.clone(), &opts, &Quiet)?;
+            let sim_s = r.timings.iter().find(|(n, _)| n == "simulate").map_or(f64::NAN, |t| t.1);
+            Ok((r, sim_s))
+        };
+        let (r, sim_s) = at(true)?;
+        let (cold, cold_s) = at(false)?;
         let c = &r.controllers[0];
-        let Some(q) = &c.qp else { continue };
+        let (Some(q), Some(qc)) = (&c.qp, &cold.controllers[0].qp) else { continue };
+        let frac = |n: u64| if q.steps == 0 { f64::NAN } else { n as f64 / q.steps as f64 };
         lines.push(serde_json::json!({
             "bench": format!("qp/{}/{}", study.name, c.name),
             "threads": rayon::current_num_threads(),
             "samples": r.plan.samples(),
             "variables": q.size.0, "constraints": q.size.1,
             "steps": q.steps, "solves": q.solves, "failures": q.failures,
+            "warm_fraction": frac(q.warm),
             "clarabel_fraction": q.clarabel_fraction(), "polish_fallbacks": q.polish_fallbacks,
             "median_us": q.median_us, "p99_us": q.p99_us, "max_us": q.max_us,
             "mean_iterations": q.mean_iterations,
             "qp_steps_per_s": q.steps as f64 / sim_s,
             "sample_steps_per_s": r.plan.sample_steps() as f64 / sim_s,
+            "without_warm_start": {
+                "solves": qc.solves, "clarabel_fraction": qc.clarabel_fraction(),
+                "median_us": qc.median_us, "p99_us": qc.p99_us, "max_us": qc.max_us,
+                "mean_iterations": qc.mean_iterations,
+                "polish_fallbacks": qc.polish_fallbacks, "failures": qc.failures,
+                "qp_steps_per_s": qc.steps as f64 / cold_s,
+                "sample_steps_per_s": cold.plan.sample_steps() as f64 / cold_s,
+            },
         }));
     }
     Ok(lines)

@@ -181,6 +181,9 @@ pub struct QpResult {
     pub unconstrained: u64,
     /// Steps served by another region of the explicit partition, without Clarabel.
     pub explicit: u64,
+    /// Steps served by the lane's warm start (its last certified active set), without
+    /// Clarabel.
+    pub warm: u64,
     /// Failed solves.
     pub failures: u64,
     /// Solves retried on a solver set up for the step's data.
@@ -637,11 +640,13 @@ pub fn run(
                     let iters: u64 = runs.iter().map(|o| o.qp.iterations).sum();
                     let unconstrained: u64 = runs.iter().map(|o| o.qp.unconstrained).sum();
                     let explicit: u64 = runs.iter().map(|o| o.qp.explicit).sum();
+                    let warm: u64 = runs.iter().map(|o| o.qp.warm).sum();
                     QpResult {
                         solves,
-                        steps: solves + unconstrained + explicit,
+                        steps: solves + unconstrained + explicit + warm,
                         unconstrained,
                         explicit,
+                        warm,
                         polish_fallbacks: runs.iter().map(|o| o.qp.polish_fallbacks).sum(),
                         median_us: t.quantile_us(0.5),
                         p99_us: t.quantile_us(0.99),

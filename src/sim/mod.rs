@@ -94,6 +94,9 @@ pub struct QpCounters {
     pub unconstrained: u64,
     /// Steps served by another region of the explicit partition, without calling Clarabel.
     pub explicit: u64,
+    /// Steps served by the lane's warm start (its last certified active set, certified
+    /// again), without calling Clarabel.
+    pub warm: u64,
     /// Clarabel calls that wrote no command: no `Solved`/`AlmostSolved` after the retry, and
     /// no certified polish of the last iterate.
     pub failures: u64,
@@ -119,6 +122,10 @@ impl QpCounters {
                 self.explicit += 1;
                 return;
             }
+            qp::QpRoute::Warm => {
+                self.warm += 1;
+                return;
+            }
             _ => {}
         }
         self.solves += 1;
@@ -133,7 +140,7 @@ impl QpCounters {
 
     /// Controller steps of the QP law.
     pub fn steps(&self) -> u64 {
-        self.solves + self.unconstrained + self.explicit
+        self.solves + self.unconstrained + self.explicit + self.warm
     }
 }
 

@@ -47,11 +47,20 @@ pub struct QpSettings {
     /// Apply the unconstrained minimiser without calling Clarabel when it is feasible
     /// (default true; false sends every step to Clarabel, for comparisons).
     pub unconstrained_shortcut: bool,
+    /// Before Clarabel, try the lane's last certified active set ([`WarmStart`]; default
+    /// true; false sends those steps to Clarabel, for comparisons).
+    pub warm_start: bool,
 }
 
 impl Default for QpSettings {
     fn default() -> Self {
-        QpSettings { max_iter: 200, tolerance: 1e-8, polish: true, unconstrained_shortcut: true }
+        QpSettings {
+            max_iter: 200,
+            tolerance: 1e-8,
+            polish: true,
+            unconstrained_shortcut: true,
+            warm_start: true,
+        }
     }
 }
 
@@ -63,6 +72,9 @@ pub enum QpRoute {
     /// θ lay in a stored region of the explicit partition (its index, ≥ 1: region 0 is the
     /// unconstrained law, served by the shortcut); Clarabel was not called.
     Explicit(usize),
+    /// The lane's last certified active set ([`WarmStart`]), corrected and certified by the
+    /// polish's active-set steps; Clarabel was not called.
+    Warm,
     /// Clarabel, then a polish that passed its certificate (also from an iterate that
     /// stopped short of Clarabel's own tolerances).
     Polished,
@@ -97,7 +109,7 @@ impl QpStep {
 
     /// Whether Clarabel was called.
     pub fn called_clarabel(&self) -> bool {
-        !matches!(self.route, QpRoute::Unconstrained | QpRoute::Explicit(_))
+        !matches!(self.route, QpRoute::Unconstrained | QpRoute::Explicit(_) | QpRoute::Warm)
     }
 }
 
@@ -137,6 +149,19 @@ pub struct QpSolver {
     /// so answers never depend on what the worker solved before.
     laws: HashMap<Vec<usize>, Option<AppliedLaw>>,
 }
+
+/// Working-set corrections a warm start may take before the step goes to Clarabel (a
+/// neighbouring θ's active set is usually right or one row off; the polish of a Clarabel
+/// answer may take more).
+pub const WARM_CORRECTIONS: usize = 4;
+
+/// One lane's warm start: the rows with a positive multiplier at its last certified step,
+/// sorted (empty before its first). It belongs to the lane, not to the worker's solver, so a
+/// lane's answers never depend on which lanes the worker solved before; a certified warm
+/// step is the minimiser and applies its active set's law, the bits a Clarabel step that
+/// certifies the same set applies.
+#[derive(Debug, Clone, Default, PartialEq, Eq)]
+pub struct WarmStart(Vec<usize>);
 
 /// An active set's law for the applied inputs: gain rows (nu × nθ, row-major) and offsets.
 type AppliedLaw = (Vec<f64>, Vec<f64>);
@@ -279,7 +304,21 @@ impl QpSolver {
     }
 
     /// Solves at θ and writes the first move into `u`. On failure `u` is left untouched.
+    /// No warm start (see [`Self::solve_warm`]).
     pub fn solve(&mut self, theta: &DVector<f64>, u: &mut DVector<f64>) -> QpStep {
+        self.solve_warm(theta, u, &mut WarmStart::default())
+    }
+
+    /// [`Self::solve`] for a lane that carries its `warm` start: after the shortcut and the
+    /// partition, the lane's last certified active set is corrected and certified by the
+    /// polish's active-set steps (at most [`WARM_CORRECTIONS`]) before Clarabel is called;
+    /// `warm` then holds this step's certified set.
+    pub fn solve_warm(
+        &mut self,
+        theta: &DVector<f64>,
+        u: &mut DVector<f64>,
+        warm: &mut WarmStart,
+    ) -> QpStep {
         let law = &self.law;
         self.b.copy_from(&law.w);
         self.b.gemv(1.0, &law.s, theta, 1.0);
@@ -314,6 +353,27 @@ impl QpSolver {
         }
         self.q.gemv(1.0, &law.f, theta, 0.0);
         let start = Instant::now();
+        // The certificate's rounding scales (see `polish::Instance`).
+        let abs_theta = theta.abs();
+        let q_terms = &self.abs_hu * &abs_theta + &self.abs_f * &abs_theta;
+        let b_terms = law.w.abs() + &self.abs_s * &abs_theta;
+        let qp = polish::Instance {
+            h: &law.h,
+            g: &law.g,
+            q: &self.q,
+            b: &self.b,
+            m_u: &self.m_u,
+            q_terms: &q_terms,
+            b_terms: &b_terms,
+        };
+        if self.settings.warm_start
+            && !warm.0.is_empty()
+            && self.polisher.solve_from(&qp, &warm.0, WARM_CORRECTIONS).is_ok()
+        {
+            self.apply_certified(theta, u, warm);
+            let time_us = start.elapsed().as_secs_f64() * 1e6;
+            return QpStep { route: QpRoute::Warm, iterations: 0, retried: false, time_us };
+        }
         let updated = self
             .solver
             .update_q(self.q.data.as_vec())
@@ -359,18 +419,6 @@ impl QpSolver {
         let route = if !polishable || !self.settings.polish {
             if solved { QpRoute::InteriorPoint } else { QpRoute::Failed }
         } else {
-            let abs_theta = theta.abs();
-            let q_terms = &self.abs_hu * &abs_theta + &self.abs_f * &abs_theta;
-            let b_terms = law.w.abs() + &self.abs_s * &abs_theta;
-            let qp = polish::Instance {
-                h: &law.h,
-                g: &law.g,
-                q: &self.q,
-                b: &self.b,
-                m_u: &self.m_u,
-                q_terms: &q_terms,
-                b_terms: &b_terms,
-            };
             match self.polisher.polish(&qp, &sol.z, &sol.s) {
                 Ok(()) => QpRoute::Polished,
                 Err(why) if solved => QpRoute::PolishRejected(why),
@@ -378,51 +426,58 @@ impl QpSolver {
             }
         };
         match route {
-            QpRoute::Polished => {
-                self.m.copy_from(self.polisher.moves());
-                self.lambda.copy_from(self.polisher.multipliers());
-                if let Partition::Learning(l) = &mut self.partition {
-                    l.learn(theta, &self.lambda);
-                }
-            }
+            QpRoute::Polished => self.apply_certified(theta, u, warm),
             QpRoute::InteriorPoint | QpRoute::PolishRejected(_) => {
                 self.m.copy_from_slice(&sol.x);
+                u.rows_mut(0, law.nu).copy_from(&self.m.rows(0, law.nu));
             }
-            QpRoute::Failed | QpRoute::Unconstrained | QpRoute::Explicit(_) => {}
-        }
-        if route == QpRoute::Polished {
-            // The applied move is the affine law of the certified active set (rows with a
-            // positive multiplier) at θ: the same arithmetic as the explicit table's, so an
-            // online step and a step located in that set's stored region apply the same bits,
-            // and online, hybrid and explicit runs agree exactly wherever they find the same
-            // set. A dependent set (no law of its own) applies the polished moves.
-            let nc = law.g.nrows();
-            let key: Vec<usize> = (0..nc).filter(|&i| self.lambda[i] > 0.0).collect();
-            let (builder, nu) = (&self.builder, law.nu);
-            let entry = self.laws.entry(key).or_insert_with_key(|k| {
-                builder.law(k).map(|(gain, offset)| {
-                    let rows =
-                        (0..nu).flat_map(|j| gain.row(j).iter().copied().collect::<Vec<_>>());
-                    (rows.collect(), (0..nu).map(|j| offset[j] + 0.0).collect())
-                })
-            });
-            match entry {
-                Some((gain, offset)) => {
-                    let nt = theta.len();
-                    for j in 0..nu {
-                        u[j] = gain[j * nt..(j + 1) * nt]
-                            .iter()
-                            .zip(theta.iter())
-                            .fold(offset[j], |acc, (a, t)| acc + a * t);
-                    }
-                }
-                None => u.rows_mut(0, nu).copy_from(&self.m.rows(0, nu)),
-            }
-        } else if route != QpRoute::Failed {
-            u.rows_mut(0, law.nu).copy_from(&self.m.rows(0, law.nu));
+            QpRoute::Failed | QpRoute::Unconstrained | QpRoute::Explicit(_) | QpRoute::Warm => {}
         }
         let time_us = start.elapsed().as_secs_f64() * 1e6;
         QpStep { route, iterations, retried, time_us }
+    }
+
+    /// Applies the polisher's certified solution: its moves and multipliers, the learner's
+    /// region, the command of its active set's law into `u`, and the set into `warm`.
+    fn apply_certified(
+        &mut self,
+        theta: &DVector<f64>,
+        u: &mut DVector<f64>,
+        warm: &mut WarmStart,
+    ) {
+        self.m.copy_from(self.polisher.moves());
+        self.lambda.copy_from(self.polisher.multipliers());
+        if let Partition::Learning(l) = &mut self.partition {
+            l.learn(theta, &self.lambda);
+        }
+        // The applied move is the affine law of the certified active set (rows with a
+        // positive multiplier) at θ: the same arithmetic as the explicit table's, so an
+        // online step and a step located in that set's stored region apply the same bits,
+        // and online, hybrid and explicit runs agree exactly wherever they find the same set
+        // (a warm and a Clarabel step too). A dependent set (no law of its own) applies the
+        // polished moves.
+        let nc = self.law.g.nrows();
+        let key: Vec<usize> = (0..nc).filter(|&i| self.lambda[i] > 0.0).collect();
+        warm.0.clone_from(&key);
+        let (builder, nu) = (&self.builder, self.law.nu);
+        let entry = self.laws.entry(key).or_insert_with_key(|k| {
+            builder.law(k).map(|(gain, offset)| {
+                let rows = (0..nu).flat_map(|j| gain.row(j).iter().copied().collect::<Vec<_>>());
+                (rows.collect(), (0..nu).map(|j| offset[j] + 0.0).collect())
+            })
+        });
+        match entry {
+            Some((gain, offset)) => {
+                let nt = theta.len();
+                for j in 0..nu {
+                    u[j] = gain[j * nt..(j + 1) * nt]
+                        .iter()
+                        .zip(theta.iter())
+                        .fold(offset[j], |acc, (a, t)| acc + a * t);
+                }
+            }
+            None => u.rows_mut(0, nu).copy_from(&self.m.rows(0, nu)),
+        }
     }
 }
 

@@ -44,7 +44,7 @@ use crate::sim::outcome::{LaneTotals, MetricTotals};
 use crate::sim::plan::{
     GustStation, Plan, Scenario, TurbulenceField, TurbulenceInput, TurbulenceStation,
 };
-use crate::sim::qp::QpSolver;
+use crate::sim::qp::{QpSolver, WarmStart};
 use crate::sim::signal::MetricKind;
 use crate::sim::trajectory::{Recorder, Trajectory};
 use crate::sim::verdict::{Reason, Segments, Track};
@@ -520,6 +520,8 @@ struct QpScratch {
     u: DVector<f64>,
     /// Per lane.
     counters: Vec<QpCounters>,
+    /// Per lane: its warm start (the reference keeps one per sample too).
+    warm: Vec<WarmStart>,
 }
 
 /// One solve of a `Qp` law: per live sample lane, lane 0 first, θ in `f64` as the reference
@@ -544,7 +546,7 @@ fn qp_tick<T: Real, const L: usize>(
     moves: &mut [V<T, L>],
 ) {
     let (nx, nw, nu) = (x_ref.len(), w.len(), u_hold.len());
-    let QpScratch { theta, u, counters } = scratch;
+    let QpScratch { theta, u, counters, warm } = scratch;
     for l in 0..samples {
         if !alive[l] {
             continue;
@@ -565,7 +567,7 @@ fn qp_tick<T: Real, const L: usize>(
         for (i, ui) in u.iter_mut().enumerate() {
             *ui = u_hold[i % nu][l].f64();
         }
-        let r = qp.solver.solve(theta, u);
+        let r = qp.solver.solve_warm(theta, u, &mut warm[l]);
         counters[l].add(&r);
         // The histogram times Clarabel calls (with their polish), not the shortcut's
         // matrix-vector products.
@@ -723,6 +725,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         theta: DVector::zeros(lay.len()),
         u: DVector::zeros(moves * nu),
         counters: vec![QpCounters::default(); L],
+        warm: vec![WarmStart::default(); L],
     };
     // The moves of the last solve (one per period), the commands of the last du periods, the
     // estimator's input, and the preview (per lane in f64 as the reference forms it).

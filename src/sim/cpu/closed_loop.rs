@@ -32,7 +32,7 @@ use nalgebra::DVector;
 use super::super::loop_data::{LoopData, LoopLaw};
 use super::super::outcome::{LaneTotals, MetricTotals};
 use super::super::plan::{Plan, Scenario, TurbulenceField};
-use super::super::qp::QpSolver;
+use super::super::qp::{QpSolver, WarmStart};
 use super::super::trajectory::{Recorder, Trajectory};
 use super::super::verdict::{Reason, ScaleWatch, Segments, Track, VerdictSettings};
 use super::super::{QpCounters, SampleOutcome, SolveTimes};
@@ -238,6 +238,8 @@ pub fn run(
     // θ = [x̂; x_ref; w; u_prev; preview; committed].
     let lay = ld.layout;
     let mut theta = vec![0.0; lay.len()];
+    // The sample's own warm start: its answers never depend on the worker's other samples.
+    let mut warm = WarmStart::default();
     let (du, moves) = (lay.committed, lay.moves());
     // The moves of the last solve (one per period) and the commands of the last du periods.
     let mut schedule = DVector::zeros(moves * nu);
@@ -362,7 +364,8 @@ pub fn run(
                 LoopLaw::Affine { k, k0 } => affine(k, &theta, k0, schedule.as_mut_slice()),
                 LoopLaw::Qp(_) => {
                     let solved = qp.as_deref_mut().is_some_and(|solver| {
-                        let r = solver.solve(&DVector::from_column_slice(&theta), &mut schedule);
+                        let theta = DVector::from_column_slice(&theta);
+                        let r = solver.solve_warm(&theta, &mut schedule, &mut warm);
                         qp_counters.add(&r);
                         // The histogram times Clarabel calls (with their polish), not the
                         // shortcut's matrix-vector products.

@@ -56,7 +56,7 @@ use crate::sim::cpu::closed_loop::{dot_from, limit_tolerances};
 use crate::sim::loop_data::{LoopData, LoopLaw};
 use crate::sim::outcome::{LaneTotals, MetricTotals};
 use crate::sim::plan::{GustInput, Plan, Scenario, TurbulenceField};
-use crate::sim::qp::{QpRoute, QpSettings, QpStep};
+use crate::sim::qp::{QpRoute, QpSettings, QpStep, WarmStart};
 use crate::sim::verdict::{Reason, Segments, Track};
 use crate::sim::{Precision, QpCounters, SampleOutcome, SolveTimes};
 use nalgebra::DVector;
@@ -646,7 +646,7 @@ type Solved = (Vec<f64>, QpStep);
 /// Solves the parked lanes of one hand-off on the CPU, in parallel: lane `parked[q]` (of the
 /// chunk starting at `start`) at θ = `theta[q · nθ ..]`, through its design's solver (the
 /// shortcut, its partition, Clarabel and the polish: the batched kernel's `qp_tick` for one
-/// lane). Returns per parked lane its `nout` moves (a failed solve holds the previous
+/// lane, with the lane's `warm` start, `warm[q]`). Returns per parked lane its `nout` moves (a failed solve holds the previous
 /// command, once per move) and its step.
 fn solve_parked(
     qp: &GpuQp<'_>,
@@ -655,14 +655,16 @@ fn solve_parked(
     parked: &[u32],
     theta: &[f64],
     lay: &ThetaLayout,
+    warm: &mut [WarmStart],
 ) -> Result<Vec<Solved>, GpuError> {
     let (nth, nout, nu, hold_at) = (lay.len(), lay.moves() * lay.nu, lay.nu, lay.u_prev());
     let per = parked.len().div_ceil(pool.len().max(1)).max(1);
     let pieces: Vec<Result<Vec<Solved>, GpuError>> = parked
         .par_chunks(per)
+        .zip(warm.par_chunks_mut(per))
         .zip(pool.par_iter())
         .enumerate()
-        .map(|(i, (lanes, solvers))| {
+        .map(|(i, ((lanes, warm), solvers))| {
             let mut solvers = solvers.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
             let mut out = Vec::with_capacity(lanes.len());
             let mut th = DVector::zeros(nth);
@@ -680,7 +682,7 @@ fn solve_parked(
                     .ok_or_else(|| {
                         GpuError::Unsupported("closed_loop: a QP lane without a QP law".into())
                     })?;
-                let step = solver.solve(&th, &mut u);
+                let step = solver.solve_warm(&th, &mut u, &mut warm[j]);
                 out.push((u.iter().copied().collect(), step));
             }
             Ok(out)
@@ -711,6 +713,7 @@ fn answer_parked<T: GpuReal>(
     located: Option<&ExplicitGpuRun>,
     lay: &ThetaLayout,
     counters: &mut [QpCounters],
+    warm: &mut [WarmStart],
 ) -> Result<Vec<T>, GpuError> {
     let (nth, nout) = (lay.len(), lay.moves() * lay.nu);
     let count = parked.lanes.len();
@@ -735,7 +738,12 @@ fn answer_parked<T: GpuReal>(
     let lanes: Vec<u32> = to_host.iter().map(|&q| parked.lanes[q]).collect();
     let theta: Vec<f64> =
         to_host.iter().flat_map(|&q| &parked.theta[q * nth..(q + 1) * nth]).copied().collect();
-    let solved = solve_parked(qp, pool, parked.start, &lanes, &theta, lay)?;
+    let mut hints: Vec<WarmStart> =
+        lanes.iter().map(|&l| std::mem::take(&mut warm[l as usize])).collect();
+    let solved = solve_parked(qp, pool, parked.start, &lanes, &theta, lay, &mut hints)?;
+    for (&l, h) in lanes.iter().zip(hints) {
+        warm[l as usize] = h;
+    }
     qp.handed_off += to_host.len() as u64;
     for (&q, (u, step)) in to_host.iter().zip(&solved) {
         counters[parked.lanes[q] as usize].add(step);
@@ -1182,6 +1190,8 @@ fn run<T: GpuReal>(
             progress((done_lanes as f64 + frac * len as f64) / total as f64);
         };
         let mut counters = vec![QpCounters::default(); if is_qp { len } else { 0 }];
+        // Per chunk lane its warm start, as the CPU kernels keep one per sample.
+        let mut warm = vec![WarmStart::default(); if is_qp { len } else { 0 }];
         if let Some(q) = qp.as_mut() {
             // Per window: dispatch, then while lanes parked, solve them on the host, write
             // their moves back and dispatch again (the others are done or parked again).
@@ -1222,6 +1232,7 @@ fn run<T: GpuReal>(
                         located.as_ref(),
                         &layout.theta,
                         &mut counters,
+                        &mut warm,
                     )?;
                     ctx.write(&answers, 0, &moves)?;
                     ctx.write(&gather, 0, &[0u32])?;

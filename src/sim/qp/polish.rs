@@ -170,8 +170,7 @@ impl Polisher {
     /// Polishes the interior-point answer (duals `z`, slacks `s`) of `qp`. On success
     /// [`Self::moves`] and [`Self::multipliers`] hold the certified solution.
     pub fn polish(&mut self, qp: &Instance, z: &[f64], s: &[f64]) -> Result<(), Rejection> {
-        let (g, b, m_u) = (qp.g, qp.b, qp.m_u);
-        let nc = g.nrows();
+        let nc = qp.g.nrows();
         if !z.iter().chain(s).all(|v| v.is_finite()) {
             return Err(Rejection::NotFinite);
         }
@@ -180,13 +179,38 @@ impl Polisher {
         let mut working: Vec<usize> =
             (0..nc).filter(|&i| pull(i) > s[i] / self.v_norm[i]).collect();
         working.sort_by(|&a, &b| pull(b).total_cmp(&pull(a)).then(a.cmp(&b)));
+        self.correct_and_certify(qp, working, MAX_CORRECTIONS.max(nc))
+    }
+
+    /// Solves `qp` from the working set `rows` (e.g. the active set certified at a
+    /// neighbouring θ) instead of an interior-point answer: the same corrections (at most
+    /// `corrections` of them) and the same certificate as [`Self::polish`], so an accepted
+    /// point is the minimiser whatever the start was.
+    pub fn solve_from(
+        &mut self,
+        qp: &Instance,
+        rows: &[usize],
+        corrections: usize,
+    ) -> Result<(), Rejection> {
+        self.correct_and_certify(qp, rows.to_vec(), corrections)
+    }
+
+    /// Steps 2–6 of the method from the working set `working` (strongest first).
+    fn correct_and_certify(
+        &mut self,
+        qp: &Instance,
+        mut working: Vec<usize>,
+        corrections: usize,
+    ) -> Result<(), Rejection> {
+        let (g, b, m_u) = (qp.g, qp.b, qp.m_u);
+        let nc = g.nrows();
         let y_u = self.l.tr_mul(m_u);
         let y_scale = 1.0 + y_u.amax();
         let dual_tol = EPS_DUAL * y_scale;
         let mut y = y_u.clone();
         let mut seen: Vec<Vec<usize>> = Vec::new();
         let mut last = Rejection::Primal;
-        for _ in 0..=MAX_CORRECTIONS.max(nc) {
+        for _ in 0..=corrections {
             self.lambda.fill(0.0);
             if working.is_empty() {
                 // Bit for bit the unconstrained minimiser, as the shortcut applies it.
