@@ -723,6 +723,9 @@ fn plant_step(k: u32) {
     for (var j = 0u; j < na; j++) {
         let cmd = sg(P.s_acmd + j);
         var v = cmd;
+        // squall's `clip_scale`: the largest finite |position limit| (the `ltol` block's
+        // second half), and with a finite rate limit the window's edge |a| + step.
+        var scale = ld(P.o_ltol + na + j);
         if (ld(P.o_rfin + j) != 0.0) {
             let aj = sg(P.s_a + j);
             let rs = ld(P.o_rstep + j);
@@ -730,14 +733,15 @@ fn plant_step(k: u32) {
             let hi = aj + rs;
             v = select(v, lo, v < lo);
             v = select(v, hi, v > hi);
+            scale = max(scale, abs(aj) + rs);
         }
         let lower = ld(P.o_lo + j);
         let upper = ld(P.o_hi + j);
         v = select(v, lower, v < lower);
         v = select(v, upper, v > upper);
         // squall's `clipped` (src/sim/cpu/closed_loop.rs): changed by more than CLIP_ULPS ulps
-        // of the larger magnitude, or NaN.
-        let c = v != cmd && !(abs(v - cmd) <= CLIP_REL * max(abs(v), abs(cmd)));
+        // of the largest magnitude (command, output, limits, rate window), or NaN.
+        let c = v != cmd && !(abs(v - cmd) <= CLIP_REL * max(max(abs(v), abs(cmd)), scale));
         iset(P.i_sat + j, ig(P.i_sat + j) + select(0u, 1u, c));
         any_clip = any_clip || c;
         let tol = ld(P.o_ltol + j);

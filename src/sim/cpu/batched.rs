@@ -37,7 +37,7 @@ use std::ops::{Add, Mul, Sub};
 
 use nalgebra::DVector;
 
-use super::closed_loop::{CLIP_ULPS, limit_tolerances};
+use super::closed_loop::{CLIP_ULPS, limit_scales, limit_tolerances};
 use super::simd::{Isa, IsaKernels, run_isa};
 use crate::sim::loop_data::{LoopData, LoopLaw};
 use crate::sim::outcome::{LaneTotals, MetricTotals};
@@ -693,6 +693,28 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         .collect();
     let limit_tol: Vec<V<T, L>> =
         (0..na).map(|j| std::array::from_fn(|l| T::of(tols[l][j]))).collect();
+    // The reference's `clip_scale` without a branch: the largest finite |position limit|, and
+    // the rate window's edge |a| + step weighted by whether the rate limit is finite (1 or 0;
+    // the step itself 0 then, not +∞).
+    let scales: Vec<Vec<f64>> =
+        job.loops.iter().map(|d| limit_scales(&d.lower, &d.upper)).collect();
+    let limit_scale: Vec<V<T, L>> =
+        (0..na).map(|j| std::array::from_fn(|l| T::of(scales[l][j]))).collect();
+    let rate_on: Vec<V<T, L>> = (0..na)
+        .map(|j| {
+            std::array::from_fn(|l| {
+                T::of(if (job.loops[l].rate_per_s[j] * dt).is_finite() { 1.0 } else { 0.0 })
+            })
+        })
+        .collect();
+    let rate_fin: Vec<V<T, L>> = (0..na)
+        .map(|j| {
+            std::array::from_fn(|l| {
+                let step = job.loops[l].rate_per_s[j] * dt;
+                T::of(if step.is_finite() { step } else { 0.0 })
+            })
+        })
+        .collect();
     let rho: V<f64, L> = std::array::from_fn(|l| job.loops[l].rho);
 
     // Per-lane scenario.
@@ -1096,6 +1118,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         for j in 0..na {
             let (aj, cmd, step) = (&mut a[j], &a_cmd[j], &rate_step[j]);
             let (lo_j, hi_j, tol) = (&lower[j], &upper[j], &limit_tol[j]);
+            let (lim, on, fin) = (&limit_scale[j], &rate_on[j], &rate_fin[j]);
             let (sat_j, at_j) = (&mut sat[j], &mut at_lim[j]);
             for l in 0..L {
                 let mut v = cmd[l];
@@ -1105,8 +1128,10 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                 v = if v < lo_j[l] { lo_j[l] } else { v };
                 v = if v > hi_j[l] { hi_j[l] } else { v };
                 // The reference's `clipped`, as a select: changed by more than CLIP_REL of
-                // the larger magnitude, or NaN.
-                let (d, m) = ((v - cmd[l]).abs(), sel_max(v.abs(), cmd[l].abs()));
+                // the largest magnitude (command, output, limits, rate window), or NaN.
+                let window = on[l] * aj[l].abs() + fin[l];
+                let scale = sel_max(lim[l], window);
+                let (d, m) = ((v - cmd[l]).abs(), sel_max(sel_max(v.abs(), cmd[l].abs()), scale));
                 #[allow(clippy::float_cmp, reason = "an unchanged value is not clipped")]
                 let c = u64::from((v != cmd[l]) & !(d <= T::CLIP_REL * m));
                 sat_j[l] += c;

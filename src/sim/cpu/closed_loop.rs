@@ -175,21 +175,44 @@ fn affine(m: &[f64], z: &[f64], c: &[f64], out: &mut [f64]) {
     }
 }
 
-/// How many ulps (of the larger magnitude) the limiter may move a command without it
-/// counting as clipped; see [`clipped`].
+/// How many ulps (of the largest magnitude the limiter works with) it may move a command
+/// without it counting as clipped; see [`clipped`].
 pub(crate) const CLIP_ULPS: f64 = 64.0;
 
 /// Whether the limiter clipped: its output `v` differs from the command `cmd` by more than
-/// [`CLIP_ULPS`] ulps of the larger magnitude (or either is NaN). A constrained law at an
-/// active rate or position constraint hands over a command a few ulps past the bound (its
-/// u_prev ± rate·dt and the limiter's a ± step round differently): trimming that is neither
-/// saturation nor a nonlinearity of the loop. Measured on `gla_nominal` before this rule:
-/// 104 of the limiter's 1 137 changes were 1e-16–1e-15 of the value, the rest 1e-5 or more.
-/// Every backend applies this rule (the batched kernels in their element type's ulps).
-pub(crate) fn clipped(v: f64, cmd: f64) -> bool {
+/// [`CLIP_ULPS`] ulps of the largest magnitude its arithmetic works with — `v`, `cmd` and
+/// `scale` ([`clip_scale`]: the actuator's position limits and rate window) — or either is
+/// NaN. A constrained law at an active rate or position constraint hands over a command a
+/// little past the bound: its u_prev ± rate·dt and the limiter's a ± step round differently,
+/// and its command is the sum of a gain row times θ, certified to rounding of those terms.
+/// Measured before this rule: on `gla_nominal` 104 of the limiter's 1 137 changes were
+/// 1e-16–1e-15 of the value, the rest 1e-5 or more; on `gla_weights`' QPs the changes at the
+/// rate bound were 4e-17–9e-16 rad (up to 130 ulps of the value, 1e-11 of it where a ± step
+/// cancels to 4e-6 rad), against a window a ± step of 9e-3 rad and limits of ±0.14 rad.
+/// Trimming that is neither saturation nor a nonlinearity of the loop. Every backend applies
+/// this rule (the batched kernels in their element type's ulps).
+pub(crate) fn clipped(v: f64, cmd: f64, scale: f64) -> bool {
     #[allow(clippy::float_cmp, reason = "an unchanged value is not clipped")]
     let changed = v != cmd;
-    changed && !((v - cmd).abs() <= CLIP_ULPS * f64::EPSILON * v.abs().max(cmd.abs()))
+    changed && !((v - cmd).abs() <= CLIP_ULPS * f64::EPSILON * v.abs().max(cmd.abs()).max(scale))
+}
+
+/// The magnitude scale of one actuator's limiter step for [`clipped`]: its largest finite
+/// position limit `limit` ([`limit_scales`]) and, with a finite rate `step`, the rate
+/// window's edge |a| + step (a: the actuator's last output).
+pub(crate) fn clip_scale(limit: f64, a: f64, step: f64) -> f64 {
+    if step.is_finite() { limit.max(a.abs() + step) } else { limit }
+}
+
+/// Per actuator its largest finite |position limit| (0 with none), for [`clip_scale`].
+pub(crate) fn limit_scales(lower: &[f64], upper: &[f64]) -> Vec<f64> {
+    lower
+        .iter()
+        .zip(upper)
+        .map(|(&lo, &hi)| {
+            [lo, hi].into_iter().filter(|b| b.is_finite()).fold(0.0_f64, |m, b| m.max(b.abs()))
+        })
+        .collect()
 }
 
 /// Tolerance of `limit_fraction` per actuator: `fraction` of its range, or of its largest
@@ -266,6 +289,7 @@ pub fn run(
     let mut at_limit_counts = vec![0u64; na];
     let mut any_at_limit_steps = 0u64;
     let limit_tol = limit_tolerances(&ld.lower, &ld.upper, set.limit_tolerance);
+    let limit_scale = limit_scales(&ld.lower, &ld.upper);
     let mut limited = false;
     let mut qp_counters = QpCounters::default();
 
@@ -399,7 +423,7 @@ pub fn run(
                 v = v.clamp(a[j] - step, a[j] + step);
             }
             v = v.clamp(ld.lower[j], ld.upper[j]);
-            let c = clipped(v, a_cmd[j]);
+            let c = clipped(v, a_cmd[j], clip_scale(limit_scale[j], a[j], step));
             if c {
                 sat_counts[j] += 1;
                 any = true;
@@ -538,13 +562,25 @@ mod tests {
         let bound: f64 = 0.008_726_646_259_971_648; // 100°/s over 5 ms, rad
         // A few ulps past the bound, as a QP at an active rate constraint hands it over.
         let past = f64::from_bits(bound.to_bits() + 3);
-        assert!(!clipped(bound, past) && !clipped(-bound, -past) && !clipped(bound, bound));
+        assert!(!clipped(bound, past, 0.0) && !clipped(-bound, -past, 0.0));
+        assert!(!clipped(bound, bound, 0.0));
         // The rule's edge: 64 ulps of the magnitude in, beyond it out.
-        assert!(!clipped(bound, bound * (1.0 + 62.0 * f64::EPSILON)));
-        assert!(clipped(bound, bound * (1.0 + 65.0 * f64::EPSILON)));
+        assert!(!clipped(bound, bound * (1.0 + 62.0 * f64::EPSILON), 0.0));
+        assert!(clipped(bound, bound * (1.0 + 65.0 * f64::EPSILON), 0.0));
         // Real clips, however small against the value, and NaN.
-        assert!(clipped(bound, bound * (1.0 + 1e-12)) && clipped(0.0, 1e-300));
-        assert!(clipped(f64::NAN, f64::NAN) && clipped(bound, f64::NAN));
+        assert!(clipped(bound, bound * (1.0 + 1e-12), 0.0) && clipped(0.0, 1e-300, 0.0));
+        assert!(clipped(f64::NAN, f64::NAN, 0.0) && clipped(bound, f64::NAN, 0.0));
+        // The limiter's own magnitudes set the scale: at a rate window a ± step that cancels
+        // (a = −step: v = a + step ≈ 0), a change of 24 ulps of the window's edge is rounding
+        // (gla_weights' QP at k = 80: cmd −3.65984045360912e-6, v −3.65984045365073e-6).
+        let (a, lim) = (-bound, 0.139_626_340_159_546_37); // 8°
+        let (v, cmd) = (-3.659_840_453_650_725_6e-6, -3.659_840_453_609_122_8e-6);
+        assert!(clipped(v, cmd, 0.0), "against the value alone it is 1.1e-11 of it");
+        assert!(!clipped(v, cmd, clip_scale(0.0, a, bound)) && !clipped(v, cmd, lim));
+        // …and the position limits: 64 ulps of 8° is 2e-15 rad; 1e-14 rad is a clip.
+        assert!(!clipped(0.05, 0.05 + 1.5e-15, clip_scale(lim, 0.05, f64::INFINITY)));
+        assert!(clipped(0.05, 0.05 + 1e-14, clip_scale(lim, 0.05, f64::INFINITY)));
+        assert_eq!(limit_scales(&[-lim, f64::NEG_INFINITY], &[0.1, f64::INFINITY]), [lim, 0.0]);
     }
 
     /// The settling time by its definition, from the whole history.

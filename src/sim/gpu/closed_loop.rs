@@ -52,7 +52,7 @@ use crate::control::explicit::{ExplicitLaw, PwaTable};
 use crate::control::{Controller, ThetaLayout};
 use crate::sim::cpu::Solvers;
 use crate::sim::cpu::batched::Real;
-use crate::sim::cpu::closed_loop::{dot_from, limit_tolerances};
+use crate::sim::cpu::closed_loop::{dot_from, limit_scales, limit_tolerances};
 use crate::sim::loop_data::{LoopData, LoopLaw};
 use crate::sim::outcome::{LaneTotals, MetricTotals};
 use crate::sim::plan::{GustInput, Plan, Scenario, TurbulenceField};
@@ -404,7 +404,8 @@ fn loop_lens(ld: &LoopData) -> [usize; 22] {
         ld.trim.len(),
         na,
         na,
-        na,
+        // Limit tolerances, then the clip rule's limit scales.
+        2 * na,
         ug,
         g,
         gw,
@@ -446,6 +447,8 @@ fn pack_loop<T: GpuReal>(plan: &Plan, ld: &LoopData, out: &mut Vec<T>) {
     out.extend(ld.rate_per_s.iter().map(|&r| T::of(if (r * dt).is_finite() { 1.0 } else { 0.0 })));
     let tols = limit_tolerances(&ld.lower, &ld.upper, plan.settings.limit_tolerance);
     out.extend(tols.iter().map(|&v| T::of(v)));
+    // The `ltol` block's second half: the limit scales of the clip rule (`clip_scale`).
+    out.extend(limit_scales(&ld.lower, &ld.upper).iter().map(|&v| T::of(v)));
     // A QP law: U = −H⁻¹F as its solver forms it, G, w and S, matrices row-major.
     if let LoopLaw::Qp(q) = &ld.law {
         let u = crate::sim::qp::unconstrained_gain(q).unwrap_or_else(|| q.f.map(|_| f64::NAN));
