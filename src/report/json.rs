@@ -164,6 +164,7 @@ pub fn summary(r: &Results) -> Value {
                     "other_regions_fraction": frac(q.explicit),
                     "warm_steps": q.warm,
                     "warm_fraction": frac(q.warm),
+                    "warm_median_us": num(q.warm_us.0), "warm_p99_us": num(q.warm_us.1),
                     "clarabel_fraction": num(q.clarabel_fraction()),
                     "median_us": num(q.median_us), "p99_us": num(q.p99_us),
                     "max_us": num(q.max_us), "failures": q.failures, "retries": q.retries,

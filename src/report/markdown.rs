@@ -505,7 +505,8 @@ pub fn report(r: &Results) -> String {
              called only when none holds, and its answer is polished on its active set (a \
              fallback applies the interior-point answer). A call that stops without a solution is \
              retried once on a solver set up for that step's data. Times are per Clarabel call, \
-             polish and retry included.\n"
+             polish, retry and a failed warm start before it included; a warm step's own median \
+             is given beside its share.\n"
         );
         let _ = writeln!(
             o,
@@ -535,7 +536,11 @@ pub fn report(r: &Results) -> String {
                 q.steps,
                 frac(q.unconstrained),
                 frac(q.explicit),
-                frac(q.warm),
+                if q.warm == 0 {
+                    frac(q.warm)
+                } else {
+                    format!("{} (median {:.1} µs)", frac(q.warm), q.warm_us.0)
+                },
                 q.solves,
                 fmt(q.clarabel_fraction()),
                 fmt(q.median_us),

@@ -128,6 +128,7 @@ pub fn bench_qp(study: Arc<Study>, samples: usize) -> Result<Vec<serde_json::Val
             "variables": q.size.0, "constraints": q.size.1,
             "steps": q.steps, "solves": q.solves, "failures": q.failures,
             "warm_fraction": frac(q.warm),
+            "warm_median_us": q.warm_us.0, "warm_p99_us": q.warm_us.1,
             "clarabel_fraction": q.clarabel_fraction(), "polish_fallbacks": q.polish_fallbacks,
             "median_us": q.median_us, "p99_us": q.p99_us, "max_us": q.max_us,
             "mean_iterations": q.mean_iterations,

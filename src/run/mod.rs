@@ -184,6 +184,8 @@ pub struct QpResult {
     /// Steps served by the lane's warm start (its last certified active set), without
     /// Clarabel.
     pub warm: u64,
+    /// Median and 99th percentile of the warm-start steps' times (µs; NaN without any).
+    pub warm_us: (f64, f64),
     /// Failed solves.
     pub failures: u64,
     /// Solves retried on a solver set up for the step's data.
@@ -647,6 +649,7 @@ pub fn run(
                         unconstrained,
                         explicit,
                         warm,
+                        warm_us: (t.warm_quantile_us(0.5), t.warm_quantile_us(0.99)),
                         polish_fallbacks: runs.iter().map(|o| o.qp.polish_fallbacks).sum(),
                         median_us: t.quantile_us(0.5),
                         p99_us: t.quantile_us(0.99),

@@ -569,11 +569,9 @@ fn qp_tick<T: Real, const L: usize>(
         }
         let r = qp.solver.solve_warm(theta, u, &mut warm[l]);
         counters[l].add(&r);
-        // The histogram times Clarabel calls (with their polish), not the shortcut's
-        // matrix-vector products.
-        if r.called_clarabel() {
-            qp.times.add(r.time_us);
-        }
+        // The histograms time Clarabel calls (with their polish) and warm steps, not the
+        // shortcut's matrix-vector products.
+        qp.times.record(&r);
         for (i, mi) in moves.iter_mut().enumerate() {
             mi[l] = T::of(u[i]);
         }

@@ -391,11 +391,9 @@ pub fn run(
                         let theta = DVector::from_column_slice(&theta);
                         let r = solver.solve_warm(&theta, &mut schedule, &mut warm);
                         qp_counters.add(&r);
-                        // The histogram times Clarabel calls (with their polish), not the
-                        // shortcut's matrix-vector products.
-                        if r.called_clarabel() {
-                            solve_times.add(r.time_us);
-                        }
+                        // The histograms time Clarabel calls (with their polish) and warm
+                        // steps, not the shortcut's matrix-vector products.
+                        solve_times.record(&r);
                         r.solved()
                     });
                     if !solved {

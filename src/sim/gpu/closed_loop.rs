@@ -750,9 +750,7 @@ fn answer_parked<T: GpuReal>(
     qp.handed_off += to_host.len() as u64;
     for (&q, (u, step)) in to_host.iter().zip(&solved) {
         counters[parked.lanes[q] as usize].add(step);
-        if step.called_clarabel() {
-            qp.times.add(step.time_us);
-        }
+        qp.times.record(step);
         put(q, u);
     }
     Ok(moves)
