@@ -9,9 +9,15 @@
 //!    constraint active with a zero multiplier) goes to Clarabel and the polish, which return
 //!    the same point to rounding. Where θ makes m_u not finite the comparison fails and the
 //!    step goes to Clarabel as before.
-//! 2. **Clarabel.** Only q = F θ and b = w + S θ change (`update_q` / `update_b`, which need
+//! 2. **Warm start** ([`WarmStart`], [`QpSolver::solve_warm`]; after the explicit partition
+//!    when there is one). The lane's last certified active set, corrected and certified by
+//!    the polish's active-set steps ([`polish::Polisher::solve_from`]): in MPC the active set
+//!    rarely changes from one step to the next (`gla_nominal`'s `mpc_lqg_du3_qp`: 26 040 of
+//!    26 084 Clarabel calls had the previous call's set), and this costs a KKT solve and the
+//!    certificate (22 µs median there) instead of an interior-point solve (220 µs).
+//! 3. **Clarabel.** Only q = F θ and b = w + S θ change (`update_q` / `update_b`, which need
 //!    presolve off).
-//! 3. **Polish** ([`polish`]): the active set guessed from Clarabel's duals and slacks, its KKT
+//! 4. **Polish** ([`polish`]): the active set guessed from Clarabel's duals and slacks, its KKT
 //!    system solved directly, the candidate accepted only with a KKT certificate; a rejected
 //!    polish applies the interior-point answer and is counted. The applied moves then do not
 //!    depend on Clarabel's tolerance.
