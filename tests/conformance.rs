@@ -124,12 +124,13 @@ fn compare(
         // QP laws: the same solver calls in the same places, so the same counters and the
         // same number of timed Clarabel calls (the times themselves are wall clock).
         let (ta, tb) = (&reference.outcomes.solve_times[c], &other.outcomes.solve_times[c]);
-        if ta.count() != tb.count() {
+        let timed = |t: &squall::sim::SolveTimes| (t.clarabel.count(), t.warm.count());
+        if timed(ta) != timed(tb) {
             bad.push(format!(
-                "{}/{name}: {} vs {} timed Clarabel calls",
+                "{}/{name}: {:?} vs {:?} timed (Clarabel calls, warm steps)",
                 study.name,
-                ta.count(),
-                tb.count()
+                timed(ta),
+                timed(tb)
             ));
         }
         for (s, (a, b)) in ra.iter().zip(rb).enumerate() {
@@ -569,7 +570,7 @@ fn batched_lane_whose_qp_fails_holds_its_command_like_the_reference() {
         assert!(same_bits(x, y), "sample {s} (h0 = {}): {x:?}\nvs {y:?}", h0[s]);
         assert!(x.qp.failures > 0, "sample {s}: the QP must fail somewhere: {:?}", x.qp);
     }
-    assert_eq!(a.solve_times[0].count(), b.solve_times[0].count());
+    assert_eq!(a.solve_times[0].clarabel.count(), b.solve_times[0].clarabel.count());
     // Command histories, every step: the batched lane's equal the reference's, and on every
     // tick whose QP is empty (h above the ceiling) the command is the one held before it.
     let steps = plan.settings.steps;

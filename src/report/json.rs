@@ -154,8 +154,7 @@ pub fn summary(r: &Results) -> Value {
                 // `explicit_steps` those another region of the explicit partition served,
                 // `warm_steps` those the lane's last certified active set served (certified
                 // again by the polish's active-set steps).
-                let frac =
-                    |n: u64| num(if q.steps == 0 { f64::NAN } else { n as f64 / q.steps as f64 });
+                let frac = |n: u64| num(q.share(n));
                 v["qp"] = json!({
                     "steps": q.steps, "solves": q.solves,
                     "unconstrained_steps": q.unconstrained,

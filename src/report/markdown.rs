@@ -513,8 +513,7 @@ pub fn report(r: &Results) -> String {
             "| controller | variables | constraints | partition | steps | region 0 | other regions | warm start | Clarabel calls | Clarabel fraction | median µs | p99 µs | max µs | mean iterations | retries | failures | polish fallbacks |\n|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"
         );
         for (c, q) in qps {
-            let frac =
-                |n: u64| fmt(if q.steps == 0 { f64::NAN } else { n as f64 / q.steps as f64 });
+            let frac = |n: u64| fmt(q.share(n));
             let partition = match &c.design.explicit {
                 None => "online".to_string(),
                 Some(x) => format!(

@@ -1,8 +1,9 @@
 //! Closed-loop benchmarks: `squall bench loop` (a study's `Affine` loops on a backend, the
 //! scalar reference beside it, same plan, same run) and `squall bench qp` (QP-in-the-loop
 //! solve times, with the lanes' warm starts and without: the latter sends every constrained
-//! step to Clarabel, so its per-solve times are Clarabel's own). Throughput is sample-steps/s; GFLOP/s counts the multiply-adds of the plant,
-//! law, estimator and allocation ([`LoopData::flops_per_step`]) on the nominal loop.
+//! step to Clarabel, so its per-solve times are Clarabel's own). Throughput is sample-steps/s;
+//! GFLOP/s counts the multiply-adds of the plant, law, estimator and allocation
+//! ([`LoopData::flops_per_step`]) on the nominal loop.
 
 use std::sync::Arc;
 use std::time::Instant;
@@ -120,14 +121,13 @@ pub fn bench_qp(study: Arc<Study>, samples: usize) -> Result<Vec<serde_json::Val
         let (cold, cold_s) = at(false)?;
         let c = &r.controllers[0];
         let (Some(q), Some(qc)) = (&c.qp, &cold.controllers[0].qp) else { continue };
-        let frac = |n: u64| if q.steps == 0 { f64::NAN } else { n as f64 / q.steps as f64 };
         lines.push(serde_json::json!({
             "bench": format!("qp/{}/{}", study.name, c.name),
             "threads": rayon::current_num_threads(),
             "samples": r.plan.samples(),
             "variables": q.size.0, "constraints": q.size.1,
             "steps": q.steps, "solves": q.solves, "failures": q.failures,
-            "warm_fraction": frac(q.warm),
+            "warm_fraction": q.share(q.warm),
             "warm_median_us": q.warm_us.0, "warm_p99_us": q.warm_us.1,
             "clarabel_fraction": q.clarabel_fraction(), "polish_fallbacks": q.polish_fallbacks,
             "median_us": q.median_us, "p99_us": q.p99_us, "max_us": q.max_us,

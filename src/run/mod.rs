@@ -202,7 +202,12 @@ pub struct QpResult {
 impl QpResult {
     /// The share of controller steps that called Clarabel (NaN without steps).
     pub fn clarabel_fraction(&self) -> f64 {
-        if self.steps == 0 { f64::NAN } else { self.solves as f64 / self.steps as f64 }
+        self.share(self.solves)
+    }
+
+    /// `n` as a share of the controller steps (NaN without steps).
+    pub fn share(&self, n: u64) -> f64 {
+        if self.steps == 0 { f64::NAN } else { n as f64 / self.steps as f64 }
     }
 }
 
@@ -649,11 +654,11 @@ pub fn run(
                         unconstrained,
                         explicit,
                         warm,
-                        warm_us: (t.warm_quantile_us(0.5), t.warm_quantile_us(0.99)),
+                        warm_us: (t.warm.quantile_us(0.5), t.warm.quantile_us(0.99)),
                         polish_fallbacks: runs.iter().map(|o| o.qp.polish_fallbacks).sum(),
-                        median_us: t.quantile_us(0.5),
-                        p99_us: t.quantile_us(0.99),
-                        max_us: t.max_us,
+                        median_us: t.clarabel.quantile_us(0.5),
+                        p99_us: t.clarabel.quantile_us(0.99),
+                        max_us: t.clarabel.max_us,
                         failures: runs.iter().map(|o| o.qp.failures).sum(),
                         retries: runs.iter().map(|o| o.qp.retries).sum(),
                         mean_iterations: if solves > 0 {

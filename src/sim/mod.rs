@@ -162,99 +162,95 @@ pub struct SampleOutcome {
     pub qp: QpCounters,
 }
 
-/// Per-solve wall-time histograms (log-spaced bins, so memory stays O(1) per run): the steps
-/// that called Clarabel (with their polish, retry and any failed warm start before them),
-/// and apart the steps a warm start served.
+/// A wall-time histogram (log-spaced bins, so memory stays O(1) per run).
 #[derive(Debug, Clone, PartialEq)]
-pub struct SolveTimes {
-    /// Counts per bin (Clarabel calls).
+pub struct TimeHistogram {
+    /// Counts per bin.
     pub bins: Vec<u64>,
-    /// Largest time seen (µs; Clarabel calls).
+    /// Largest time seen (µs).
     pub max_us: f64,
-    /// Counts per bin (warm-start steps).
-    pub warm_bins: Vec<u64>,
-    /// Largest time seen (µs; warm-start steps).
-    pub warm_max_us: f64,
 }
 
-impl SolveTimes {
+impl TimeHistogram {
     const BINS: usize = 1200;
     const LO_US: f64 = 0.1;
     const DECADES: f64 = 6.0;
 
-    /// Empty histograms.
+    /// Empty histogram.
     pub fn new() -> Self {
-        SolveTimes {
-            bins: vec![0; Self::BINS],
-            max_us: 0.0,
-            warm_bins: vec![0; Self::BINS],
-            warm_max_us: 0.0,
-        }
+        TimeHistogram { bins: vec![0; Self::BINS], max_us: 0.0 }
     }
-    fn bin(us: f64) -> usize {
+    /// Adds one time.
+    pub fn add(&mut self, us: f64) {
         let pos = ((us.max(Self::LO_US) / Self::LO_US).log10() / Self::DECADES * Self::BINS as f64)
             as usize;
-        pos.min(Self::BINS - 1)
-    }
-    /// Adds the time of one Clarabel call.
-    pub fn add(&mut self, us: f64) {
-        self.bins[Self::bin(us)] += 1;
+        self.bins[pos.min(Self::BINS - 1)] += 1;
         self.max_us = self.max_us.max(us);
     }
-    /// Adds one QP step's time where it belongs: a Clarabel call, or a warm-start step (the
-    /// shortcut and the partition are not timed).
-    pub fn record(&mut self, step: &qp::QpStep) {
-        if step.called_clarabel() {
-            self.add(step.time_us);
-        } else if step.route == qp::QpRoute::Warm {
-            self.warm_bins[Self::bin(step.time_us)] += 1;
-            self.warm_max_us = self.warm_max_us.max(step.time_us);
-        }
-    }
     /// Merges another histogram.
-    pub fn merge(&mut self, other: &SolveTimes) {
+    pub fn merge(&mut self, other: &TimeHistogram) {
         for (a, b) in self.bins.iter_mut().zip(&other.bins) {
             *a += b;
         }
-        for (a, b) in self.warm_bins.iter_mut().zip(&other.warm_bins) {
-            *a += b;
-        }
         self.max_us = self.max_us.max(other.max_us);
-        self.warm_max_us = self.warm_max_us.max(other.warm_max_us);
     }
-    /// Number of Clarabel calls recorded.
+    /// Number of times recorded.
     pub fn count(&self) -> u64 {
         self.bins.iter().sum()
     }
-    /// Quantile of the Clarabel calls (bin centre; resolution 1.2% of the value).
+    /// Quantile (bin centre; resolution 1.2% of the value; NaN when empty).
     pub fn quantile_us(&self, p: f64) -> f64 {
-        Self::quantile(&self.bins, self.max_us, p)
-    }
-    /// Quantile of the warm-start steps.
-    pub fn warm_quantile_us(&self, p: f64) -> f64 {
-        Self::quantile(&self.warm_bins, self.warm_max_us, p)
-    }
-    fn quantile(bins: &[u64], max_us: f64, p: f64) -> f64 {
-        let n: u64 = bins.iter().sum();
+        let n = self.count();
         if n == 0 {
             return f64::NAN;
         }
         let target = (p * n as f64).ceil().max(1.0) as u64;
         let mut acc = 0;
-        for (i, c) in bins.iter().enumerate() {
+        for (i, c) in self.bins.iter().enumerate() {
             acc += c;
             if acc >= target {
                 let centre = (i as f64 + 0.5) / Self::BINS as f64 * Self::DECADES;
-                return (Self::LO_US * 10f64.powf(centre)).min(max_us);
+                return (Self::LO_US * 10f64.powf(centre)).min(self.max_us);
             }
         }
-        max_us
+        self.max_us
     }
 }
 
-impl Default for SolveTimes {
+impl Default for TimeHistogram {
     fn default() -> Self {
         Self::new()
+    }
+}
+
+/// Per-solve wall times of a QP law: the steps that called Clarabel (with their polish,
+/// retry and any failed warm start before them), and apart the steps a warm start served.
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct SolveTimes {
+    /// Clarabel calls.
+    pub clarabel: TimeHistogram,
+    /// Warm-start steps.
+    pub warm: TimeHistogram,
+}
+
+impl SolveTimes {
+    /// Empty histograms.
+    pub fn new() -> Self {
+        Self::default()
+    }
+    /// Adds one QP step's time where it belongs: a Clarabel call, or a warm-start step (the
+    /// shortcut and the partition are not timed).
+    pub fn record(&mut self, step: &qp::QpStep) {
+        if step.called_clarabel() {
+            self.clarabel.add(step.time_us);
+        } else if step.route == qp::QpRoute::Warm {
+            self.warm.add(step.time_us);
+        }
+    }
+    /// Merges another run's times.
+    pub fn merge(&mut self, other: &SolveTimes) {
+        self.clarabel.merge(&other.clarabel);
+        self.warm.merge(&other.warm);
     }
 }
 
@@ -412,14 +408,14 @@ mod tests {
         t.record(&step(QpRoute::Warm, 20.0));
         t.record(&step(QpRoute::Unconstrained, 0.0));
         t.record(&step(QpRoute::Explicit(3), 0.0));
-        assert_eq!(t.count(), 3);
-        let (median, warm) = (t.quantile_us(0.5), t.warm_quantile_us(0.5));
+        assert_eq!((t.clarabel.count(), t.warm.count()), (3, 1));
+        let (median, warm) = (t.clarabel.quantile_us(0.5), t.warm.quantile_us(0.5));
         assert!((median / 220.0 - 1.0).abs() < 0.012 && (warm / 20.0 - 1.0).abs() < 0.012);
-        assert_eq!((t.max_us, t.warm_max_us), (240.0, 20.0));
+        assert_eq!((t.clarabel.max_us, t.warm.max_us), (240.0, 20.0));
         let mut merged = SolveTimes::new();
         merged.merge(&t);
         merged.merge(&t);
-        assert_eq!((merged.count(), merged.warm_bins.iter().sum::<u64>()), (6, 2));
-        assert!(SolveTimes::new().warm_quantile_us(0.5).is_nan());
+        assert_eq!((merged.clarabel.count(), merged.warm.count()), (6, 2));
+        assert!(SolveTimes::new().warm.quantile_us(0.5).is_nan());
     }
 }

@@ -12,9 +12,10 @@
 //! 2. **Warm start** ([`WarmStart`], [`QpSolver::solve_warm`]; after the explicit partition
 //!    when there is one). The lane's last certified active set, corrected and certified by
 //!    the polish's active-set steps ([`polish::Polisher::solve_from`]): in MPC the active set
-//!    rarely changes from one step to the next (`gla_nominal`'s `mpc_lqg_du3_qp`: 26 040 of
-//!    26 084 Clarabel calls had the previous call's set), and this costs a KKT solve and the
-//!    certificate (22 µs median there) instead of an interior-point solve (220 µs).
+//!    rarely changes from one step to the next (`gla_nominal`'s `mpc_lqg_du3_qp`, counted once
+//!    with a scratch harness: 26 040 of 26 084 Clarabel calls had the previous call's set),
+//!    and this costs a KKT solve and the certificate (22 µs median there, `bench qp`) instead
+//!    of an interior-point solve (220 µs).
 //! 3. **Clarabel.** Only q = F θ and b = w + S θ change (`update_q` / `update_b`, which need
 //!    presolve off).
 //! 4. **Polish** ([`polish`]): the active set guessed from Clarabel's duals and slacks, its KKT

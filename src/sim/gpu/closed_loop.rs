@@ -648,9 +648,9 @@ type Solved = (Vec<f64>, QpStep);
 
 /// Solves the parked lanes of one hand-off on the CPU, in parallel: lane `parked[q]` (of the
 /// chunk starting at `start`) at θ = `theta[q · nθ ..]`, through its design's solver (the
-/// shortcut, its partition, Clarabel and the polish: the batched kernel's `qp_tick` for one
-/// lane, with the lane's `warm` start, `warm[q]`). Returns per parked lane its `nout` moves (a failed solve holds the previous
-/// command, once per move) and its step.
+/// shortcut, its partition, the lane's warm start `warm[q]`, Clarabel and the polish: the
+/// batched kernel's `qp_tick` for one lane). Returns per parked lane its `nout` moves (a
+/// failed solve holds the previous command, once per move) and its step.
 fn solve_parked(
     qp: &GpuQp<'_>,
     pool: &[Mutex<Solvers>],
