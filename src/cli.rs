@@ -313,11 +313,17 @@ fn cmd_run(study_path: &Path, args: RunArgs) -> anyhow::Result<u8> {
         let st = &c.stability;
         let modes: Vec<String> =
             st.by_status.iter().map(|s| format!("{} {}", s.status.as_str(), s.count)).collect();
+        // Draws of several runs (a grid, several scenarios): the trials are the draws.
+        let trials = if st.runs == st.samples {
+            st.samples.to_string()
+        } else {
+            format!("{} draws ({} runs)", st.samples, st.runs)
+        };
         eprintln!(
             "  {:<16} failures {}/{}  (p_fail {}, 95% CI [{}, {}])  {}",
             c.name,
             st.failures,
-            st.samples,
+            trials,
             prob(st.p_fail),
             prob(st.ci95.0),
             prob(st.ci95.1),
@@ -362,7 +368,9 @@ fn cmd_check(path: &Path, samples: Option<usize>) -> anyhow::Result<u8> {
     let sample_steps = (size.samples * size.controllers * size.steps) as f64;
     println!("study `{}` is valid", study.name);
     println!(
-        "plan: {} parameter samples × {} scenarios = {} samples, × {} controllers, {} steps each ({:.3e} sample-steps)",
+        "plan: {} draws × {} grid cells = {} parameter samples × {} scenarios = {} samples, × {} controllers, {} steps each ({:.3e} sample-steps)",
+        size.draws,
+        size.parameter_samples / size.draws,
         size.parameter_samples,
         size.scenarios,
         size.samples,

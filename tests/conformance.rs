@@ -182,6 +182,10 @@ fn shipped(qp_laws: bool) -> Vec<Study> {
         s.claims.clear();
         s.criteria.clear();
         s.samples = s.samples.min(24);
+        if *f == "gla_monte_carlo.toml" {
+            // Each draw flies the 15-gradient gust grid on one plant: 2 draws, 30 runs.
+            s.samples = 2;
+        }
         if f.starts_with("citation") {
             // 25 000 steps at 500 Hz: 10 s of it is enough to settle.
             s.sim.steps = 5000;

@@ -3,7 +3,10 @@
 
 use std::sync::Arc;
 
-use squall::run::{self, Quiet, RunOptions};
+use squall::run::{self, Quiet, RunOptions, StabilityResult};
+use squall::sim::{Evidence, QpCounters, Reason, SampleOutcome, SampleStatus};
+
+mod common;
 
 const MINIMAL: &str = include_str!("../studies/minimal.toml");
 
@@ -39,12 +42,107 @@ fn grid_parameters_form_a_full_factorial_crossed_with_samples() {
     assert_eq!(r.plan.samples(), 6);
     let mde = r.param_names.iter().position(|n| n == "Mde").expect("Mde");
     let mq = r.param_names.iter().position(|n| n == "Mq").expect("Mq");
-    let nominal = -24.0336;
-    let mut cells: Vec<f64> = r.sample_params.iter().map(|p| p[mde] / nominal).collect();
-    for w in [0.8, 1.0, 1.2] {
-        assert_eq!(cells.iter().filter(|c| (**c - w).abs() < 1e-12).count(), 2, "grid value {w}");
+    let (nominal_mde, nominal_mq) = (-24.0336, -1.3017);
+    // Draw-major, the grid fastest: draw 0 in cells 0.8, 1.0, 1.2, then draw 1.
+    let cells: Vec<f64> = r.sample_params.iter().map(|p| p[mde] / nominal_mde).collect();
+    for (got, want) in cells.iter().zip([0.8, 1.0, 1.2, 0.8, 1.0, 1.2]) {
+        assert!((got - want).abs() < 1e-12, "cells {cells:?}");
     }
-    cells.dedup_by(|a, b| (*a - *b).abs() < 1e-12);
-    assert_eq!(cells.len(), 3, "grid values in blocks, last axis fastest");
-    assert!(r.sample_params.iter().all(|p| (p[mq] / -1.3017 - 1.0).abs() <= 0.1 + 1e-12));
+    // Common random numbers: every cell of a draw has the draw's Mq, bit for bit.
+    let draws: Vec<u64> = r.sample_params.iter().map(|p| p[mq].to_bits()).collect();
+    assert!(draws[..3].iter().all(|&d| d == draws[0]) && draws[3..].iter().all(|&d| d == draws[3]));
+    assert_ne!(draws[0], draws[3], "two draws");
+    assert!(r.sample_params.iter().all(|p| (p[mq] / nominal_mq - 1.0).abs() <= 0.1 + 1e-12));
+    // The grid changes the plant: each parameter sample is its own variant.
+    assert_eq!((0..6).map(|s| r.plan.source.variant_of(s)).collect::<Vec<_>>(), [0, 1, 2, 3, 4, 5]);
+    // The trials of p_fail are the two draws, each run in three cells.
+    for c in &r.controllers {
+        assert_eq!((c.stability.samples, c.stability.runs), (2, 6), "{}", c.name);
+    }
+}
+
+fn outcome(status: SampleStatus) -> SampleOutcome {
+    SampleOutcome {
+        status,
+        evidence: Evidence {
+            reason: Reason::SpectralRadius,
+            signal: None,
+            ratio: f64::NAN,
+            cycles: f64::NAN,
+            stopped_s: None,
+        },
+        spectral_radius: 0.5,
+        limited: false,
+        metrics: Vec::new(),
+        qp: QpCounters::default(),
+    }
+}
+
+#[test]
+fn stability_counts_draws_not_runs() {
+    use SampleStatus::*;
+    // Three draws of four runs: all stable; two settled, one diverged, one limit cycle;
+    // all unstable.
+    let runs: Vec<SampleOutcome> = [
+        Stable, Stable, Stable, Stable, Settled, Diverged, LimitCycle, Settled, Unstable, Unstable,
+        Unstable, Unstable,
+    ]
+    .into_iter()
+    .map(outcome)
+    .collect();
+    let failures = SampleStatus::DEFAULT_FAILURES;
+    let st = StabilityResult::of(&runs, &failures, 4);
+    assert_eq!((st.samples, st.runs, st.failures), (3, 12, 2));
+    assert_eq!(st.p_fail.to_bits(), (2.0f64 / 3.0).to_bits());
+    assert_eq!(st.ci95, squall::stats::clopper_pearson(2, 3, 0.95));
+    let by: Vec<(SampleStatus, u64, u64)> =
+        st.by_status.iter().map(|c| (c.status, c.count, c.draws)).collect();
+    assert_eq!(
+        by,
+        [(Stable, 4, 1), (Unstable, 4, 1), (Settled, 2, 1), (LimitCycle, 1, 1), (Diverged, 1, 1)]
+    );
+    let unstable = &st.by_status[1];
+    assert_eq!(unstable.fraction.to_bits(), (4.0f64 / 12.0).to_bits());
+    assert_eq!(unstable.ci95, squall::stats::clopper_pearson(1, 3, 0.95));
+    // One run per draw: the runs are the trials.
+    let single = StabilityResult::of(&runs, &failures, 1);
+    assert_eq!((single.samples, single.runs, single.failures), (12, 12, 6));
+    assert_eq!(single.ci95, squall::stats::clopper_pearson(6, 12, 0.95));
+}
+
+#[test]
+fn a_gust_grid_flies_every_draw_s_plant_through_every_gust() {
+    // gla_monte_carlo: 2 draws × the 15-gradient gust grid; the LQG (and the open loop).
+    let mut study = common::shipped_study("gla_monte_carlo.toml");
+    study.samples = 2;
+    study.controllers.truncate(1);
+    study.claims.clear();
+    study.criteria.clear();
+    let r = run::run(Arc::new(study), &RunOptions::default(), &Quiet).expect("run");
+    assert_eq!(r.plan.samples(), 30);
+    let name = |n: &str| r.param_names.iter().position(|p| p == n).expect(n);
+    let (mach, gust) = (name("mach"), name("gust_gradient_m"));
+    for d in 0..2 {
+        let rows = &r.sample_params[15 * d..15 * (d + 1)];
+        assert!(rows.iter().all(|p| p[mach].to_bits() == rows[0][mach].to_bits()));
+        let h: Vec<f64> = rows.iter().map(|p| p[gust]).collect();
+        assert_eq!(h, (0..15).map(|i| 9.0 + 7.0 * i as f64).collect::<Vec<_>>());
+        // One plant per draw: the variant of every run is the draw's first row.
+        assert!((15 * d..15 * (d + 1)).all(|s| r.plan.source.variant_of(s) == 15 * d));
+    }
+    assert_ne!(r.sample_params[0][mach].to_bits(), r.sample_params[15][mach].to_bits());
+    for c in &r.controllers {
+        assert_eq!((c.stability.samples, c.stability.runs), (2, 30), "{}", c.name);
+    }
+    // The same plant and law in every gust: the same loop, so the same ρ bit for bit; the
+    // gusts differ, so the loads do.
+    let lqg = &r.outcomes.runs[0];
+    for d in 0..2 {
+        let draw = &lqg[15 * d..15 * (d + 1)];
+        assert!(
+            draw.iter().all(|o| o.spectral_radius.to_bits() == draw[0].spectral_radius.to_bits())
+        );
+        let peak: Vec<u64> = draw.iter().map(|o| o.metrics[0].to_bits()).collect();
+        assert!(peak.windows(2).all(|w| w[0] != w[1]), "peaks differ by gust");
+    }
 }

@@ -108,7 +108,7 @@ pub fn summary(r: &Results) -> Value {
                     (
                         sc.status.as_str().to_string(),
                         json!({
-                            "count": sc.count, "fraction": num(sc.fraction),
+                            "count": sc.count, "fraction": num(sc.fraction), "draws": sc.draws,
                             "ci95": [num(sc.ci95.0), num(sc.ci95.1)], "failure": sc.failure,
                         }),
                     )
@@ -138,7 +138,8 @@ pub fn summary(r: &Results) -> Value {
             let mut v = json!({
                 "name": c.name, "kind": c.kind, "metrics": metrics,
                 "stability": {
-                    "samples": c.stability.samples, "failures": c.stability.failures,
+                    "samples": c.stability.samples, "runs": c.stability.runs,
+                    "failures": c.stability.failures,
                     "p_fail": num(c.stability.p_fail),
                     "ci95": [num(c.stability.ci95.0), num(c.stability.ci95.1)],
                     "by_status": by_status,

@@ -113,6 +113,17 @@ fn stability_section(o: &mut String, r: &Results) {
             "the default"
         }
     );
+    if let Some(st) = r.controllers.first().map(|c| &c.stability)
+        && st.runs > st.samples
+    {
+        let _ = writeln!(
+            o,
+            "Each of the {} draws (samples) is run {} times (every grid cell and Monte Carlo scenario: {} runs). The runs of a draw share its random values, so they are not independent trials: a draw fails when any of its runs fails, and `p_fail` and the intervals count draws.\n",
+            st.samples,
+            st.runs / st.samples.max(1),
+            st.runs
+        );
+    }
     let _ = writeln!(
         o,
         "| controller | samples | failures | p_fail | 95% CI (Clopper–Pearson) | ρ range |\n|---|---|---|---|---|---|"
@@ -134,17 +145,18 @@ fn stability_section(o: &mut String, r: &Results) {
     }
     let _ = writeln!(
         o,
-        "\nBy status (each with its own 95% interval):\n\n| controller | status | samples | fraction | 95% CI | failure |\n|---|---|---|---|---|---|"
+        "\nBy status (runs in it; samples with at least one run in it, with its 95% interval):\n\n| controller | status | runs | fraction of runs | samples | 95% CI | failure |\n|---|---|---|---|---|---|---|"
     );
     for c in &r.controllers {
         for sc in &c.stability.by_status {
             let _ = writeln!(
                 o,
-                "| {} | {} | {} | {} | [{}, {}] | {} |",
+                "| {} | {} | {} | {} | {} | [{}, {}] | {} |",
                 c.name,
                 sc.status.as_str(),
                 sc.count,
                 fmt(sc.fraction),
+                sc.draws,
                 fmt(sc.ci95.0),
                 fmt(sc.ci95.1),
                 if sc.failure { "**yes**" } else { "no" }

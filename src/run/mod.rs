@@ -84,26 +84,36 @@ pub struct MetricResult {
 pub struct StatusCount {
     /// The status.
     pub status: SampleStatus,
-    /// Samples with it.
+    /// Runs with it.
     pub count: u64,
-    /// Fraction of the samples.
+    /// Fraction of the runs.
     pub fraction: f64,
-    /// 95% Clopper–Pearson interval of that fraction.
+    /// Draws with at least one run in it (= `count` when each draw is one run).
+    pub draws: u64,
+    /// 95% Clopper–Pearson interval of the probability that a draw has a run in it.
     pub ci95: (f64, f64),
     /// Whether the study counts it as a failure.
     pub failure: bool,
 }
 
 /// Stability counts of one controller over the Monte Carlo.
+///
+/// The trials are the random draws: a draw is one point of the sampling design, run in
+/// every grid cell and Monte Carlo scenario (`runs_per_draw` runs, consecutive in sample
+/// order; one run when the study has neither). Runs of one draw share its random values
+/// (one plant seen by every gust of a gust grid), so they are not independent trials: a
+/// draw fails when any of its runs fails, and `p_fail` and its interval count draws.
 #[derive(Debug, Clone, PartialEq)]
 pub struct StabilityResult {
-    /// Samples.
+    /// Draws (independent trials).
     pub samples: u64,
-    /// Samples whose status is in the study's failure set.
+    /// Runs (draws × runs per draw).
+    pub runs: u64,
+    /// Draws with at least one run whose status is in the study's failure set.
     pub failures: u64,
     /// Counts per status present, in [`SampleStatus::ALL`] order.
     pub by_status: Vec<StatusCount>,
-    /// Failure probability estimate.
+    /// Failure probability estimate: failures / draws.
     pub p_fail: f64,
     /// 95% Clopper–Pearson interval.
     pub ci95: (f64, f64),
@@ -112,28 +122,37 @@ pub struct StabilityResult {
 }
 
 impl StabilityResult {
-    /// Counts `runs` against the failure set `failures`.
-    pub fn of(runs: &[SampleOutcome], failures: &[SampleStatus]) -> Self {
-        let n = runs.len() as u64;
+    /// Counts `runs` (draws of `runs_per_draw` consecutive runs) against the failure set
+    /// `failures`.
+    pub fn of(runs: &[SampleOutcome], failures: &[SampleStatus], runs_per_draw: usize) -> Self {
+        let per = runs_per_draw.max(1);
+        debug_assert!(runs.len().is_multiple_of(per), "{} runs in draws of {per}", runs.len());
+        let n = runs.chunks(per).len() as u64;
+        let draws_with = |hit: &dyn Fn(&SampleOutcome) -> bool| -> u64 {
+            runs.chunks(per).filter(|d| d.iter().any(hit)).count() as u64
+        };
         let by_status: Vec<StatusCount> = SampleStatus::ALL
             .iter()
             .filter_map(|&status| {
                 let count = runs.iter().filter(|o| o.status == status).count() as u64;
+                let draws = draws_with(&|o| o.status == status);
                 (count > 0).then(|| StatusCount {
                     status,
                     count,
-                    fraction: count as f64 / n as f64,
-                    ci95: stats::clopper_pearson(count, n, 0.95),
+                    fraction: count as f64 / runs.len() as f64,
+                    draws,
+                    ci95: stats::clopper_pearson(draws, n, 0.95),
                     failure: failures.contains(&status),
                 })
             })
             .collect();
-        let failed: u64 = by_status.iter().filter(|c| c.failure).map(|c| c.count).sum();
+        let failed = draws_with(&|o| failures.contains(&o.status));
         let rhos = runs.iter().map(|o| o.spectral_radius).filter(|r| r.is_finite());
         let rho_range =
             rhos.fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), r| (lo.min(r), hi.max(r)));
         StabilityResult {
             samples: n,
+            runs: runs.len() as u64,
             failures: failed,
             by_status,
             p_fail: if n > 0 { failed as f64 / n as f64 } else { f64::NAN },
@@ -338,7 +357,9 @@ impl Results {
 /// Size of the Monte Carlo (for `squall check`).
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlanSize {
-    /// Parameter samples (incl. grid cells).
+    /// Random draws (the study's samples; each is run in every grid cell and scenario).
+    pub draws: usize,
+    /// Parameter samples = draws × grid cells.
     pub parameter_samples: usize,
     /// Monte Carlo scenarios per parameter sample.
     pub scenarios: usize,
@@ -414,10 +435,12 @@ pub fn plan_size(study: &Study, opts: &RunOptions) -> PlanSize {
     let (specs, _) = with_open_loop(study);
     let cells: usize =
         study.uncertain.iter().filter_map(|u| u.grid.as_ref().map(|g| g.len())).product();
-    let parameter_samples = opts.samples.unwrap_or(study.samples) * cells;
+    let draws = opts.samples.unwrap_or(study.samples);
+    let parameter_samples = draws * cells;
     let scenarios = study.scenarios.iter().filter(|s| s.monte_carlo).count();
     let samples = parameter_samples * scenarios;
     PlanSize {
+        draws,
         parameter_samples,
         scenarios,
         samples,
@@ -427,20 +450,22 @@ pub fn plan_size(study: &Study, opts: &RunOptions) -> PlanSize {
 }
 
 /// Draws the uncertain parameter values of every parameter sample (actual values: factor ×
-/// nominal for relative ones). Grid parameters form a full factorial (last axis fastest);
-/// the others come from the study's design over all `count` samples, so sample i depends
-/// only on (seed, design, count, i).
+/// nominal for relative ones). Grid parameters form a full factorial (last axis fastest)
+/// crossed with the random draws: parameter sample i is draw i / cells in grid cell
+/// i % cells, and every cell sees the same draws (common random numbers), so that the rows of
+/// one draw are consecutive and, where the grid changes no model parameter (a gust-gradient
+/// grid), share one plant. Draw d depends only on (seed, design, draws, d).
 pub(crate) fn draw_all(
     study: &Study,
     seed: u64,
     count: usize,
 ) -> Result<Vec<Vec<f64>>, crate::Error> {
     let grids: Vec<&Vec<f64>> = study.uncertain.iter().filter_map(|u| u.grid.as_ref()).collect();
-    let cells: usize = grids.iter().map(|g| g.len()).product();
-    let per_cell = (count / cells.max(1)).max(1);
+    let cells: usize = grids.iter().map(|g| g.len()).product::<usize>().max(1);
+    let draws = (count / cells).max(1);
     let random_dims = study.uncertain.iter().filter(|u| u.grid.is_none()).count();
     let sampler =
-        sampling::UnitSampler::new(study.design, seed, random_dims, count).map_err(|e| {
+        sampling::UnitSampler::new(study.design, seed, random_dims, draws).map_err(|e| {
             crate::study::StudyError::Invalid {
                 file: study.file.clone(),
                 key: "study.design".into(),
@@ -450,8 +475,8 @@ pub(crate) fn draw_all(
         })?;
     Ok((0..count)
         .map(|i| {
-            let unit = sampler.point(i);
-            let mut rest = i / per_cell;
+            let unit = sampler.point(i / cells);
+            let mut rest = i % cells;
             let mut grid_values = vec![0.0; grids.len()];
             for (gi, g) in grids.iter().enumerate().rev() {
                 grid_values[gi] = g[rest % g.len()];
@@ -545,6 +570,7 @@ pub fn run(
         p.inc(1);
     }
     let per = study.scenarios.iter().filter(|s| s.monte_carlo).count();
+    let runs_per_draw = size.samples / size.draws;
     let sample_params: Vec<Vec<f64>> =
         (0..plan.samples()).map(|s| param_values[s / per].clone()).collect();
     timings.push(("design".into(), t0.elapsed().as_secs_f64()));
@@ -638,7 +664,7 @@ pub fn run(
                     .collect();
                 mres.push(MetricResult { summary, worst_params, spearman });
             }
-            let stability = StabilityResult::of(runs, &study.failures);
+            let stability = StabilityResult::of(runs, &study.failures, runs_per_draw);
             let design = nominal_designs[ci].clone();
             let qp =
                 design.qp_size.filter(|_| matches!(design.law, control::Law::Qp(_))).map(|size| {

@@ -129,8 +129,10 @@ pub fn make_variant(
 }
 
 /// The Monte Carlo samples of a study: parameter sample i × Monte Carlo scenario j is
-/// sample i·(scenarios) + j; the plant variant of sample s is its parameter sample (or the
-/// nominal plant when no plant parameter is uncertain).
+/// sample i·(scenarios) + j. The plant variant of sample s is the first parameter sample of
+/// its draw with the same model parameters (the rows of one draw differ only in their grid
+/// values, and a grid that changes no model parameter — the gust gradient — keeps the
+/// plant), or the nominal plant when no plant parameter is uncertain.
 pub struct StudySource {
     study: Arc<Study>,
     specs: Vec<ControllerSpec>,
@@ -144,6 +146,9 @@ pub struct StudySource {
     plant_varies: bool,
     redesign: bool,
     gust: Option<usize>,
+    /// Grid cells per draw (1 without grids): parameter samples i and i + 1 are one draw
+    /// unless i + 1 is a multiple of it.
+    cells: usize,
 }
 
 impl StudySource {
@@ -160,6 +165,7 @@ impl StudySource {
             study.uncertain.iter().any(|u| matches!(u.target, UncertainTarget::Param(_)));
         let redesign = study.uncertain.iter().any(|u| u.acts_on == ActsOn::Both);
         let gust = study.uncertain.iter().position(|u| u.target == UncertainTarget::GustGradient);
+        let cells = study.uncertain.iter().filter_map(|u| u.grid.as_ref().map(Vec::len)).product();
         let mc: Vec<ScenarioSpec> =
             study.scenarios.iter().filter(|s| s.monte_carlo).cloned().collect();
         let shared = mc
@@ -184,6 +190,7 @@ impl StudySource {
             plant_varies,
             redesign,
             gust,
+            cells,
         })
     }
 
@@ -206,6 +213,15 @@ impl StudySource {
     pub fn scenarios_per_sample(&self) -> usize {
         self.mc.len()
     }
+
+    /// Whether parameter samples `a` and `b` give the same plant and designs: every
+    /// uncertain model parameter equal, bit for bit.
+    fn same_plant(&self, a: usize, b: usize) -> bool {
+        self.study.uncertain.iter().enumerate().all(|(k, u)| {
+            !matches!(u.target, UncertainTarget::Param(_))
+                || self.params[a][k].to_bits() == self.params[b][k].to_bits()
+        })
+    }
 }
 
 fn sample_error(sample: usize, e: crate::Error) -> SimError {
@@ -218,7 +234,14 @@ impl SampleSource for StudySource {
     }
 
     fn variant_of(&self, sample: usize) -> usize {
-        if self.plant_varies { sample / self.mc.len() } else { 0 }
+        if !self.plant_varies {
+            return 0;
+        }
+        let mut row = sample / self.mc.len();
+        while !row.is_multiple_of(self.cells) && self.same_plant(row - 1, row) {
+            row -= 1;
+        }
+        row
     }
 
     fn variant(&self, index: usize) -> Result<Variant, SimError> {

@@ -548,9 +548,7 @@ pub fn validate(
         return Err(ctx.err(&[k("study"), k("samples")], "samples × grid cells exceeds 1e8"));
     }
     let random_dims = uncertain.iter().filter(|u| u.grid.is_none()).count();
-    design
-        .check(random_dims, samples * grid_cells)
-        .map_err(|e| ctx.err(&[k("study"), k("design")], e))?;
+    design.check(random_dims, samples).map_err(|e| ctx.err(&[k("study"), k("design")], e))?;
 
     // Scenarios.
     if raw.scenario.is_empty() {
