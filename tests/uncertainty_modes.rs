@@ -145,4 +145,21 @@ fn a_gust_grid_flies_every_draw_s_plant_through_every_gust() {
         let peak: Vec<u64> = draw.iter().map(|o| o.metrics[0].to_bits()).collect();
         assert!(peak.windows(2).all(|w| w[0] != w[1]), "peaks differ by gust");
     }
+    // The report's table by gust gradient: per value the mean over the draws, [min, max].
+    let report = squall::report::markdown::report(&r);
+    assert!(report.contains("## Monte Carlo (2 samples × 15 runs each = 30 runs)"));
+    let f = squall::report::markdown::fmt;
+    let row = |h: usize| {
+        let (a, b) = (lqg[h].metrics[0], lqg[15 + h].metrics[0]);
+        format!(
+            "| {} | {} [{}, {}] |",
+            f(9.0 + 7.0 * h as f64),
+            f((a + b) / 2.0),
+            f(a.min(b)),
+            f(a.max(b))
+        )
+    };
+    for h in [0, 7, 14] {
+        assert!(report.contains(&row(h)), "{} not in the report", row(h));
+    }
 }

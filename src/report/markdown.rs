@@ -99,6 +99,62 @@ fn verdict_rule(r: &Results) -> String {
     )
 }
 
+/// Metric `mi` per value of each grid parameter (the random draws crossed with a grid: every
+/// draw runs in every cell): per controller the mean over the runs at that value, and their
+/// range.
+fn by_grid_cell(o: &mut String, r: &Results, mi: usize, m_unit: &str) {
+    for (pi, u) in r.study.uncertain.iter().enumerate() {
+        if u.grid.is_none() {
+            continue;
+        }
+        // The parameter's values in grid order (the order of their first run).
+        let mut values: Vec<f64> = Vec::new();
+        for p in &r.sample_params {
+            if !values.iter().any(|v| v.to_bits() == p[pi].to_bits()) {
+                values.push(p[pi]);
+            }
+        }
+        let names: Vec<&str> = r.controllers.iter().map(|c| c.name.as_str()).collect();
+        let _ = writeln!(
+            o,
+            "By `{}` (per controller: the mean over the runs at that value, [min, max]{}):\n\n| {} | {} |\n|---|{}",
+            u.name,
+            if m_unit.is_empty() { String::new() } else { format!("; {m_unit}") },
+            u.name,
+            names.join(" | "),
+            "---|".repeat(names.len())
+        );
+        for v in values {
+            let cells: Vec<String> = r
+                .controllers
+                .iter()
+                .enumerate()
+                .map(|(ci, _)| {
+                    let x: Vec<f64> = r.outcomes.runs[ci]
+                        .iter()
+                        .zip(&r.sample_params)
+                        .filter(|(o, p)| {
+                            p[pi].to_bits() == v.to_bits() && o.metrics[mi].is_finite()
+                        })
+                        .map(|(o, _)| o.metrics[mi])
+                        .collect();
+                    if x.is_empty() {
+                        return "—".into();
+                    }
+                    let mean = x.iter().sum::<f64>() / x.len() as f64;
+                    let (lo, hi) =
+                        x.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &y| {
+                            (a.min(y), b.max(y))
+                        });
+                    format!("{} [{}, {}]", fmt(mean), fmt(lo), fmt(hi))
+                })
+                .collect();
+            let _ = writeln!(o, "| {} | {} |", fmt(v), cells.join(" | "));
+        }
+        o.push('\n');
+    }
+}
+
 fn stability_section(o: &mut String, r: &Results) {
     let _ = writeln!(o, "## Stability and failures\n");
     let _ = writeln!(o, "{}\n", verdict_rule(r));
@@ -429,7 +485,17 @@ pub fn report(r: &Results) -> String {
         o.push('\n');
     }
 
-    let _ = writeln!(o, "## Monte Carlo ({} samples)\n", r.plan.samples());
+    let draws = r.controllers.first().map_or(0, |c| c.stability.samples) as usize;
+    if draws > 0 && draws < r.plan.samples() {
+        let _ = writeln!(
+            o,
+            "## Monte Carlo ({draws} samples × {} runs each = {} runs)\n",
+            r.plan.samples() / draws,
+            r.plan.samples()
+        );
+    } else {
+        let _ = writeln!(o, "## Monte Carlo ({} samples)\n", r.plan.samples());
+    }
     if !s.uncertain.is_empty() {
         let _ = writeln!(
             o,
@@ -501,6 +567,9 @@ pub fn report(r: &Results) -> String {
             );
         }
         let _ = writeln!(o, "\n![histogram](figures/hist_{}.svg)\n", slug(&m.name));
+        if draws > 1 {
+            by_grid_cell(&mut o, r, mi, &m_unit);
+        }
     }
 
     stability_section(&mut o, r);
