@@ -162,4 +162,14 @@ fn a_gust_grid_flies_every_draw_s_plant_through_every_gust() {
     for h in [0, 7, 14] {
         assert!(report.contains(&row(h)), "{} not in the report", row(h));
     }
+    // Histograms count runs; a reduction's has no bar for the open loop (0 by definition).
+    let files = squall::report::render_all(&r);
+    let fig = |name: &str| {
+        let f = files.iter().find(|(n, _)| n == name).unwrap_or_else(|| panic!("{name}"));
+        String::from_utf8_lossy(f.1.as_ref()).into_owned()
+    };
+    let peak = fig("figures/hist_peak_M_bend.svg");
+    let reduction = fig("figures/hist_reduction_peak_M_bend.svg");
+    assert!(peak.contains("over 30 runs (2 samples)") && peak.contains("open_loop (n = 30)"));
+    assert!(reduction.contains("lqg (n = 30)") && !reduction.contains("open_loop"));
 }

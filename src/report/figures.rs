@@ -6,7 +6,7 @@
 use super::markdown::with_unit;
 use super::svg::{HeatMap, Histogram, LinePlot, Series, small_multiples};
 use crate::run::{ControllerResult, Results, WorstBy, WorstCase};
-use crate::sim::Trajectory;
+use crate::sim::{MetricKind, Trajectory};
 use crate::unit;
 
 /// File-name-safe form of a name (`cmd:de` → `cmd_de`).
@@ -117,12 +117,24 @@ pub fn figures(r: &Results) -> Vec<(String, String)> {
             out.push((format!("figures/{}", worst_file(r, c, w)), small_multiples(&panels, 2)));
         }
     }
+    let runs = r.plan.samples();
+    let draws = r.controllers.first().map_or(runs, |c| c.stability.samples as usize);
+    let over = if draws < runs {
+        format!("{runs} runs ({draws} samples)")
+    } else {
+        format!("{runs} samples")
+    };
     for (mi, m) in r.metrics.iter().enumerate() {
         let mut h = Histogram::new(
-            format!("{} over {} samples", m.name, r.plan.samples()),
+            format!("{} over {over}", m.name),
             unit::label(&m.name, &m.unit(&r.plan.signals)),
         );
+        // A reduction versus the open loop is 0 for the open loop itself: no bar for it.
+        let reduction = matches!(m.kind, MetricKind::ReductionPeak | MetricKind::ReductionRms);
         for (ci, c) in r.controllers.iter().enumerate() {
+            if reduction && c.kind == "open_loop" {
+                continue;
+            }
             h.groups.push((
                 c.name.clone(),
                 r.outcomes.runs[ci].iter().map(|o| o.metrics[mi]).collect(),
