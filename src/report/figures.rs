@@ -117,10 +117,9 @@ pub fn figures(r: &Results) -> Vec<(String, String)> {
             out.push((format!("figures/{}", worst_file(r, c, w)), small_multiples(&panels, 2)));
         }
     }
-    let runs = r.plan.samples();
-    let draws = r.controllers.first().map_or(runs, |c| c.stability.samples as usize);
-    let over = if draws < runs {
-        format!("{runs} runs ({draws} samples)")
+    let (runs, per_draw) = (r.plan.samples(), r.study.runs_per_draw());
+    let over = if per_draw > 1 {
+        format!("{runs} runs ({} samples)", runs / per_draw)
     } else {
         format!("{runs} samples")
     };

@@ -125,11 +125,8 @@ fn by_grid_cell(o: &mut String, r: &Results, mi: usize, m_unit: &str) {
             "---|".repeat(names.len())
         );
         for v in values {
-            let cells: Vec<String> = r
-                .controllers
-                .iter()
-                .enumerate()
-                .map(|(ci, _)| {
+            let cells: Vec<String> = (0..r.controllers.len())
+                .map(|ci| {
                     let x: Vec<f64> = r.outcomes.runs[ci]
                         .iter()
                         .zip(&r.sample_params)
@@ -169,15 +166,13 @@ fn stability_section(o: &mut String, r: &Results) {
             "the default"
         }
     );
-    if let Some(st) = r.controllers.first().map(|c| &c.stability)
-        && st.runs > st.samples
-    {
+    let per_draw = r.study.runs_per_draw();
+    if per_draw > 1 {
         let _ = writeln!(
             o,
-            "Each of the {} draws (samples) is run {} times (every grid cell and Monte Carlo scenario: {} runs). The runs of a draw share its random values, so they are not independent trials: a draw fails when any of its runs fails, and `p_fail` and the intervals count draws.\n",
-            st.samples,
-            st.runs / st.samples.max(1),
-            st.runs
+            "Each of the {} draws (samples) is run {per_draw} times (every grid cell and Monte Carlo scenario: {} runs). The runs of a draw share its random values, so they are not independent trials: a draw fails when any of its runs fails, and `p_fail` and the intervals count draws.\n",
+            r.plan.samples() / per_draw,
+            r.plan.samples()
         );
     }
     let _ = writeln!(
@@ -485,12 +480,12 @@ pub fn report(r: &Results) -> String {
         o.push('\n');
     }
 
-    let draws = r.controllers.first().map_or(0, |c| c.stability.samples) as usize;
-    if draws > 0 && draws < r.plan.samples() {
+    let per_draw = s.runs_per_draw();
+    let draws = r.plan.samples() / per_draw;
+    if per_draw > 1 {
         let _ = writeln!(
             o,
-            "## Monte Carlo ({draws} samples × {} runs each = {} runs)\n",
-            r.plan.samples() / draws,
+            "## Monte Carlo ({draws} samples × {per_draw} runs each = {} runs)\n",
             r.plan.samples()
         );
     } else {

@@ -40,7 +40,7 @@ pub fn bench_loop(
     let (specs, metrics) = with_open_loop(&study);
     let designs = design_all(&specs, &study, &study.internal)?;
     let size = plan_size(&study, &opts);
-    let params = Arc::new(draw_all(&study, study.seed, size.parameter_samples)?);
+    let params = Arc::new(draw_all(&study, study.seed, size.draws)?);
     let plan = plan::monte_carlo_plan(&study, &specs, &designs, &metrics, params, study.seed)?;
     let nominal = plan::make_variant(&study, study.nominal.clone(), designs.clone())?;
     let precisions = if cfg.precisions.is_empty() {

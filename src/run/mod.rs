@@ -433,11 +433,9 @@ fn apply_reductions(pairs: &[(usize, usize)], closed: &mut SampleOutcome, open: 
 /// The plan size without running.
 pub fn plan_size(study: &Study, opts: &RunOptions) -> PlanSize {
     let (specs, _) = with_open_loop(study);
-    let cells: usize =
-        study.uncertain.iter().filter_map(|u| u.grid.as_ref().map(|g| g.len())).product();
     let draws = opts.samples.unwrap_or(study.samples);
-    let parameter_samples = draws * cells;
-    let scenarios = study.scenarios.iter().filter(|s| s.monte_carlo).count();
+    let parameter_samples = draws * study.grid_cells();
+    let scenarios = study.monte_carlo_scenarios();
     let samples = parameter_samples * scenarios;
     PlanSize {
         draws,
@@ -450,19 +448,18 @@ pub fn plan_size(study: &Study, opts: &RunOptions) -> PlanSize {
 }
 
 /// Draws the uncertain parameter values of every parameter sample (actual values: factor ×
-/// nominal for relative ones). Grid parameters form a full factorial (last axis fastest)
-/// crossed with the random draws: parameter sample i is draw i / cells in grid cell
-/// i % cells, and every cell sees the same draws (common random numbers), so that the rows of
-/// one draw are consecutive and, where the grid changes no model parameter (a gust-gradient
-/// grid), share one plant. Draw d depends only on (seed, design, draws, d).
+/// nominal for relative ones): `draws` random draws, each crossed with the full factorial of
+/// the grid parameters (last axis fastest). Parameter sample i is draw i / cells in grid
+/// cell i % cells, and every cell sees the same draws (common random numbers), so that the
+/// rows of one draw are consecutive and, where the grid changes no model parameter (a
+/// gust-gradient grid), share one plant. Draw d depends only on (seed, design, draws, d).
 pub(crate) fn draw_all(
     study: &Study,
     seed: u64,
-    count: usize,
+    draws: usize,
 ) -> Result<Vec<Vec<f64>>, crate::Error> {
     let grids: Vec<&Vec<f64>> = study.uncertain.iter().filter_map(|u| u.grid.as_ref()).collect();
-    let cells: usize = grids.iter().map(|g| g.len()).product::<usize>().max(1);
-    let draws = (count / cells).max(1);
+    let cells = study.grid_cells();
     let random_dims = study.uncertain.iter().filter(|u| u.grid.is_none()).count();
     let sampler =
         sampling::UnitSampler::new(study.design, seed, random_dims, draws).map_err(|e| {
@@ -473,7 +470,7 @@ pub(crate) fn draw_all(
                 message: e,
             }
         })?;
-    Ok((0..count)
+    Ok((0..draws * cells)
         .map(|i| {
             let unit = sampler.point(i / cells);
             let mut rest = i % cells;
@@ -554,7 +551,7 @@ pub fn run(
     drop(p);
 
     // Samples: the plan builds variants and scenarios as the backend streams them.
-    let param_values = Arc::new(draw_all(&study, seed, size.parameter_samples)?);
+    let param_values = Arc::new(draw_all(&study, seed, size.draws)?);
     let mc_plan = |designs: &[Arc<Controller>]| {
         plan::monte_carlo_plan(&study, &specs, designs, &metrics, param_values.clone(), seed)
     };
@@ -569,10 +566,8 @@ pub fn run(
         plan = mc_plan(&nominal_designs)?;
         p.inc(1);
     }
-    let per = study.scenarios.iter().filter(|s| s.monte_carlo).count();
-    let runs_per_draw = size.samples / size.draws;
     let sample_params: Vec<Vec<f64>> =
-        (0..plan.samples()).map(|s| param_values[s / per].clone()).collect();
+        (0..plan.samples()).map(|s| param_values[s / size.scenarios].clone()).collect();
     timings.push(("design".into(), t0.elapsed().as_secs_f64()));
 
     // Simulate.
@@ -664,7 +659,7 @@ pub fn run(
                     .collect();
                 mres.push(MetricResult { summary, worst_params, spearman });
             }
-            let stability = StabilityResult::of(runs, &study.failures, runs_per_draw);
+            let stability = StabilityResult::of(runs, &study.failures, study.runs_per_draw());
             let design = nominal_designs[ci].clone();
             let qp =
                 design.qp_size.filter(|_| matches!(design.law, control::Law::Qp(_))).map(|size| {

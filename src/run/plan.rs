@@ -165,7 +165,7 @@ impl StudySource {
             study.uncertain.iter().any(|u| matches!(u.target, UncertainTarget::Param(_)));
         let redesign = study.uncertain.iter().any(|u| u.acts_on == ActsOn::Both);
         let gust = study.uncertain.iter().position(|u| u.target == UncertainTarget::GustGradient);
-        let cells = study.uncertain.iter().filter_map(|u| u.grid.as_ref().map(Vec::len)).product();
+        let cells = study.grid_cells();
         let mc: Vec<ScenarioSpec> =
             study.scenarios.iter().filter(|s| s.monte_carlo).cloned().collect();
         let shared = mc

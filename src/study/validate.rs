@@ -344,7 +344,29 @@ fn apply_limits(plant: &mut Plant, overrides: &[LimitOverride]) {
     }
 }
 
+/// Cells of the full factorial over the grid parameters of `uncertain` (1 without grids).
+fn grid_cells(uncertain: &[Uncertain]) -> usize {
+    uncertain.iter().filter_map(|u| u.grid.as_ref().map(Vec::len)).product()
+}
+
 impl Study {
+    /// Cells of the full factorial over the study's grid parameters (1 without grids): each
+    /// random draw runs in every one.
+    pub fn grid_cells(&self) -> usize {
+        grid_cells(&self.uncertain)
+    }
+
+    /// Monte Carlo scenarios: each parameter sample runs in every one.
+    pub fn monte_carlo_scenarios(&self) -> usize {
+        self.scenarios.iter().filter(|s| s.monte_carlo).count()
+    }
+
+    /// Runs of one random draw (every grid cell × every Monte Carlo scenario), consecutive in
+    /// sample order: the draws, not the runs, are the independent trials.
+    pub fn runs_per_draw(&self) -> usize {
+        self.grid_cells() * self.monte_carlo_scenarios()
+    }
+
     /// "mach = 0.5, …": a controller's internal-model parameters, for reports.
     pub fn override_text(&self, over: &[(usize, f64)]) -> String {
         let params = self.model.parameters();
@@ -542,8 +564,7 @@ pub fn validate(
     for (name, u) in &raw.uncertainty {
         uncertain.push(validate_uncertain(&ctx, name, u, model.as_ref(), &nominal)?);
     }
-    let grid_cells: usize =
-        uncertain.iter().filter_map(|u| u.grid.as_ref().map(|g| g.len())).product();
+    let grid_cells = grid_cells(&uncertain);
     if samples.saturating_mul(grid_cells) > 100_000_000 {
         return Err(ctx.err(&[k("study"), k("samples")], "samples × grid cells exceeds 1e8"));
     }
