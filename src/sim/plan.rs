@@ -91,6 +91,72 @@ pub struct ReferenceStep {
     pub value: f64,
 }
 
+/// One sample's gust values already evaluated by its previews, per station: consecutive
+/// ticks look ahead over the same steps, so a tick evaluates about one new step per station
+/// instead of its whole lead. A value is the same expression of its step either way, so the
+/// preview is the same bit for bit with a fresh memo or a reused one (of the same sample).
+#[derive(Debug, Clone, Default)]
+pub struct PreviewMemo {
+    /// The controller period the memo was set up for (steps).
+    period_steps: usize,
+    /// Per station.
+    stations: Vec<StationMemo>,
+}
+
+/// The gust one station will see at the steps a preview reads: `count` values at steps
+/// `first`, `first` + period, …, oldest at `values[head]`, in a ring.
+#[derive(Debug, Clone, Default)]
+struct StationMemo {
+    /// The station's lead (whole controller periods).
+    lead: usize,
+    /// The ring.
+    values: Vec<f64>,
+    /// Slot of the oldest value.
+    head: usize,
+    /// Values held.
+    count: usize,
+    /// Step of the oldest value.
+    first: usize,
+}
+
+impl StationMemo {
+    /// Makes the ring hold the values at the `w` steps from `from`, `period` apart: keeps
+    /// those it holds (the window of the last tick, moved on by one or more periods) and
+    /// evaluates the others with `at` (in step order).
+    #[inline]
+    fn slide(&mut self, from: usize, period: usize, w: usize, mut at: impl FnMut(usize) -> f64) {
+        let overlaps = self.count > 0
+            && from >= self.first
+            && (from - self.first).is_multiple_of(period)
+            && (from - self.first) / period <= self.count;
+        if w > self.values.len() || !overlaps {
+            self.values.resize(w.max(self.values.len()), 0.0);
+            (self.head, self.count) = (0, 0);
+        } else {
+            let drop = (from - self.first) / period;
+            self.head = self.wrap(self.head + drop);
+            self.count -= drop;
+        }
+        self.first = from;
+        while self.count < w {
+            let slot = self.wrap(self.head + self.count);
+            self.values[slot] = at(from + self.count * period);
+            self.count += 1;
+        }
+    }
+
+    /// A slot index below twice the ring's length, wrapped into it (no division).
+    #[inline(always)]
+    fn wrap(&self, i: usize) -> usize {
+        if i >= self.values.len() { i - self.values.len() } else { i }
+    }
+
+    /// The i-th value of the window.
+    fn value(&self, i: usize) -> f64 {
+        self.values[self.wrap(self.head + i)]
+    }
+}
+
 /// A discrete gust in a frozen field: on one disturbance channel the study names, or on
 /// every gust station of the plant, each seeing it when the front reaches it.
 #[derive(Debug, Clone, PartialEq)]
@@ -150,6 +216,8 @@ impl GustInput {
     /// beyond the lead zero (the seed's rule) or, with `hold`, the last value the probe
     /// measured for that station; channels that are not stations keep `held` (the current
     /// w). Written period-major into `out` (periods × nw). One station per channel.
+    /// `memo` keeps the values evaluated for one sample from tick to tick (one memo per
+    /// sample; see [`PreviewMemo`]).
     #[allow(clippy::too_many_arguments, reason = "the tick and what fills its preview")]
     pub fn preview_into(
         &self,
@@ -160,22 +228,47 @@ impl GustInput {
         hold: bool,
         held: &[f64],
         out: &mut [f64],
+        memo: &mut PreviewMemo,
     ) {
-        let nw = held.len();
+        let nw = held.len().max(1);
         let period_s = period_steps as f64 * dt;
-        let at = |s: &GustStation, i: usize| {
-            0.0 + self.gust.at_time((k + i * period_steps) as f64 * dt, s.airspeed_m_s, s.start_s)
-        };
-        let leads: Vec<usize> = stations.iter().map(|s| s.lead_periods(period_s)).collect();
-        for (i, block) in out.chunks_exact_mut(nw.max(1)).enumerate() {
-            block.copy_from_slice(held);
-            for (s, &lead) in stations.iter().zip(&leads) {
-                block[s.channel] = if i < lead {
-                    at(s, i + 1)
-                } else if hold {
-                    at(s, lead)
+        // Element by element: a copy of nw values per block would be a library call each.
+        for (o, h) in out.iter_mut().zip(held.iter().cycle()) {
+            *o = *h;
+        }
+        let blocks = out.len() / nw;
+        if memo.stations.len() != stations.len() || memo.period_steps != period_steps {
+            memo.period_steps = period_steps;
+            memo.stations = stations
+                .iter()
+                .map(|s| StationMemo { lead: s.lead_periods(period_s), ..Default::default() })
+                .collect();
+        }
+        for (s, sm) in stations.iter().zip(&mut memo.stations) {
+            let lead = sm.lead;
+            // The values read: steps k + i·period for i = 1 … w.
+            let at = |m: usize| 0.0 + self.gust.at_time(m as f64 * dt, s.airspeed_m_s, s.start_s);
+            let w = if hold { lead } else { lead.min(blocks) };
+            if w == 0 {
+                // No lead: 0, or with hold the gust the station sees now.
+                let v = if hold && blocks > 0 { at(k) } else { 0.0 };
+                for block in out.chunks_exact_mut(nw) {
+                    block[s.channel] = v;
+                }
+                continue;
+            }
+            sm.slide(k + period_steps, period_steps, w, at);
+            let covered = lead.min(blocks);
+            let beyond = if hold { sm.value(w - 1) } else { 0.0 };
+            let (ring, cap, mut slot) = (&sm.values, sm.values.len(), sm.head);
+            let column = out.iter_mut().skip(s.channel).step_by(nw);
+            for (i, o) in column.enumerate() {
+                *o = if i < covered {
+                    let v = ring[slot];
+                    slot = if slot + 1 == cap { 0 } else { slot + 1 };
+                    v
                 } else {
-                    0.0
+                    beyond
                 };
             }
         }
@@ -454,9 +547,10 @@ impl Scenario {
         hold: bool,
         held: &[f64],
         out: &mut [f64],
+        memo: &mut PreviewMemo,
     ) {
         match &self.gust {
-            Some(g) => g.preview_into(stations, k, period_steps, dt, hold, held, out),
+            Some(g) => g.preview_into(stations, k, period_steps, dt, hold, held, out, memo),
             None => out.chunks_exact_mut(held.len().max(1)).for_each(|b| b.copy_from_slice(held)),
         }
         let Some((turb, field)) = turbulence else { return };
@@ -679,6 +773,49 @@ mod tests {
         assert_eq!(sc.gust_steps(&field, 0.01, 1000), Some(99..166));
     }
 
+    #[test]
+    fn a_gust_preview_through_a_memo_is_the_direct_evaluation_bit_for_bit() {
+        // Stations 0 m, 9 m and 40 m aft at 100 m/s, a 30 ms period (3 steps of 10 ms):
+        // leads of 0, 3 and 13 periods against a 5-period preview (a lead inside, one beyond
+        // it), channel 1 no station; ticks every period and every 3 periods (delay
+        // compensation), with a jump back in time, with and without hold.
+        let field = FrozenField {
+            airspeed_m_s: Some(100.0),
+            stations: vec![(0, 0.0), (2, 9.0), (3, 40.0)],
+        };
+        let g = gust(None, None);
+        let st = g.stations(&field);
+        let (p, dt, blocks, nw) = (3, 0.01, 5, 4);
+        let leads: Vec<usize> = st.iter().map(|s| s.lead_periods(p as f64 * dt)).collect();
+        assert_eq!(leads, vec![0, 3, 13]);
+        let held = [7.0, 8.0, 9.0, 10.0];
+        let at = |s: &GustStation, m: usize| 0.0 + g.gust.at_time(m as f64 * dt, 100.0, s.start_s);
+        for hold in [false, true] {
+            for moves in [1, 3] {
+                let mut memo = PreviewMemo::default();
+                let ticks = (0..150).step_by(moves * p).chain([30, 33, 300]);
+                for k in ticks {
+                    let mut out = vec![f64::NAN; blocks * nw];
+                    g.preview_into(&st, k, p, dt, hold, &held, &mut out, &mut memo);
+                    for i in 0..blocks {
+                        assert_eq!(out[i * nw + 1].to_bits(), 8.0f64.to_bits());
+                        for (s, &lead) in st.iter().zip(&leads) {
+                            let want = if i < lead {
+                                at(s, k + (i + 1) * p)
+                            } else if hold {
+                                at(s, k + lead * p)
+                            } else {
+                                0.0
+                            };
+                            let got = out[i * nw + s.channel];
+                            assert_eq!(got.to_bits(), want.to_bits(), "k {k} i {i} hold {hold}");
+                        }
+                    }
+                }
+            }
+        }
+    }
+
     fn turbulence(channel: Option<usize>) -> TurbulenceInput {
         TurbulenceInput {
             channel,
@@ -784,7 +921,8 @@ mod tests {
             }
             for hold in [false, true] {
                 let mut out = vec![f64::NAN; periods * 3];
-                sc.preview_into(&[], Some((&st, &f)), k, p, 0.01, hold, &held, &mut out);
+                let memo = &mut PreviewMemo::default();
+                sc.preview_into(&[], Some((&st, &f)), k, p, 0.01, hold, &held, &mut out, memo);
                 for i in 0..periods {
                     // Channel 2 is no station: held.
                     assert_eq!(out[i * 3 + 2].to_bits(), 9.0f64.to_bits());

@@ -26,7 +26,16 @@
 //! Limiter clipping, divergence stops and settling are lane masks; a lane that stops is
 //! frozen at zero, its verdict kept and its QP no longer solved.
 //! Gusts and turbulence are evaluated per lane in `f64` (as the reference does) and rounded
-//! to `T`.
+//! to `T`; a lane's gust preview slides from tick to tick ([`crate::sim::plan::PreviewMemo`]).
+//!
+//! Products: a matrix every lane shares bit for bit (the nominal law and estimator, and the
+//! plant when the lanes are runs of one plant variant) is broadcast entry by entry. In the
+//! narrow kernels ([`PLANT_LANES_F64`], [`PLANT_LANES_F32`]: 64 bytes per lane vector) its
+//! product is tiled (`Tiles`): `TILE_ROWS` rows advance together, so each element of the
+//! vector is loaded once per tile and the sums stay in registers. Per-lane matrices (lanes
+//! on different plants, the wide kernels) fold row by row over their nonzero terms, which is
+//! bound by loading every lane's entries. Either way each row's sum keeps the reference's
+//! column order and its products are the reference's, so `f64` stays bit for bit.
 
 #![allow(
     clippy::needless_range_loop,
@@ -42,7 +51,7 @@ use super::simd::{Isa, IsaKernels, run_isa};
 use crate::sim::loop_data::{LoopData, LoopLaw};
 use crate::sim::outcome::{LaneTotals, MetricTotals};
 use crate::sim::plan::{
-    GustStation, Plan, Scenario, TurbulenceField, TurbulenceInput, TurbulenceStation,
+    GustStation, Plan, PreviewMemo, Scenario, TurbulenceField, TurbulenceInput, TurbulenceStation,
 };
 use crate::sim::qp::{QpSolver, WarmStart};
 use crate::sim::signal::MetricKind;
@@ -511,6 +520,166 @@ fn affine_terms<T: Real, const L: usize, M: Entries<T, L> + ?Sized>(
     }
 }
 
+/// Rows of a shared matrix's [`Terms`] advanced together by [`affine_tiles`].
+const TILE_ROWS: usize = 4;
+
+/// One column of a tile: its index in z and the tile's rows' entries.
+type TileColumn<T> = (u32, [T; TILE_ROWS]);
+
+/// A shared matrix's [`Terms`] cut into tiles of [`TILE_ROWS`] rows, for [`affine_tiles`]:
+/// per tile the union of its rows' terms in column order, as an index into the concatenated
+/// vector z, with the tile's entries of that column packed beside it (0 for a row that does
+/// not have the term; a last tile may be short). A row's fold then runs over more
+/// terms than its own, but every added term is an exact 0 times an element its part's
+/// `finite` flag vouches for (a part `Terms` drops whole is dropped from the union too, and
+/// a part not known finite keeps every entry in every row), so each added product is ±0 and
+/// the fold is the same bit for bit (the argument of [`Terms`]).
+struct Tiles<T> {
+    /// Per tile: its first row and its columns.
+    tiles: Vec<(usize, Vec<TileColumn<T>>)>,
+    /// Rows of the product.
+    rows: usize,
+}
+
+impl<T: Real> Tiles<T> {
+    fn new(terms: &Terms, m: &[T], lens: &[usize]) -> Self {
+        let starts: Vec<usize> = lens
+            .iter()
+            .scan(0, |acc, &len| {
+                let s = *acc;
+                *acc += len;
+                Some(s)
+            })
+            .collect();
+        let n: usize = lens.iter().sum();
+        let rows = terms.rows.len();
+        let tiles = (0..rows)
+            .step_by(TILE_ROWS)
+            .map(|row0| {
+                // A term's column is its index in the concatenated z.
+                let mut cols: Vec<usize> = terms.rows[row0..(row0 + TILE_ROWS).min(rows)]
+                    .iter()
+                    .flatten()
+                    .map(|&(e, p, j)| {
+                        debug_assert_eq!(e as usize % n, starts[p as usize] + j as usize);
+                        e as usize % n
+                    })
+                    .collect();
+                cols.sort_unstable();
+                cols.dedup();
+                let packed = cols
+                    .iter()
+                    .map(|&col| {
+                        let entries = std::array::from_fn(|r| {
+                            let row = row0 + r;
+                            if row < rows { m[row * n + col] } else { T::ZERO }
+                        });
+                        (col as u32, entries)
+                    })
+                    .collect();
+                (row0, packed)
+            })
+            .collect();
+        Tiles { tiles, rows }
+    }
+}
+
+/// a += m z, per lane.
+#[inline(always)]
+fn axpy<T: Real, const L: usize>(a: &mut V<T, L>, m: T, z: &V<T, L>) {
+    for l in 0..L {
+        a[l] = a[l] + m * z[l];
+    }
+}
+
+/// out\[i\] = c\[i\] + Σ m\[i, col\] z\[col\] over a shared matrix's [`Tiles`], per lane: the
+/// rows of a tile advance together (independent add chains, each entry broadcast, each
+/// element of z loaded once per tile), each row's sum in column order as [`affine_terms`]
+/// folds it. `z` is the concatenation of the product's parts.
+#[inline(always)]
+fn affine_tiles<T: Real, const L: usize>(
+    tiles: &Tiles<T>,
+    z: &[V<T, L>],
+    c: Option<&[V<T, L>]>,
+    out: &mut [V<T, L>],
+) {
+    debug_assert_eq!(out.len(), tiles.rows);
+    for (row0, cols) in &tiles.tiles {
+        let row0 = *row0;
+        let rows = (tiles.rows - row0).min(TILE_ROWS);
+        let mut acc: [V<T, L>; TILE_ROWS] = [[T::ZERO; L]; TILE_ROWS];
+        if let Some(c) = c {
+            acc[..rows].copy_from_slice(&c[row0..row0 + rows]);
+        }
+        // One loop per tile height (the last tile may be short), each row's sum in its own
+        // accumulator; one element of z loaded per column and tile.
+        let [a0, a1, a2, a3] = &mut acc;
+        match rows {
+            4 => {
+                for (zi, m) in cols {
+                    let zj = &z[*zi as usize];
+                    axpy(a0, m[0], zj);
+                    axpy(a1, m[1], zj);
+                    axpy(a2, m[2], zj);
+                    axpy(a3, m[3], zj);
+                }
+            }
+            3 => {
+                for (zi, m) in cols {
+                    let zj = &z[*zi as usize];
+                    axpy(a0, m[0], zj);
+                    axpy(a1, m[1], zj);
+                    axpy(a2, m[2], zj);
+                }
+            }
+            2 => {
+                for (zi, m) in cols {
+                    let zj = &z[*zi as usize];
+                    axpy(a0, m[0], zj);
+                    axpy(a1, m[1], zj);
+                }
+            }
+            _ => {
+                for (zi, m) in cols {
+                    axpy(a0, m[0], &z[*zi as usize]);
+                }
+            }
+        }
+        out[row0..row0 + rows].copy_from_slice(&acc[..rows]);
+    }
+}
+
+/// The parts of a product's vector, one after the other, into `z`.
+#[inline(always)]
+fn concat<T: Real, const L: usize>(z: &mut [V<T, L>], parts: &[&[V<T, L>]]) {
+    let mut off = 0;
+    for part in parts {
+        z[off..off + part.len()].copy_from_slice(part);
+        off += part.len();
+    }
+}
+
+/// The tiles of a product's terms when its matrix is shared by the lanes and the lanes are
+/// narrow enough ([`PLANT_LANES_F64`], [`PLANT_LANES_F32`]: 64 bytes) for a tile's
+/// [`TILE_ROWS`] sums to stay in registers; wider lanes fold row by row.
+fn shared_tiles<T: Real, const L: usize>(
+    m: &Coefs<T, L>,
+    terms: &Terms,
+    lens: &[usize],
+) -> Option<Tiles<T>> {
+    match m {
+        Coefs::Shared(v) if L * std::mem::size_of::<T>() <= 64 => Some(Tiles::new(terms, v, lens)),
+        _ => None,
+    }
+}
+
+/// Every term of a dense product over parts of lengths `lens`, tiled when its matrix is
+/// shared (products whose vector is not known finite, folded in full as the reference does).
+fn dense_tiles<T: Real, const L: usize>(m: &Coefs<T, L>, lens: &[usize]) -> Option<Tiles<T>> {
+    let none = vec![false; lens.len()];
+    with_coefs!(m, |e| shared_tiles(m, &Terms::new::<T, L, _>(e, lens, &none, &none), lens))
+}
+
 /// The `f64` buffers of a `Qp` law's per-lane solves.
 struct QpScratch {
     /// θ = [x̂; x_ref; w; u_prev; preview; committed] of one lane.
@@ -642,6 +811,13 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         Terms::new::<T, L, _>(m, &plant_parts, &plant_finite, &[false, false, false]),
         Terms::new::<T, L, _>(m, &plant_parts, &plant_finite, &[false, false, true])
     ));
+    // Lanes on one plant: its product tiled (more rows per pass over z).
+    let plant_tiles = shared_tiles(&m_xy, &plant_terms, &plant_parts).zip(shared_tiles(
+        &m_xy,
+        &plant_terms_quiet,
+        &plant_parts,
+    ));
+    let mut z_plant: Vec<V<T, L>> = vec![[T::ZERO; L]; nz];
     // θ's blocks: x̂, x_ref, w, u_prev, then the preview and the committed moves (empty
     // without them). The preview is the gust ahead, nonzero before w is: never dropped.
     let lay = ld0.layout;
@@ -657,6 +833,12 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             &[false, false, true, false, false, false]
         )
     ));
+    let law_tiles = shared_tiles(&k_law, &law_terms, &law_parts).zip(shared_tiles(
+        &k_law,
+        &law_terms_quiet,
+        &law_parts,
+    ));
+    let mut z_law: Vec<V<T, L>> = vec![[T::ZERO; L]; law_parts.iter().sum()];
     let kal = |get: fn(&super::super::loop_data::LoopKalman) -> &Vec<f64>| {
         Coefs::<T, L>::of(&job.loops, move |d| {
             d.kalman.as_ref().map_or(Vec::new(), |k| get(k).clone())
@@ -665,6 +847,9 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let ke_x = kal(|k| &k.m_x);
     let ke_y = kal(|k| &k.m_y);
     let ke_l = kal(|k| &k.l);
+    let ke_tiles = (dense_tiles(&ke_y, &plant_parts), dense_tiles(&ke_x, &plant_parts));
+    let ke_l_tiles = dense_tiles(&ke_l, &[nm]);
+    let mut z_est: Vec<V<T, L>> = vec![[T::ZERO; L]; nz];
     let alloc: Coefs<T, L> = Coefs::of(&job.loops, |d| d.alloc.clone());
     let alloc_trim: Vec<V<T, L>> = interleave(&job.loops, |d| &d.alloc_trim);
     let design_lower: Vec<V<T, L>> = interleave(&job.loops, |d| &d.design_lower);
@@ -754,6 +939,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let mut u_est: Vec<V<T, L>> = vec![[T::ZERO; L]; nu];
     let mut preview: Vec<V<T, L>> = vec![[T::ZERO; L]; lay.preview * nw];
     let mut preview_f64 = vec![0.0f64; lay.preview * nw];
+    let mut memos: Vec<PreviewMemo> = vec![PreviewMemo::default(); L];
     let mut held_f64 = vec![0.0f64; nw];
     let mut u_hold: Vec<V<T, L>> = vec![[T::ZERO; L]; nu];
     let mut a_cmd: Vec<V<T, L>> = vec![[T::ZERO; L]; na];
@@ -1064,6 +1250,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                         hold,
                         &held_f64,
                         out,
+                        &mut memos[l],
                     );
                     for (p, &v) in preview.iter_mut().zip(&preview_f64) {
                         p[l] = T::of(v);
@@ -1098,9 +1285,14 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                 }
             } else {
                 let est = if kalman.is_some() { &xe } else { &x };
-                let terms = if quiet { &law_terms_quiet } else { &law_terms };
                 let z: [&[V<T, L>]; 6] = [est, &x_ref, &w, &u_hold, &preview, &committed];
-                with_coefs!(&k_law, |m| affine_terms(terms, m, &z, Some(&k0), &mut u_new));
+                if let Some((loud, calm)) = &law_tiles {
+                    concat(&mut z_law, &z);
+                    affine_tiles(if quiet { calm } else { loud }, &z_law, Some(&k0), &mut u_new);
+                } else {
+                    let terms = if quiet { &law_terms_quiet } else { &law_terms };
+                    with_coefs!(&k_law, |m| affine_terms(terms, m, &z, Some(&k0), &mut u_new));
+                }
             }
         }
         if tick {
@@ -1162,9 +1354,16 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             fifo[fifo_pos].copy_from_slice(&u_app);
             fifo_pos = (fifo_pos + 1) % delay;
         }
-        let terms = if quiet { &plant_terms_quiet } else { &plant_terms };
-        let z: [&[V<T, L>]; 3] = [&x, &u_plant, &w];
-        with_coefs!(&m_xy, |m| affine_terms(terms, m, &z, None, &mut xy));
+        if let Some((loud, calm)) = &plant_tiles {
+            z_plant[..nx].copy_from_slice(&x);
+            z_plant[nx..nx + nu].copy_from_slice(&u_plant);
+            z_plant[nx + nu..].copy_from_slice(&w);
+            affine_tiles(if quiet { calm } else { loud }, &z_plant, None, &mut xy);
+        } else {
+            let terms = if quiet { &plant_terms_quiet } else { &plant_terms };
+            let z: [&[V<T, L>]; 3] = [&x, &u_plant, &w];
+            with_coefs!(&m_xy, |m| affine_terms(terms, m, &z, None, &mut xy));
+        }
         for (&i, v) in y_rows.iter().zip(&xy[nx..]) {
             y[i] = *v;
         }
@@ -1181,7 +1380,13 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         }
         if tick && kalman.is_some() {
             let ze: [&[V<T, L>]; 3] = [&xe, &u_est, &w];
-            with_coefs!(&ke_y, |m| affine_parts(m, &ze, None, &mut pred));
+            if ke_tiles.0.is_some() || ke_tiles.1.is_some() {
+                concat(&mut z_est, &ze);
+            }
+            match &ke_tiles.0 {
+                Some(t) => affine_tiles(t, &z_est, None, &mut pred),
+                None => with_coefs!(&ke_y, |m| affine_parts(m, &ze, None, &mut pred)),
+            }
             for (r, &oi) in measured.iter().enumerate() {
                 for l in 0..L {
                     innov[r][l] = y[oi][l] - pred[r][l];
@@ -1196,8 +1401,14 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                     }
                 }
             }
-            with_coefs!(&ke_x, |m| affine_parts(m, &ze, None, &mut xe_pred));
-            with_coefs!(&ke_l, |m| affine_lanes(m, &innov, Some(&xe_pred), &mut xe));
+            match &ke_tiles.1 {
+                Some(t) => affine_tiles(t, &z_est, None, &mut xe_pred),
+                None => with_coefs!(&ke_x, |m| affine_parts(m, &ze, None, &mut xe_pred)),
+            }
+            match &ke_l_tiles {
+                Some(t) => affine_tiles(t, &innov, Some(&xe_pred), &mut xe),
+                None => with_coefs!(&ke_l, |m| affine_lanes(m, &innov, Some(&xe_pred), &mut xe)),
+            }
         }
         // Signal vector.
         for &(i, src) in &sig_src {
@@ -1460,6 +1671,8 @@ macro_rules! lane_kernels {
 
 lane_kernels!(f64_lanes, f64, 32);
 lane_kernels!(f32_lanes, f32, 64);
+lane_kernels!(f64_plant_lanes, f64, 8);
+lane_kernels!(f32_plant_lanes, f32, 16);
 
 /// [`run_lanes`] on one lane, for a group of one sample (the recorded re-runs of reports; a
 /// QP law's lone sample on a redesigned variant): the wide kernels would simulate 31 or 63
@@ -1473,6 +1686,12 @@ fn one_lane<T: Real>(job: &mut LaneJob<'_, 1>) {
 pub const LANES_F64: usize = 32;
 /// See [`LANES_F64`].
 pub const LANES_F32: usize = 64;
+/// Lanes per group of samples on one plant variant (the runs of one draw across a grid):
+/// 8 in f64, 16 in f32 (two 256-bit registers per lane vector, so the four rows of a
+/// tiled product keep their sums in registers).
+pub const PLANT_LANES_F64: usize = 8;
+/// See [`PLANT_LANES_F64`].
+pub const PLANT_LANES_F32: usize = 16;
 
 /// Runs up to `L` samples (loops and scenarios; fewer are padded by repeating the last) in
 /// `kernel`; returns one outcome per given sample and lane 0's trajectory.
@@ -1518,9 +1737,21 @@ pub fn run_samples<'a>(
 ) -> (Vec<SampleOutcome>, Option<Trajectory>) {
     let isa = Isa::best();
     let qp = qp.map(|solver| LaneQp { solver, times: solve_times });
+    let one_plant = loops.iter().all(|d| std::ptr::eq(*d, loops[0]));
+    let small = if f32_lanes { PLANT_LANES_F32 } else { PLANT_LANES_F64 };
     match (f32_lanes, loops.len()) {
         (false, 1) => run_group(one_lane::<f64>, plan, loops, scenarios, qp, record),
         (true, 1) => run_group(one_lane::<f32>, plan, loops, scenarios, qp, record),
+        (false, n) if one_plant && n <= small => {
+            let kernels = f64_plant_lanes::kernels();
+            let kernel = |job: &mut LaneJob<'a, PLANT_LANES_F64>| run_isa(isa, &kernels, job);
+            run_group(kernel, plan, loops, scenarios, qp, record)
+        }
+        (true, n) if one_plant && n <= small => {
+            let kernels = f32_plant_lanes::kernels();
+            let kernel = |job: &mut LaneJob<'a, PLANT_LANES_F32>| run_isa(isa, &kernels, job);
+            run_group(kernel, plan, loops, scenarios, qp, record)
+        }
         (false, _) => {
             let kernels = f64_lanes::kernels();
             let kernel = |job: &mut LaneJob<'a, LANES_F64>| run_isa(isa, &kernels, job);
@@ -1604,6 +1835,54 @@ mod tests {
             affine_terms(&terms, &m[..], &[&z1, &z2], Some(&c), &mut short);
             for (a, b) in full.iter().flatten().zip(short.iter().flatten()) {
                 assert_eq!(a.to_bits(), b.to_bits(), "seed {seed}: {a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn tiled_products_of_a_shared_matrix_equal_the_full_fold_bit_for_bit() {
+        // A shared matrix whose rows have different zero patterns (so a tile's union adds
+        // exact-zero terms to some rows), 1 to 9 rows (short last tiles), ±0 in z, a part not
+        // known finite that holds ±∞, constants with +0: every row equals the reference's
+        // fold over all its entries in every bit.
+        for seed in 1..200u64 {
+            let v = values(seed, 300);
+            let rows = 1 + (seed as usize % 9);
+            let (n1, n2) = (5, 3);
+            let n = n1 + n2;
+            let m: Vec<f64> = (0..rows * n)
+                .map(|e| if v[e] < 0.0 || (e / n + e % n) % 4 == 0 { 0.0 } else { v[e] })
+                .collect();
+            let z1: Vec<V<f64, 4>> = (0..n1)
+                .map(|j| {
+                    std::array::from_fn(
+                        |l| if (j + l) % 3 == 0 { -0.0 } else { v[100 + j + 7 * l] },
+                    )
+                })
+                .collect();
+            let z2: Vec<V<f64, 4>> = (0..n2)
+                .map(|j| {
+                    std::array::from_fn(|l| match (j + l + seed as usize) % 5 {
+                        0 => f64::INFINITY,
+                        1 => f64::NEG_INFINITY,
+                        _ => v[150 + j + 5 * l],
+                    })
+                })
+                .collect();
+            let c: Vec<V<f64, 4>> = (0..rows)
+                .map(|i| std::array::from_fn(|l| if i % 2 == 0 { 0.0 } else { v[200 + i + l] }))
+                .collect();
+            let mut full = vec![[0.0; 4]; rows];
+            affine_parts(&Splat(&m[..]), &[&z1, &z2], Some(&c), &mut full);
+            let terms =
+                Terms::new::<f64, 4, _>(&Splat(&m[..]), &[n1, n2], &[true, false], &[false, false]);
+            let tiles = Tiles::new(&terms, &m, &[n1, n2]);
+            let mut z = vec![[0.0; 4]; n];
+            concat(&mut z, &[&z1, &z2]);
+            let mut tiled = vec![[0.0; 4]; rows];
+            affine_tiles(&tiles, &z, Some(&c), &mut tiled);
+            for (a, b) in full.iter().flatten().zip(tiled.iter().flatten()) {
+                assert_eq!(a.to_bits(), b.to_bits(), "seed {seed}, {rows} rows: {a} vs {b}");
             }
         }
     }

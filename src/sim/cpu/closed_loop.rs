@@ -267,6 +267,7 @@ pub fn run(
     // The moves of the last solve (one per period) and the commands of the last du periods.
     let mut schedule = DVector::zeros(moves * nu);
     let mut committed = vec![0.0; du * nu];
+    let mut memo = crate::sim::plan::PreviewMemo::default();
     let mut u_est = vec![0.0; nu];
     let mut u_hold = DVector::zeros(nu);
     let mut a_cmd = DVector::zeros(na);
@@ -380,6 +381,7 @@ pub fn run(
                     hold,
                     w.as_slice(),
                     block,
+                    &mut memo,
                 );
             }
             theta[lay.committed_at()..].copy_from_slice(&committed);

@@ -160,6 +160,34 @@ impl CpuBackend {
     }
 }
 
+/// The streaming blocks of `plan`: consecutive samples, at most [`BLOCK_SAMPLES`] each, a
+/// block ending where a plant variant ends when one starts in it (so the runs of one plant —
+/// a draw flown through a grid of gusts — stay in one block and fill the lanes of one kernel
+/// call on that plant, instead of a few of them filling a call of their own). A variant
+/// longer than a block is cut at the block size.
+fn block_ranges(plan: &Plan) -> Vec<std::ops::Range<usize>> {
+    let n = plan.samples();
+    let variant = |s: usize| plan.source.variant_of(s);
+    let mut out = Vec::with_capacity(n.div_ceil(BLOCK_SAMPLES));
+    let mut start = 0;
+    while start < n {
+        let mut end = (start + BLOCK_SAMPLES).min(n);
+        if end < n {
+            let v = variant(end);
+            let mut first = end;
+            while first > start && variant(first - 1) == v {
+                first -= 1;
+            }
+            if first > start {
+                end = first;
+            }
+        }
+        out.push(start..end);
+        start = end;
+    }
+    out
+}
+
 /// Runs `f` over the blocks of `plan` in parallel and assembles the outcomes by sample index
 /// (identical for any thread count). `f` gets a worker state made by `init`.
 pub fn simulate_blocks<W: Send>(
@@ -171,9 +199,9 @@ pub fn simulate_blocks<W: Send>(
     + Sync
     + Send,
 ) -> Result<Outcomes, SimError> {
-    let n = plan.samples();
     let nc = controllers.len();
-    let blocks = n.div_ceil(BLOCK_SAMPLES);
+    let ranges = block_ranges(plan);
+    let blocks = ranges.len();
     type Done = Vec<(usize, Vec<Vec<SampleOutcome>>)>;
     type Acc<W> = (W, Done, Vec<SolveTimes>);
     let parts: Vec<(Done, Vec<SolveTimes>)> = (0..blocks)
@@ -181,7 +209,7 @@ pub fn simulate_blocks<W: Send>(
         .try_fold(
             || -> Acc<W> { (init(), Vec::new(), vec![SolveTimes::new(); nc]) },
             |(mut w, mut done, mut times), b| {
-                let range = b * BLOCK_SAMPLES..((b + 1) * BLOCK_SAMPLES).min(n);
+                let range = ranges[b].clone();
                 let len = range.len();
                 let block = build_block(plan, controllers, range)?;
                 done.push((b, f(&mut w, &block, &mut times)?));
@@ -200,7 +228,8 @@ pub fn simulate_blocks<W: Send>(
         }
     }
     done.sort_by_key(|(b, _)| *b);
-    let mut runs: Vec<Vec<SampleOutcome>> = (0..nc).map(|_| Vec::with_capacity(n)).collect();
+    let mut runs: Vec<Vec<SampleOutcome>> =
+        (0..nc).map(|_| Vec::with_capacity(plan.samples())).collect();
     for (_, per_controller) in done {
         for (slot, outcomes) in per_controller.into_iter().enumerate() {
             runs[slot].extend(outcomes);
@@ -255,8 +284,11 @@ impl BatchedBackend {
     /// Lanes of one kernel call share a `Qp` law's solver, so they must share its design:
     /// a QP slot is cut into groups of consecutive samples closed by one design (all of them
     /// unless the study redesigns per variant), each group into calls of at most the lane
-    /// count. Other laws are cut by lane count alone (their gains are per lane). Lanes do
-    /// not depend on one another, so the grouping changes no result.
+    /// count. Other laws are cut by lane count, except that a run of at least half of
+    /// [`batched::PLANT_LANES_F64`] / [`batched::PLANT_LANES_F32`] consecutive samples on one
+    /// plant variant (a draw flown through a grid of gusts, or a study on one plant) goes to
+    /// the narrow kernel on its own, whose products read the shared plant once per tile of
+    /// rows. Lanes do not depend on one another, so the grouping changes no result.
     pub(crate) fn run_block(
         &self,
         plan: &Plan,
@@ -275,7 +307,20 @@ impl BatchedBackend {
             while start < n {
                 let design = &block.designs[start][slot];
                 let solver = solvers.for_design(slot, design, &self.qp)?;
-                let mut end = (start + self.lanes()).min(n);
+                // Runs on one plant variant (a draw across a grid) go to the narrow
+                // kernel, whose products are tiled over the shared plant.
+                let plant_lanes =
+                    if f32 { batched::PLANT_LANES_F32 } else { batched::PLANT_LANES_F64 };
+                let same_plant = loops[start..]
+                    .iter()
+                    .take(plant_lanes)
+                    .take_while(|d| std::ptr::eq(**d, loops[start]))
+                    .count();
+                let mut end = if solver.is_none() && 2 * same_plant >= plant_lanes {
+                    start + same_plant
+                } else {
+                    (start + self.lanes()).min(n)
+                };
                 if solver.is_some() {
                     let same = block.designs[start..end].iter();
                     end = start + same.take_while(|d| Arc::ptr_eq(&d[slot], design)).count();
