@@ -551,7 +551,7 @@ impl Scenario {
     ) {
         match &self.gust {
             Some(g) => g.preview_into(stations, k, period_steps, dt, hold, held, out, memo),
-            None => out.chunks_exact_mut(held.len().max(1)).for_each(|b| b.copy_from_slice(held)),
+            None => out.iter_mut().zip(held.iter().cycle()).for_each(|(o, h)| *o = *h),
         }
         let Some((turb, field)) = turbulence else { return };
         let gust_on = |c: usize| self.gust.is_some() && stations.iter().any(|g| g.channel == c);

@@ -284,11 +284,11 @@ impl BatchedBackend {
     /// Lanes of one kernel call share a `Qp` law's solver, so they must share its design:
     /// a QP slot is cut into groups of consecutive samples closed by one design (all of them
     /// unless the study redesigns per variant), each group into calls of at most the lane
-    /// count. Other laws are cut by lane count, except that a run of at least half of
-    /// [`batched::PLANT_LANES_F64`] / [`batched::PLANT_LANES_F32`] consecutive samples on one
-    /// plant variant (a draw flown through a grid of gusts, or a study on one plant) goes to
-    /// the narrow kernel on its own, whose products read the shared plant once per tile of
-    /// rows. Lanes do not depend on one another, so the grouping changes no result.
+    /// count. Other laws are cut by lane count, except that a run of consecutive samples on
+    /// one plant variant shorter than the lane count and at least half of
+    /// [`batched::PLANT_LANES_F64`] / [`batched::PLANT_LANES_F32`] (a draw flown through a
+    /// grid of gusts) goes to the narrow kernel on its own, whose products read the shared
+    /// plant once per tile of rows. Lanes do not depend on one another, so the grouping changes no result.
     pub(crate) fn run_block(
         &self,
         plan: &Plan,
@@ -307,17 +307,21 @@ impl BatchedBackend {
             while start < n {
                 let design = &block.designs[start][slot];
                 let solver = solvers.for_design(slot, design, &self.qp)?;
-                // Runs on one plant variant (a draw across a grid) go to the narrow
-                // kernel, whose products are tiled over the shared plant.
+                // A short run on one plant variant (a draw across a grid) goes to the narrow
+                // kernel, whose products are tiled over the shared plant; a run that fills
+                // the wide kernel (a study on one plant) stays there: its matrices are shared
+                // too, and the rest of the step costs less per lane on more lanes.
                 let plant_lanes =
                     if f32 { batched::PLANT_LANES_F32 } else { batched::PLANT_LANES_F64 };
                 let same_plant = loops[start..]
                     .iter()
-                    .take(plant_lanes)
+                    .take(self.lanes())
                     .take_while(|d| std::ptr::eq(**d, loops[start]))
                     .count();
-                let mut end = if solver.is_none() && 2 * same_plant >= plant_lanes {
-                    start + same_plant
+                let narrow =
+                    solver.is_none() && 2 * same_plant >= plant_lanes && same_plant < self.lanes();
+                let mut end = if narrow {
+                    start + same_plant.min(plant_lanes)
                 } else {
                     (start + self.lanes()).min(n)
                 };
