@@ -6,6 +6,7 @@ use std::fmt::Write;
 
 use super::figures::slug;
 use crate::run::{Results, design_name};
+use crate::stats::moments::moments;
 use crate::stats::samples_needed;
 use crate::unit;
 
@@ -130,20 +131,14 @@ fn by_grid_cell(o: &mut String, r: &Results, mi: usize, m_unit: &str) {
                     let x: Vec<f64> = r.outcomes.runs[ci]
                         .iter()
                         .zip(&r.sample_params)
-                        .filter(|(o, p)| {
-                            p[pi].to_bits() == v.to_bits() && o.metrics[mi].is_finite()
-                        })
+                        .filter(|(_, p)| p[pi].to_bits() == v.to_bits())
                         .map(|(o, _)| o.metrics[mi])
                         .collect();
-                    if x.is_empty() {
+                    let m = moments(&x);
+                    if m.count == 0 {
                         return "—".into();
                     }
-                    let mean = x.iter().sum::<f64>() / x.len() as f64;
-                    let (lo, hi) =
-                        x.iter().fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), &y| {
-                            (a.min(y), b.max(y))
-                        });
-                    format!("{} [{}, {}]", fmt(mean), fmt(lo), fmt(hi))
+                    format!("{} [{}, {}]", fmt(m.mean), fmt(m.min), fmt(m.max))
                 })
                 .collect();
             let _ = writeln!(o, "| {} | {} |", fmt(v), cells.join(" | "));

@@ -543,14 +543,6 @@ struct Tiles<T> {
 
 impl<T: Real> Tiles<T> {
     fn new(terms: &Terms, m: &[T], lens: &[usize]) -> Self {
-        let starts: Vec<usize> = lens
-            .iter()
-            .scan(0, |acc, &len| {
-                let s = *acc;
-                *acc += len;
-                Some(s)
-            })
-            .collect();
         let n: usize = lens.iter().sum();
         let rows = terms.rows.len();
         let tiles = (0..rows)
@@ -560,10 +552,7 @@ impl<T: Real> Tiles<T> {
                 let mut cols: Vec<usize> = terms.rows[row0..(row0 + TILE_ROWS).min(rows)]
                     .iter()
                     .flatten()
-                    .map(|&(e, p, j)| {
-                        debug_assert_eq!(e as usize % n, starts[p as usize] + j as usize);
-                        e as usize % n
-                    })
+                    .map(|&(e, _, _)| e as usize % n)
                     .collect();
                 cols.sort_unstable();
                 cols.dedup();
@@ -581,6 +570,22 @@ impl<T: Real> Tiles<T> {
             })
             .collect();
         Tiles { tiles, rows }
+    }
+}
+
+/// The first `R` rows of a tile: each row's sum in its own accumulator, one element of z
+/// loaded per column.
+#[inline(always)]
+fn fold_tile<T: Real, const L: usize, const R: usize>(
+    cols: &[TileColumn<T>],
+    z: &[V<T, L>],
+    acc: &mut [V<T, L>; TILE_ROWS],
+) {
+    for (zi, m) in cols {
+        let zj = &z[*zi as usize];
+        for r in 0..R {
+            axpy(&mut acc[r], m[r], zj);
+        }
     }
 }
 
@@ -611,39 +616,12 @@ fn affine_tiles<T: Real, const L: usize>(
         if let Some(c) = c {
             acc[..rows].copy_from_slice(&c[row0..row0 + rows]);
         }
-        // One loop per tile height (the last tile may be short), each row's sum in its own
-        // accumulator; one element of z loaded per column and tile.
-        let [a0, a1, a2, a3] = &mut acc;
+        // One loop per tile height (the last tile may be short).
         match rows {
-            4 => {
-                for (zi, m) in cols {
-                    let zj = &z[*zi as usize];
-                    axpy(a0, m[0], zj);
-                    axpy(a1, m[1], zj);
-                    axpy(a2, m[2], zj);
-                    axpy(a3, m[3], zj);
-                }
-            }
-            3 => {
-                for (zi, m) in cols {
-                    let zj = &z[*zi as usize];
-                    axpy(a0, m[0], zj);
-                    axpy(a1, m[1], zj);
-                    axpy(a2, m[2], zj);
-                }
-            }
-            2 => {
-                for (zi, m) in cols {
-                    let zj = &z[*zi as usize];
-                    axpy(a0, m[0], zj);
-                    axpy(a1, m[1], zj);
-                }
-            }
-            _ => {
-                for (zi, m) in cols {
-                    axpy(a0, m[0], &z[*zi as usize]);
-                }
-            }
+            4 => fold_tile::<T, L, 4>(cols, z, &mut acc),
+            3 => fold_tile::<T, L, 3>(cols, z, &mut acc),
+            2 => fold_tile::<T, L, 2>(cols, z, &mut acc),
+            _ => fold_tile::<T, L, 1>(cols, z, &mut acc),
         }
         out[row0..row0 + rows].copy_from_slice(&acc[..rows]);
     }
@@ -676,8 +654,9 @@ fn shared_tiles<T: Real, const L: usize>(
 /// Every term of a dense product over parts of lengths `lens`, tiled when its matrix is
 /// shared (products whose vector is not known finite, folded in full as the reference does).
 fn dense_tiles<T: Real, const L: usize>(m: &Coefs<T, L>, lens: &[usize]) -> Option<Tiles<T>> {
+    let Coefs::Shared(v) = m else { return None };
     let none = vec![false; lens.len()];
-    with_coefs!(m, |e| shared_tiles(m, &Terms::new::<T, L, _>(e, lens, &none, &none), lens))
+    shared_tiles(m, &Terms::new::<T, L, _>(&Splat(v), lens, &none, &none), lens)
 }
 
 /// The `f64` buffers of a `Qp` law's per-lane solves.

@@ -278,6 +278,14 @@ impl BatchedBackend {
         }
     }
 
+    /// Lanes of the narrow kernel, for runs on one plant.
+    fn plant_lanes(&self) -> usize {
+        match self.precision {
+            Precision::F64 => batched::PLANT_LANES_F64,
+            Precision::F32 => batched::PLANT_LANES_F32,
+        }
+    }
+
     /// Runs one built block: outcomes per asked controller (in block order), a `Qp` law's
     /// Clarabel call times added to `times[slot]` (also the GPU backend's fallback).
     ///
@@ -311,8 +319,7 @@ impl BatchedBackend {
                 // kernel, whose products are tiled over the shared plant; a run that fills
                 // the wide kernel (a study on one plant) stays there: its matrices are shared
                 // too, and the rest of the step costs less per lane on more lanes.
-                let plant_lanes =
-                    if f32 { batched::PLANT_LANES_F32 } else { batched::PLANT_LANES_F64 };
+                let plant_lanes = self.plant_lanes();
                 let same_plant = loops[start..]
                     .iter()
                     .take(self.lanes())
