@@ -28,7 +28,8 @@ fn citation_mpc_respects_the_elevator_limit_and_the_first_lqr_does_not() {
     let cmd = metric(&r, "peak:cmd:de");
     let sat = metric(&r, "saturation_fraction:de");
     let mpc = controller(&r, "mpc");
-    // Clarabel's feasibility tolerance is 1e-8 (relative); 1e-6 rad is far above it.
+    // The polish applies the certified KKT point of the active set: the limit holds to
+    // rounding, far inside 1e-6 rad (Clarabel's own tolerance is 1e-6, relative).
     assert!(
         mpc.metrics[cmd].summary.max <= 0.5 + 1e-6,
         "MPC commanded {}",

@@ -15,7 +15,7 @@
 //!    rarely changes from one step to the next (`gla_nominal`'s `mpc_lqg_du3_qp`, counted once
 //!    with a scratch harness: 26 040 of 26 084 Clarabel calls had the previous call's set),
 //!    and this costs a KKT solve and the certificate (22 µs median there, `bench qp`) instead
-//!    of an interior-point solve (220 µs).
+//!    of an interior-point solve (150–180 µs at the default settings).
 //! 3. **Clarabel.** Only q = F θ and b = w + S θ change (`update_q` / `update_b`, which need
 //!    presolve off).
 //! 4. **Polish** ([`polish`]): the active set guessed from Clarabel's duals and slacks, its KKT
@@ -46,8 +46,15 @@ use std::collections::HashMap;
 pub struct QpSettings {
     /// Iteration limit (Clarabel default 200).
     pub max_iter: u32,
-    /// Absolute and relative gap / feasibility tolerance (Clarabel default 1e-8).
+    /// Absolute and relative gap / feasibility tolerance (default 1e-6; Clarabel's own
+    /// default is 1e-8). Clarabel only has to reveal the active set: the polish then solves
+    /// its KKT system directly and certifies it, so with `polish` the applied moves do not
+    /// carry this tolerance (see the module doc).
     pub tolerance: f64,
+    /// Clarabel's iterative refinement of each KKT solve (default false). Off, a solve is one
+    /// LDL back-substitution; the interior-point iterations stay the same on the shipped QPs
+    /// (`bench qp`), and the polish makes the answer exact.
+    pub refinement: bool,
     /// Polish every interior-point answer on its active set (default true; false applies
     /// Clarabel's answer as it is, so the moves carry its tolerance).
     pub polish: bool,
@@ -63,7 +70,8 @@ impl Default for QpSettings {
     fn default() -> Self {
         QpSettings {
             max_iter: 200,
-            tolerance: 1e-8,
+            tolerance: 1e-6,
+            refinement: false,
             polish: true,
             unconstrained_shortcut: true,
             warm_start: true,
@@ -242,6 +250,7 @@ impl QpSolver {
             tol_gap_abs: settings.tolerance,
             tol_gap_rel: settings.tolerance,
             tol_feas: settings.tolerance,
+            iterative_refinement_enable: settings.refinement,
             ..DefaultSettings::default()
         };
         let solver = DefaultSolver::new(&p, &q, &a, &b, &cones, clarabel.clone())
