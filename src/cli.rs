@@ -358,13 +358,13 @@ fn cmd_run(study_path: &Path, args: RunArgs) -> anyhow::Result<u8> {
 }
 
 fn cmd_check(path: &Path, samples: Option<usize>) -> anyhow::Result<u8> {
-    let study = load(path)?;
+    let study = std::sync::Arc::new(load(path)?);
     if samples == Some(0) {
         anyhow::bail!("--samples must be at least 1");
     }
-    let size = run::plan_size(&study, &RunOptions { samples, ..RunOptions::default() });
+    let opts = RunOptions { samples, ..RunOptions::default() };
+    let size = run::plan_size(&study, &opts);
     let designs = run::design_nominal(&study)?;
-    let rate = run::estimate_rate(&study, &designs)?;
     let sample_steps = (size.samples * size.controllers * size.steps) as f64;
     println!("study `{}` is valid", study.name);
     println!(
@@ -398,14 +398,18 @@ fn cmd_check(path: &Path, samples: Option<usize>) -> anyhow::Result<u8> {
             c.period_steps as f64 * study.sim.dt_s
         );
     }
-    let threads = rayon::current_num_threads() as f64;
-    let seconds = sample_steps / (rate * threads);
+    let estimate = run::estimate_time(&study, &opts)?;
+    let seconds = estimate.seconds();
     println!(
-        "time estimate: {:.1} s ({} h:mm) on {} threads (nominal runs measured at {:.3e} sample-steps/s per thread)",
+        "time estimate: {:.1} s ({} h:mm) on {} threads: simulate {:.1} s ({:.3e} sample-steps/s per thread, measured on a pilot of {} of {} draws on one thread), other stages {:.1} s (the pilot's)",
         seconds,
         hours_minutes(seconds),
-        threads,
-        rate
+        estimate.threads,
+        estimate.simulate_s,
+        estimate.rate,
+        estimate.pilot_draws,
+        estimate.draws,
+        estimate.other_s,
     );
     if seconds > 3600.0 {
         println!("warning: the run would take about {} h:mm", hours_minutes(seconds));

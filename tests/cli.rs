@@ -41,6 +41,30 @@ fn every_shipped_study_validates() {
     }
 }
 
+/// The draws of `check`'s pilot, from its time-estimate line: (pilot, run).
+fn pilot_draws(text: &str) -> (usize, usize) {
+    let at = text.find("measured on a pilot of ").unwrap_or_else(|| panic!("no pilot: {text}"));
+    let words: Vec<&str> = text[at..].split_whitespace().collect();
+    let n = |w: &str| w.parse::<usize>().unwrap_or_else(|_| panic!("not a count: {w} in {text}"));
+    (n(words[5]), n(words[7]))
+}
+
+#[test]
+fn check_times_a_pilot_of_the_first_draws_and_the_whole_run_when_it_is_small() {
+    // A run far too long to time whole: the pilot stops growing (×4 from 64 samples) once
+    // its simulate stage takes 0.25 s, well before 10⁵ draws of the minimal study.
+    let out = squall(&["check", "studies/minimal.toml", "--samples", "100000"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (pilot, run) = pilot_draws(&text);
+    assert_eq!(run, 100_000, "{text}");
+    assert!((64..100_000).contains(&pilot), "{text}");
+    // A run smaller than the first pilot is timed whole.
+    let out = squall(&["check", "studies/minimal.toml", "--samples", "3"]);
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(pilot_draws(&text), (3, 3), "{text}");
+}
+
 #[test]
 fn minimal_study_runs_end_to_end_and_writes_every_output() {
     let dir = tempfile::tempdir().expect("tempdir");

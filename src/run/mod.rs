@@ -870,14 +870,69 @@ pub fn design_nominal(study: &Study) -> Result<Vec<Arc<Controller>>, crate::Erro
     design_all(&specs, study, &study.internal)
 }
 
-/// Measures the CPU step rate on the nominal plant (sample-steps per second per thread), for
-/// the time estimate of `squall check`.
-/// `designs` are the study's nominal designs ([`design_nominal`]), so `check` designs once.
-pub fn estimate_rate(study: &Study, designs: &[Arc<Controller>]) -> Result<f64, crate::Error> {
-    let (_, metrics) = with_open_loop(study);
-    let plan = plan::nominal_plan(study, designs, &metrics, study.seed)?;
-    let all: Vec<usize> = (0..plan.controllers.len()).collect();
-    let start = Instant::now();
-    crate::rayon_single(|| CpuBackend::default().simulate(&plan, &all, &crate::sim::NoProgress))?;
-    Ok(plan.sample_steps() as f64 / start.elapsed().as_secs_f64().max(1e-9))
+/// What `squall check` expects `run` to take, measured on a pilot: the study itself, through
+/// [`run`] with the run's backends and QP settings, on one thread and with its first draws
+/// only (the same draws the full run starts with, so runs of one plant variant stay
+/// together as they do there).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TimeEstimate {
+    /// Draws the pilot ran.
+    pub pilot_draws: usize,
+    /// Draws of the run estimated.
+    pub draws: usize,
+    /// The pilot's simulate stage: sample-steps per second on its one thread.
+    pub rate: f64,
+    /// The run's simulate stage: its sample-steps at the pilot's rate on every thread (as if
+    /// the threads scaled perfectly; on the 2-core VM of the README they give 1.5–1.9×).
+    pub simulate_s: f64,
+    /// The stages that do not grow with the draws (design, explicit partitions, statistics
+    /// with the nominal and worst-case re-runs, envelope, boundary search) as the pilot
+    /// timed them on one thread.
+    pub other_s: f64,
+    /// Threads the run would use.
+    pub threads: usize,
+}
+
+impl TimeEstimate {
+    /// The whole estimate (s).
+    pub fn seconds(&self) -> f64 {
+        self.simulate_s + self.other_s
+    }
+}
+
+/// The pilot's first size: enough samples per controller to fill the widest batched kernel
+/// (64 lanes).
+const PILOT_SAMPLES: usize = 64;
+
+/// The pilot grows (×4) until its simulate stage takes this long (s) or it is the run.
+const PILOT_SECONDS: f64 = 0.25;
+
+/// Runs the pilot of [`TimeEstimate`] for `study` under `opts` (its `samples`, if any, is the
+/// run's size).
+pub fn estimate_time(study: &Arc<Study>, opts: &RunOptions) -> Result<TimeEstimate, crate::Error> {
+    let full = plan_size(study, opts);
+    let sample_steps = |s: &PlanSize| (s.samples * s.controllers * s.steps) as f64;
+    let per_draw = (full.samples / full.draws.max(1)).max(1);
+    let mut draws = PILOT_SAMPLES.div_ceil(per_draw).clamp(1, full.draws.max(1));
+    loop {
+        let pilot = RunOptions { samples: Some(draws), ..opts.clone() };
+        let results = crate::rayon_single(|| run(study.clone(), &pilot, &Quiet))?;
+        let simulate: f64 =
+            results.timings.iter().filter(|(n, _)| n == "simulate").map(|t| t.1).sum();
+        if simulate < PILOT_SECONDS && draws < full.draws {
+            draws = (draws * 4).min(full.draws);
+            continue;
+        }
+        let other = results.timings.iter().filter(|(n, _)| n != "simulate").map(|t| t.1).sum();
+        let rate = sample_steps(&plan_size(study, &pilot)) / simulate.max(1e-9);
+        let threads = rayon::current_num_threads();
+        return Ok(TimeEstimate {
+            pilot_draws: draws,
+            draws: full.draws,
+            rate,
+            simulate_s: sample_steps(&full) / (rate * threads as f64),
+            other_s: other,
+            threads,
+        });
+    }
 }
