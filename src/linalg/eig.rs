@@ -353,43 +353,65 @@ fn hqr(h: &mut DMatrix<f64>, mut acc: Option<&mut DMatrix<f64>>) -> Result<Vec<(
                     r /= p;
                     // Row updates: the active window only, or through the last column for the
                     // Schur form.
+                    // (On the column-major storage, a column at a time: the same operations in
+                    // the same order as indexing entry by entry, without its bounds checks.)
+                    let three = k != nn - 1;
                     let j_end = if schur { n - 1 } else { nn };
-                    for j in k..=j_end {
-                        let mut pp = h[(k, j)] + q * h[(k + 1, j)];
-                        if k != nn - 1 {
-                            pp += r * h[(k + 2, j)];
-                            h[(k + 2, j)] -= pp * zz;
+                    for col in h.as_mut_slice()[k * n..(j_end + 1) * n].chunks_exact_mut(n) {
+                        let c = &mut col[k..(k + if three { 3 } else { 2 })];
+                        let mut pp = c[0] + q * c[1];
+                        if three {
+                            pp += r * c[2];
+                            c[2] -= pp * zz;
                         }
-                        h[(k + 1, j)] -= pp * y;
-                        h[(k, j)] -= pp * x;
+                        c[1] -= pp * y;
+                        c[0] -= pp * x;
                     }
                     let mmin = nn.min(k + 3);
                     let i_start = if schur { 0 } else { l };
-                    for i in i_start..=mmin {
-                        let mut pp = x * h[(i, k)] + y * h[(i, k + 1)];
-                        if k != nn - 1 {
-                            pp += zz * h[(i, k + 2)];
-                            h[(i, k + 2)] -= pp * r;
-                        }
-                        h[(i, k + 1)] -= pp * q;
-                        h[(i, k)] -= pp;
-                    }
+                    let (rows, coef) = (i_start..=mmin, [x, y, zz, q, r]);
+                    reflect_columns(h.as_mut_slice(), n, k, three, rows, coef);
                     if let Some(zm) = acc.as_deref_mut() {
-                        for i in 0..n {
-                            let mut pp = x * zm[(i, k)] + y * zm[(i, k + 1)];
-                            if k != nn - 1 {
-                                pp += zz * zm[(i, k + 2)];
-                                zm[(i, k + 2)] -= pp * r;
-                            }
-                            zm[(i, k + 1)] -= pp * q;
-                            zm[(i, k)] -= pp;
-                        }
+                        reflect_columns(zm.as_mut_slice(), n, k, three, 0..=n - 1, coef);
                     }
                 }
             }
         }
     }
     Ok(out)
+}
+
+/// The column half of a bulge-chasing reflection on column-major `m` (n rows): columns k,
+/// k + 1 (and k + 2 when `three`) over `rows`, with `coef` = (x, y, zz, q, r).
+#[inline(always)]
+fn reflect_columns(
+    m: &mut [f64],
+    n: usize,
+    k: usize,
+    three: bool,
+    rows: std::ops::RangeInclusive<usize>,
+    coef: [f64; 5],
+) {
+    let [x, y, zz, q, r] = coef;
+    let (ck, rest) = m[k * n..].split_at_mut(n);
+    let (ck1, rest) = rest.split_at_mut(n);
+    let (ck, ck1) = (&mut ck[rows.clone()], &mut ck1[rows.clone()]);
+    if three {
+        let ck2 = &mut rest[..n][rows];
+        for ((a, b), c) in ck.iter_mut().zip(ck1.iter_mut()).zip(ck2.iter_mut()) {
+            let mut pp = x * *a + y * *b;
+            pp += zz * *c;
+            *c -= pp * r;
+            *b -= pp * q;
+            *a -= pp;
+        }
+    } else {
+        for (a, b) in ck.iter_mut().zip(ck1.iter_mut()) {
+            let pp = x * *a + y * *b;
+            *b -= pp * q;
+            *a -= pp;
+        }
+    }
 }
 
 #[cfg(test)]
