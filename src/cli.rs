@@ -400,13 +400,15 @@ fn cmd_check(path: &Path, samples: Option<usize>) -> anyhow::Result<u8> {
     }
     let estimate = run::estimate_time(&study, &opts)?;
     let seconds = estimate.seconds();
+    let threads = |n: usize| if n == 1 { "one thread".to_string() } else { format!("{n} threads") };
     println!(
-        "time estimate: {:.1} s ({} h:mm) on {} threads: simulate {:.1} s ({:.3e} sample-steps/s per thread, measured on a pilot of {} of {} draws on one thread), other stages {:.1} s (the pilot's)",
+        "time estimate: {:.1} s ({} h:mm) on {}: simulate {:.1} s ({:.3e} sample-steps/s on {}, measured on a pilot of {} of {} draws), other stages {:.1} s (the pilot's)",
         seconds,
         hours_minutes(seconds),
-        estimate.threads,
+        threads(estimate.threads),
         estimate.simulate_s,
         estimate.rate,
+        threads(estimate.pilot_threads),
         estimate.pilot_draws,
         estimate.draws,
         estimate.other_s,

@@ -873,21 +873,25 @@ pub fn design_nominal(study: &Study) -> Result<Vec<Arc<Controller>>, crate::Erro
 /// What `squall check` expects `run` to take, measured on a pilot: the study itself, through
 /// [`run`] with the run's backends and QP settings, on one thread and with its first draws
 /// only (the same draws the full run starts with, so runs of one plant variant stay
-/// together as they do there).
+/// together as they do there). A pilot that grows to the whole run is the run itself, on
+/// every thread, and the estimate is then its measurement.
 #[derive(Debug, Clone, PartialEq)]
 pub struct TimeEstimate {
     /// Draws the pilot ran.
     pub pilot_draws: usize,
     /// Draws of the run estimated.
     pub draws: usize,
-    /// The pilot's simulate stage: sample-steps per second on its one thread.
+    /// The pilot's simulate stage: sample-steps per second on its `pilot_threads`.
     pub rate: f64,
-    /// The run's simulate stage: its sample-steps at the pilot's rate on every thread (as if
-    /// the threads scaled perfectly; on the 2-core VM of the README they give 1.5–1.9×).
+    /// Threads the pilot ran on: 1, or all of them when it is the whole run.
+    pub pilot_threads: usize,
+    /// The run's simulate stage: its sample-steps at the pilot's rate on every thread (from a
+    /// one-thread pilot as if the threads scaled perfectly; on the 2-core VM of the README
+    /// they give 1.5–1.9× on large runs).
     pub simulate_s: f64,
     /// The stages that do not grow with the draws (design, explicit partitions, statistics
     /// with the nominal and worst-case re-runs, envelope, boundary search) as the pilot
-    /// timed them on one thread.
+    /// timed them.
     pub other_s: f64,
     /// Threads the run would use.
     pub threads: usize,
@@ -901,10 +905,15 @@ impl TimeEstimate {
 }
 
 /// The pilot's first size: enough samples per controller to fill the widest batched kernel
-/// (64 lanes).
+/// (64 lanes), but at most [`PILOT_SAMPLE_STEPS`] sample-steps (at least one draw).
 const PILOT_SAMPLES: usize = 64;
 
-/// The pilot grows (×4) until its simulate stage takes this long (s) or it is the run.
+/// The first pilot's sample-steps at most (a long-horizon study: 0.2–5 s on one thread at
+/// the batched kernels' rates).
+const PILOT_SAMPLE_STEPS: usize = 10_000_000;
+
+/// The pilot grows until its simulate stage takes this long (s) or it is the run: toward
+/// twice this at its measured rate, at least ×2 and at most ×16 a round.
 const PILOT_SECONDS: f64 = 0.25;
 
 /// Runs the pilot of [`TimeEstimate`] for `study` under `opts` (its `samples`, if any, is the
@@ -913,24 +922,35 @@ pub fn estimate_time(study: &Arc<Study>, opts: &RunOptions) -> Result<TimeEstima
     let full = plan_size(study, opts);
     let sample_steps = |s: &PlanSize| (s.samples * s.controllers * s.steps) as f64;
     let per_draw = (full.samples / full.draws.max(1)).max(1);
-    let mut draws = PILOT_SAMPLES.div_ceil(per_draw).clamp(1, full.draws.max(1));
+    let per_draw_steps = (per_draw * full.controllers * full.steps).max(1);
+    let affordable = (PILOT_SAMPLE_STEPS / per_draw_steps).max(1);
+    let mut draws = PILOT_SAMPLES.div_ceil(per_draw).min(affordable).clamp(1, full.draws.max(1));
+    let threads = rayon::current_num_threads();
     loop {
         let pilot = RunOptions { samples: Some(draws), ..opts.clone() };
-        let results = crate::rayon_single(|| run(study.clone(), &pilot, &Quiet))?;
+        // A pilot that is the whole run is the run itself, on every thread.
+        let whole = draws >= full.draws;
+        let results = if whole {
+            run(study.clone(), &pilot, &Quiet)?
+        } else {
+            crate::rayon_single(|| run(study.clone(), &pilot, &Quiet))?
+        };
         let simulate: f64 =
             results.timings.iter().filter(|(n, _)| n == "simulate").map(|t| t.1).sum();
-        if simulate < PILOT_SECONDS && draws < full.draws {
-            draws = (draws * 4).min(full.draws);
+        if simulate < PILOT_SECONDS && !whole {
+            let factor = (2.0 * PILOT_SECONDS / simulate.max(1e-6)).ceil().clamp(2.0, 16.0);
+            draws = (draws * factor as usize).min(full.draws);
             continue;
         }
         let other = results.timings.iter().filter(|(n, _)| n != "simulate").map(|t| t.1).sum();
         let rate = sample_steps(&plan_size(study, &pilot)) / simulate.max(1e-9);
-        let threads = rayon::current_num_threads();
+        let pilot_threads = if whole { threads } else { 1 };
         return Ok(TimeEstimate {
             pilot_draws: draws,
             draws: full.draws,
             rate,
-            simulate_s: sample_steps(&full) / (rate * threads as f64),
+            pilot_threads,
+            simulate_s: sample_steps(&full) / (rate * (threads / pilot_threads) as f64),
             other_s: other,
             threads,
         });
