@@ -45,6 +45,16 @@ pub fn monodromy(
     let (o_u, o_fifo) = (nx + nxe, nx + nxe + nu);
     let o_ring = o_fifo + delay_steps * nu;
     let nz = o_ring + du * nu;
+    // The measured rows of the plant's and the estimator model's C and D.
+    let measured = kalman.map(|k| {
+        let (im, meas) = (&k.model, &k.measured);
+        [
+            DMatrix::from_fn(meas.len(), nx, |i, j| p.c[(meas[i], j)]),
+            DMatrix::from_fn(meas.len(), nu, |i, j| p.d[(meas[i], j)]),
+            DMatrix::from_fn(meas.len(), nx, |i, j| im.c[(meas[i], j)]),
+            DMatrix::from_fn(meas.len(), nu, |i, j| im.d[(meas[i], j)]),
+        ]
+    });
     let mut m = DMatrix::zeros(nz, nz);
     for col in 0..nz {
         let mut z = DVector::zeros(nz);
@@ -81,15 +91,10 @@ pub fn monodromy(
                     // A law compensating du periods feeds its estimator the command it applied
                     // du periods ago (what the plant receives when the delay is du periods).
                     let u_est = if du > 0 { ring[0].clone() } else { u_app.clone() };
-                    if let Some(k) = kalman {
+                    if let (Some(k), Some([cm, dm, cmi, dmi])) = (kalman, &measured) {
                         let im = &k.model;
-                        let meas = &k.measured;
-                        let cm = DMatrix::from_fn(meas.len(), nx, |i, j| p.c[(meas[i], j)]);
-                        let dm = DMatrix::from_fn(meas.len(), nu, |i, j| p.d[(meas[i], j)]);
-                        let cmi = DMatrix::from_fn(meas.len(), nx, |i, j| im.c[(meas[i], j)]);
-                        let dmi = DMatrix::from_fn(meas.len(), nu, |i, j| im.d[(meas[i], j)]);
-                        let y = &cm * &x + &dm * &u_plant;
-                        let innov = y - &cmi * &xe - &dmi * &u_est;
+                        let y = cm * &x + dm * &u_plant;
+                        let innov = y - cmi * &xe - dmi * &u_est;
                         xe = &im.a * &xe + &im.b * &u_est + &k.l * innov;
                     }
                     if du > 0 {
