@@ -51,8 +51,9 @@ fn pilot_draws(text: &str) -> (usize, usize) {
 
 #[test]
 fn check_times_a_pilot_of_the_first_draws_and_the_whole_run_when_it_is_small() {
-    // A run far too long to time whole: the pilot stops growing (×4 from 64 samples) once
-    // its simulate stage takes 0.25 s, well before 10⁵ draws of the minimal study.
+    // A run far too long to time whole: the pilot (64 samples per controller to start,
+    // grown at its measured rate) stops once its simulate stage takes 0.25 s, well before
+    // 10⁵ draws of the minimal study.
     let out = squall(&["check", "studies/minimal.toml", "--samples", "100000"]);
     let text = String::from_utf8_lossy(&out.stdout);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));

@@ -944,13 +944,16 @@ pub fn estimate_time(study: &Arc<Study>, opts: &RunOptions) -> Result<TimeEstima
         }
         let other = results.timings.iter().filter(|(n, _)| n != "simulate").map(|t| t.1).sum();
         let rate = sample_steps(&plan_size(study, &pilot)) / simulate.max(1e-9);
-        let pilot_threads = if whole { threads } else { 1 };
         return Ok(TimeEstimate {
             pilot_draws: draws,
             draws: full.draws,
             rate,
-            pilot_threads,
-            simulate_s: sample_steps(&full) / (rate * (threads / pilot_threads) as f64),
+            pilot_threads: if whole { threads } else { 1 },
+            simulate_s: if whole {
+                simulate
+            } else {
+                sample_steps(&full) / (rate * threads as f64)
+            },
             other_s: other,
             threads,
         });
