@@ -337,8 +337,8 @@ impl QpSolver {
     ) -> QpStep {
         let law = &self.law;
         self.b.copy_from(&law.w);
-        self.b.gemv(1.0, &law.s, theta, 1.0);
-        self.m_u.gemv(1.0, &self.unconstrained_gain, theta, 0.0);
+        gemv(&law.s, theta.as_slice(), self.b.as_mut_slice(), true);
+        gemv(&self.unconstrained_gain, theta.as_slice(), self.m_u.as_mut_slice(), false);
         if let Partition::Learning(l) = &mut self.partition {
             l.observe(theta);
         }
@@ -367,7 +367,7 @@ impl QpSolver {
             let route = QpRoute::Explicit(r);
             return QpStep { route, iterations: 0, retried: false, time_us: 0.0 };
         }
-        self.q.gemv(1.0, &law.f, theta, 0.0);
+        gemv(&law.f, theta.as_slice(), self.q.as_mut_slice(), false);
         let start = Instant::now();
         // The certificate's rounding scales (see `polish::Instance`).
         let abs_theta = theta.abs();
@@ -510,13 +510,78 @@ fn retryable(status: SolverStatus) -> bool {
 }
 
 /// G m ≤ b row by row, in floating point with no allowance (see the module doc); false for a
-/// non-finite m.
+/// non-finite m. Each row's sum is `Iterator::sum`'s (from −0 in column order); four rows at
+/// a time, so that four independent add chains hide the add latency (the test stops at the
+/// first block with a violated row).
 fn feasible(g_rows: &[f64], m: &DVector<f64>, b: &DVector<f64>) -> bool {
+    let (m, b) = (m.as_slice(), b.as_slice());
     let n = m.len().max(1);
-    g_rows
-        .chunks_exact(n)
-        .zip(b.iter())
-        .all(|(row, bi)| row.iter().zip(m.iter()).map(|(a, x)| a * x).sum::<f64>() <= *bi)
+    let dot = |row: &[f64]| row.iter().zip(m).map(|(a, x)| a * x).sum::<f64>();
+    let mut blocks = g_rows.chunks_exact(4 * n).zip(b.chunks_exact(4));
+    for (rows, bi) in &mut blocks {
+        let (r0, rest) = rows.split_at(n);
+        let (r1, rest) = rest.split_at(n);
+        let (r2, r3) = rest.split_at(n);
+        let mut s = [-0.0f64; 4];
+        for (j, &x) in m.iter().enumerate() {
+            s[0] += r0[j] * x;
+            s[1] += r1[j] * x;
+            s[2] += r2[j] * x;
+            s[3] += r3[j] * x;
+        }
+        if !(s[0] <= bi[0] && s[1] <= bi[1] && s[2] <= bi[2] && s[3] <= bi[3]) {
+            return false;
+        }
+    }
+    let done = g_rows.len() / (4 * n) * 4;
+    g_rows[done * n..].chunks_exact(n).zip(&b[done..]).all(|(row, bi)| dot(row) <= *bi)
+}
+
+/// Rows advanced together by [`gemv`].
+const GEMV_ROWS: usize = 8;
+
+/// y = A x (or y + A x with `add`), A column-major: nalgebra's `gemv(1, A, x, 0 or 1)`
+/// bit for bit (each row y_i = a_i0 x_0 [+ y_i], then + a_ij x_j in column order), with
+/// [`GEMV_ROWS`] rows' sums in registers across the columns instead of y loaded and stored
+/// once per column. (An AVX2 flavour measured no faster: the shortcut's S and U, 105 KB for
+/// the GLA du = 3 QP, stream from L2.)
+fn gemv(a: &DMatrix<f64>, x: &[f64], y: &mut [f64], add: bool) {
+    let (rows, cols) = a.shape();
+    assert!(x.len() == cols && y.len() == rows, "gemv: dimensions");
+    if cols == 0 {
+        if !add {
+            y.fill(0.0);
+        }
+        return;
+    }
+    let data = a.as_slice();
+    for (block, yb) in y.chunks_mut(GEMV_ROWS).enumerate() {
+        let i0 = block * GEMV_ROWS;
+        if yb.len() < GEMV_ROWS {
+            for (r, yi) in yb.iter_mut().enumerate() {
+                let col0 = data[i0 + r] * x[0];
+                let mut acc = if add { col0 + *yi } else { col0 };
+                for (j, &xj) in x.iter().enumerate().skip(1) {
+                    acc += data[j * rows + i0 + r] * xj;
+                }
+                *yi = acc;
+            }
+            continue;
+        }
+        let column = |j: usize| -> &[f64] { &data[j * rows + i0..j * rows + i0 + GEMV_ROWS] };
+        let mut acc = [0.0f64; GEMV_ROWS];
+        let c0 = column(0);
+        for r in 0..GEMV_ROWS {
+            acc[r] = if add { c0[r] * x[0] + yb[r] } else { c0[r] * x[0] };
+        }
+        for (j, &xj) in x.iter().enumerate().skip(1) {
+            let c = column(j);
+            for r in 0..GEMV_ROWS {
+                acc[r] += c[r] * xj;
+            }
+        }
+        yb.copy_from_slice(&acc);
+    }
 }
 
 #[cfg(test)]
@@ -525,6 +590,70 @@ mod tests {
     use crate::control::AffineLaw;
     use nalgebra::DMatrix;
     use proptest::prelude::*;
+
+    /// Values with ±0, ±∞ and NaN among finite ones of mixed magnitude.
+    fn awkward(seed: u64, n: usize) -> Vec<f64> {
+        let mut x = seed.wrapping_mul(0x9E37_79B9_7F4A_7C15) | 1;
+        (0..n)
+            .map(|_| {
+                x ^= x << 13;
+                x ^= x >> 7;
+                x ^= x << 17;
+                match x % 23 {
+                    0 => 0.0,
+                    1 => -0.0,
+                    2 if seed.is_multiple_of(5) => f64::INFINITY,
+                    3 if seed.is_multiple_of(7) => f64::NAN,
+                    _ => {
+                        ((x >> 11) as f64 / (1u64 << 53) as f64 - 0.5)
+                            * 10f64.powi((x % 7) as i32 - 3)
+                    }
+                }
+            })
+            .collect()
+    }
+
+    #[test]
+    fn gemv_and_feasible_equal_nalgebra_and_the_sequential_sums_bit_for_bit() {
+        for seed in 0..400u64 {
+            let (rows, cols) = (seed as usize % 23, (seed as usize / 23) % 19);
+            let v = awkward(seed, rows * cols + cols + rows);
+            let a = DMatrix::from_column_slice(rows, cols, &v[..rows * cols]);
+            let x = DVector::from_column_slice(&v[rows * cols..rows * cols + cols]);
+            let y0 = DVector::from_column_slice(&v[rows * cols + cols..]);
+            for add in [false, true] {
+                let mut expected = y0.clone();
+                expected.gemv(1.0, &a, &x, if add { 1.0 } else { 0.0 });
+                let mut got = y0.clone();
+                gemv(&a, x.as_slice(), got.as_mut_slice(), add);
+                // Every bit, but of a NaN (Rust leaves a NaN's sign and payload unspecified).
+                for (e, g) in expected.iter().zip(got.iter()) {
+                    let same = e.to_bits() == g.to_bits() || (e.is_nan() && g.is_nan());
+                    assert!(same, "seed {seed} add {add}: {e} vs {g}");
+                }
+            }
+            // G (rows × cols, row-major) m ≤ b against one iterator sum per row.
+            let g_rows: Vec<f64> =
+                (0..rows).flat_map(|i| a.row(i).iter().copied().collect::<Vec<_>>()).collect();
+            let m = x.clone();
+            let sums: Vec<f64> = (0..rows)
+                .map(|i| {
+                    g_rows[i * cols..(i + 1) * cols].iter().zip(m.iter()).map(|(a, x)| a * x).sum()
+                })
+                .collect();
+            // b at the sums or one ulp below, so that both outcomes occur.
+            let b = DVector::from_iterator(
+                rows,
+                sums.iter().enumerate().map(|(i, s)| {
+                    if (i as u64 + seed).is_multiple_of(9) { s.next_down() } else { *s }
+                }),
+            );
+            let expected = sums.iter().zip(b.iter()).all(|(s, bi)| s <= bi);
+            if cols > 0 {
+                assert_eq!(feasible(&g_rows, &m, &b), expected, "seed {seed}");
+            }
+        }
+    }
 
     /// min ½ mᵀHm + θᵀm s.t. G m ≤ w: F = I, S = 0, every move applied.
     fn law(h: DMatrix<f64>, g: DMatrix<f64>, w: DVector<f64>) -> QpLaw {
