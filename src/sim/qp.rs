@@ -516,9 +516,9 @@ fn retryable(status: SolverStatus) -> bool {
 fn feasible(g_rows: &[f64], m: &DVector<f64>, b: &DVector<f64>) -> bool {
     let (m, b) = (m.as_slice(), b.as_slice());
     let n = m.len().max(1);
-    let dot = |row: &[f64]| row.iter().zip(m).map(|(a, x)| a * x).sum::<f64>();
-    let mut blocks = g_rows.chunks_exact(4 * n).zip(b.chunks_exact(4));
-    for (rows, bi) in &mut blocks {
+    let blocks = g_rows.chunks_exact(4 * n);
+    let (tail, tail_b) = (blocks.remainder(), &b[b.len() / 4 * 4..]);
+    for (rows, bi) in blocks.zip(b.chunks_exact(4)) {
         let (r0, rest) = rows.split_at(n);
         let (r1, rest) = rest.split_at(n);
         let (r2, r3) = rest.split_at(n);
@@ -533,8 +533,8 @@ fn feasible(g_rows: &[f64], m: &DVector<f64>, b: &DVector<f64>) -> bool {
             return false;
         }
     }
-    let done = g_rows.len() / (4 * n) * 4;
-    g_rows[done * n..].chunks_exact(n).zip(&b[done..]).all(|(row, bi)| dot(row) <= *bi)
+    let dot = |row: &[f64]| row.iter().zip(m).map(|(a, x)| a * x).sum::<f64>();
+    tail.chunks_exact(n).zip(tail_b).all(|(row, bi)| dot(row) <= *bi)
 }
 
 /// Rows advanced together by [`gemv`].

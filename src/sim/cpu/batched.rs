@@ -91,9 +91,9 @@ pub trait Real:
     /// (`fold_tile_pairs`) rather than one column per pass into the caller's
     /// (`fold_tile`). Same sums bit for bit either way; the code LLVM 22 makes of them is
     /// not: two columns per pass keep the `f32` sums in registers with no moves between
-    /// passes (5-10% more `bench loop gla_monte_carlo` LQG/MPC_LQG throughput, 2-core AMD EPYC
-    /// VM), but merge a column's four `f64` entries into one vector load and shuffles
-    /// (1.5x slower in `f64`).
+    /// passes (about 10% more `bench loop gla_monte_carlo` throughput in `f32` on the 2-core
+    /// AMD EPYC VM), but merge a column's four `f64` entries into one vector load and
+    /// shuffles (1.4-1.6x slower in `f64`).
     const PAIRED_TILES: bool;
 }
 
