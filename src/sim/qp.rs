@@ -8,7 +8,11 @@
 //!    decision is then exact up to the rounding of m_u itself, and a borderline step (a
 //!    constraint active with a zero multiplier) goes to Clarabel and the polish, which return
 //!    the same point to rounding. Where θ makes m_u not finite the comparison fails and the
-//!    step goes to Clarabel as before.
+//!    step goes to Clarabel as before. The products with θ (S θ, U θ, and F θ and the
+//!    certificate's scales on the later routes) fold only its nonzero entries — x_ref is zero
+//!    in every GLA study, and w and the preview are zero outside the gust — with the same
+//!    bits as the full products (see `gemv`): in `callgrind`, `bench qp gla_nominal` runs 57%
+//!    fewer instructions in them.
 //! 2. **Warm start** ([`WarmStart`], [`QpSolver::solve_warm`]; after the explicit partition
 //!    when there is one). The lane's last certified active set, corrected and certified by
 //!    the polish's active-set steps ([`polish::Polisher::solve_from`]): in MPC the active set
@@ -155,6 +159,18 @@ pub struct QpSolver {
     lambda: DVector<f64>,
     /// G row-major (the shortcut's feasibility test reads it row by row).
     g_rows: Vec<f64>,
+    /// Whether S, F and |H| |U| are finite: the products with θ may then leave out θ's
+    /// zeros (see [`gemv`]).
+    skip_zeros: bool,
+    /// The columns of θ the products fold at this step: its nonzero entries with
+    /// `skip_zeros`, all of them otherwise.
+    theta_cols: Vec<usize>,
+    /// |θ| and the certificate's rounding scales of q and b (see `polish::Instance`), and a
+    /// scratch vector of nm.
+    abs_theta: DVector<f64>,
+    q_terms: DVector<f64>,
+    b_terms: DVector<f64>,
+    scratch: DVector<f64>,
     /// The explicit partition searched after the shortcut, frozen or being learned.
     partition: Partition,
     /// The regions' laws, for the applied move of a polished step.
@@ -256,6 +272,8 @@ impl QpSolver {
         let solver = DefaultSolver::new(&p, &q, &a, &b, &cones, clarabel.clone())
             .map_err(|e| e.to_string())?;
         let abs_hu = law.h.abs() * unconstrained_gain.abs();
+        let finite = |m: &DMatrix<f64>| m.iter().all(|v| v.is_finite());
+        let skip_zeros = finite(&law.s) && finite(&law.f) && finite(&abs_hu);
         Ok(QpSolver {
             solver,
             p,
@@ -277,6 +295,12 @@ impl QpSolver {
             g_rows: (0..nc)
                 .flat_map(|i| law.g.row(i).iter().copied().collect::<Vec<_>>())
                 .collect(),
+            skip_zeros,
+            theta_cols: Vec::with_capacity(law.f.ncols()),
+            abs_theta: DVector::zeros(law.f.ncols()),
+            q_terms: DVector::zeros(nm),
+            b_terms: DVector::zeros(nc),
+            scratch: DVector::zeros(nm),
             partition: Partition::None,
             builder: RegionBuilder::new(law).ok_or("the QP Hessian is not positive definite")?,
             laws: HashMap::new(),
@@ -336,9 +360,12 @@ impl QpSolver {
         warm: &mut WarmStart,
     ) -> QpStep {
         let law = &self.law;
+        let (th, cols) = (theta.as_slice(), &mut self.theta_cols);
+        cols.clear();
+        cols.extend((0..th.len()).filter(|&j| !self.skip_zeros || th[j] != 0.0));
         self.b.copy_from(&law.w);
-        gemv(&law.s, theta.as_slice(), self.b.as_mut_slice(), true);
-        gemv(&self.unconstrained_gain, theta.as_slice(), self.m_u.as_mut_slice(), false);
+        gemv(&law.s, th, cols, self.b.as_mut_slice(), true);
+        gemv(&self.unconstrained_gain, th, cols, self.m_u.as_mut_slice(), false);
         if let Partition::Learning(l) = &mut self.partition {
             l.observe(theta);
         }
@@ -367,20 +394,31 @@ impl QpSolver {
             let route = QpRoute::Explicit(r);
             return QpStep { route, iterations: 0, retried: false, time_us: 0.0 };
         }
-        gemv(&law.f, theta.as_slice(), self.q.as_mut_slice(), false);
+        gemv(&law.f, theta.as_slice(), &self.theta_cols, self.q.as_mut_slice(), false);
         let start = Instant::now();
-        // The certificate's rounding scales (see `polish::Instance`).
-        let abs_theta = theta.abs();
-        let q_terms = &self.abs_hu * &abs_theta + &self.abs_f * &abs_theta;
-        let b_terms = law.w.abs() + &self.abs_s * &abs_theta;
+        // The certificate's rounding scales (see `polish::Instance`): |H| |U| |θ| + |F| |θ|
+        // and |w| + |S| |θ|, each product folded as nalgebra's, each sum as its `+`. |θ| has
+        // θ's zeros.
+        for (a, t) in self.abs_theta.iter_mut().zip(theta.iter()) {
+            *a = t.abs();
+        }
+        let (at, cols) = (self.abs_theta.as_slice(), &self.theta_cols);
+        let (q_terms, b_terms, tmp) = (&mut self.q_terms, &mut self.b_terms, &mut self.scratch);
+        gemv(&self.abs_hu, at, cols, q_terms.as_mut_slice(), false);
+        gemv(&self.abs_f, at, cols, tmp.as_mut_slice(), false);
+        *q_terms += &*tmp;
+        gemv(&self.abs_s, at, cols, b_terms.as_mut_slice(), false);
+        for (b, w) in b_terms.iter_mut().zip(law.w.iter()) {
+            *b += w.abs();
+        }
         let qp = polish::Instance {
             h: &law.h,
             g: &law.g,
             q: &self.q,
             b: &self.b,
             m_u: &self.m_u,
-            q_terms: &q_terms,
-            b_terms: &b_terms,
+            q_terms: &self.q_terms,
+            b_terms: &self.b_terms,
         };
         if self.settings.warm_start
             && !warm.0.is_empty()
@@ -540,48 +578,70 @@ fn feasible(g_rows: &[f64], m: &DVector<f64>, b: &DVector<f64>) -> bool {
 /// Rows advanced together by [`gemv`].
 const GEMV_ROWS: usize = 8;
 
-/// y = A x (or y + A x with `add`), A column-major: nalgebra's `gemv(1, A, x, 0 or 1)`
-/// bit for bit (each row y_i = a_i0 x_0 [+ y_i], then + a_ij x_j in column order), with
-/// [`GEMV_ROWS`] rows' sums in registers across the columns instead of y loaded and stored
-/// once per column. (An AVX2 flavour measured no faster: the shortcut's S and U, 105 KB for
-/// the GLA du = 3 QP, stream from L2.)
-fn gemv(a: &DMatrix<f64>, x: &[f64], y: &mut [f64], add: bool) {
-    let (rows, cols) = a.shape();
-    assert!(x.len() == cols && y.len() == rows, "gemv: dimensions");
-    if cols == 0 {
+/// y = A x (or y + A x with `add`), A column-major, folding the products of the columns
+/// `cols` (ascending) only: nalgebra's `gemv(1, A, x, 0 or 1)` bit for bit when `cols` is
+/// every column, and also when it leaves out only columns with x_j = ±0 and A is finite.
+///
+/// Each row is y_i [+ nothing] (or −0 without `add`, the sum's identity: −0 + p = p for every
+/// p), then + a_ij x_j in column order; nalgebra starts from a_i0 x_0 [+ y_i], the same bits.
+/// A left-out term a_ij · ±0 is ±0 for finite a_ij, and adding ±0 leaves a nonzero sum as it
+/// is and a zero sum zero: so each row has the same value either way and only the sign of a
+/// zero can differ, and a row that sums to zero is folded again over every column.
+/// [`GEMV_ROWS`] rows' sums stay in registers across the columns instead of y being loaded
+/// and stored once per column. (An AVX2 flavour measured no faster: the shortcut's S and U,
+/// 105 KB for the GLA du = 3 QP, stream from L2.)
+fn gemv(a: &DMatrix<f64>, x: &[f64], cols: &[usize], y: &mut [f64], add: bool) {
+    let rows = a.nrows();
+    assert!(x.len() == a.ncols() && y.len() == rows, "gemv: dimensions");
+    debug_assert!(cols.windows(2).all(|w| w[0] < w[1]) && cols.iter().all(|&j| j < x.len()));
+    if x.is_empty() {
+        // nalgebra's empty product: y = 0 (or y as it is).
         if !add {
             y.fill(0.0);
         }
         return;
     }
     let data = a.as_slice();
+    let start = |yi: f64| if add { yi } else { -0.0 };
+    let partial = cols.len() < x.len();
     for (block, yb) in y.chunks_mut(GEMV_ROWS).enumerate() {
         let i0 = block * GEMV_ROWS;
+        let y0: [f64; GEMV_ROWS] = std::array::from_fn(|r| yb.get(r).copied().unwrap_or(0.0));
         if yb.len() < GEMV_ROWS {
             for (r, yi) in yb.iter_mut().enumerate() {
-                let col0 = data[i0 + r] * x[0];
-                let mut acc = if add { col0 + *yi } else { col0 };
-                for (j, &xj) in x.iter().enumerate().skip(1) {
-                    acc += data[j * rows + i0 + r] * xj;
+                *yi = fold_row(data, rows, i0 + r, x, cols.iter().copied(), start(y0[r]));
+            }
+        } else {
+            let mut acc = y0.map(start);
+            for &j in cols {
+                let (c, xj) = (&data[j * rows + i0..j * rows + i0 + GEMV_ROWS], x[j]);
+                for r in 0..GEMV_ROWS {
+                    acc[r] += c[r] * xj;
                 }
-                *yi = acc;
             }
-            continue;
+            yb.copy_from_slice(&acc);
         }
-        let column = |j: usize| -> &[f64] { &data[j * rows + i0..j * rows + i0 + GEMV_ROWS] };
-        let mut acc = [0.0f64; GEMV_ROWS];
-        let c0 = column(0);
-        for r in 0..GEMV_ROWS {
-            acc[r] = if add { c0[r] * x[0] + yb[r] } else { c0[r] * x[0] };
-        }
-        for (j, &xj) in x.iter().enumerate().skip(1) {
-            let c = column(j);
-            for r in 0..GEMV_ROWS {
-                acc[r] += c[r] * xj;
+        if partial {
+            for (r, yi) in yb.iter_mut().enumerate() {
+                if *yi == 0.0 {
+                    *yi = fold_row(data, rows, i0 + r, x, 0..x.len(), start(y0[r]));
+                }
             }
         }
-        yb.copy_from_slice(&acc);
     }
+}
+
+/// start + Σ a_ij x_j over the columns `js` in their order (A column-major with `rows` rows).
+#[inline(always)]
+fn fold_row(
+    data: &[f64],
+    rows: usize,
+    i: usize,
+    x: &[f64],
+    js: impl Iterator<Item = usize>,
+    start: f64,
+) -> f64 {
+    js.fold(start, |acc, j| acc + data[j * rows + i] * x[j])
 }
 
 #[cfg(test)]
@@ -621,15 +681,36 @@ mod tests {
             let a = DMatrix::from_column_slice(rows, cols, &v[..rows * cols]);
             let x = DVector::from_column_slice(&v[rows * cols..rows * cols + cols]);
             let y0 = DVector::from_column_slice(&v[rows * cols + cols..]);
-            for add in [false, true] {
-                let mut expected = y0.clone();
-                expected.gemv(1.0, &a, &x, if add { 1.0 } else { 0.0 });
-                let mut got = y0.clone();
-                gemv(&a, x.as_slice(), got.as_mut_slice(), add);
-                // Every bit, but of a NaN (Rust leaves a NaN's sign and payload unspecified).
-                for (e, g) in expected.iter().zip(got.iter()) {
-                    let same = e.to_bits() == g.to_bits() || (e.is_nan() && g.is_nan());
-                    assert!(same, "seed {seed} add {add}: {e} vs {g}");
+            // Every column; and, for A made finite (its ∞ and NaN turned into ±0), only the
+            // columns where x is not ±0, also with x's every other entry (or every entry)
+            // turned into ±0, so that many rows sum to a zero of either sign.
+            let zero = |i: usize| if i.is_multiple_of(3) { -0.0 } else { 0.0 };
+            let a_finite = DMatrix::from_fn(rows, cols, |i, j| {
+                let v = a[(i, j)];
+                if v.is_finite() { v } else { zero(i + j) }
+            });
+            let x_half =
+                DVector::from_fn(cols, |j, _| if j.is_multiple_of(2) { zero(j) } else { x[j] });
+            let x_zero = DVector::from_fn(cols, |j, _| zero(j + seed as usize));
+            let all: Vec<usize> = (0..cols).collect();
+            let nonzero = |x: &DVector<f64>| (0..cols).filter(|&j| x[j] != 0.0).collect::<Vec<_>>();
+            let cases = [
+                (&a, &x, all.clone()),
+                (&a_finite, &x, nonzero(&x)),
+                (&a_finite, &x_half, nonzero(&x_half)),
+                (&a_finite, &x_zero, nonzero(&x_zero)),
+            ];
+            for (case, (a, x, js)) in cases.iter().enumerate() {
+                for add in [false, true] {
+                    let mut expected = y0.clone();
+                    expected.gemv(1.0, *a, *x, if add { 1.0 } else { 0.0 });
+                    let mut got = y0.clone();
+                    gemv(a, x.as_slice(), js, got.as_mut_slice(), add);
+                    // Every bit, but of a NaN (Rust leaves a NaN's sign and payload unspecified).
+                    for (e, g) in expected.iter().zip(got.iter()) {
+                        let same = e.to_bits() == g.to_bits() || (e.is_nan() && g.is_nan());
+                        assert!(same, "seed {seed} case {case} add {add}: {e} vs {g}");
+                    }
                 }
             }
             // G (rows × cols, row-major) m ≤ b against one iterator sum per row.
