@@ -851,17 +851,25 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let mut z_plant: Vec<V<T, L>> = vec![[T::ZERO; L]; nz];
     // θ's blocks: x̂, x_ref, w, u_prev, then the preview and the committed moves (empty
     // without them). The preview is the gust ahead, nonzero before w is: never dropped.
+    // x_ref starts at 0 and changes only at a reference step: without any in the block it
+    // is 0 at every step (every GLA study), and its part is dropped.
     let lay = ld0.layout;
     let (du, moves) = (lay.committed, lay.moves());
     let law_parts = [nx, nx, nw, nu, lay.preview * nw, du * nu];
     let law_finite = [kalman_free, true, true, false, true, false];
+    let no_reference = job.scenarios.iter().all(|s| s.reference.is_empty());
     let (law_terms, law_terms_quiet) = with_coefs!(&k_law, |m| (
-        Terms::new::<T, L, _>(m, &law_parts, &law_finite, &[false; 6]),
         Terms::new::<T, L, _>(
             m,
             &law_parts,
             &law_finite,
-            &[false, false, true, false, false, false]
+            &[false, no_reference, false, false, false, false]
+        ),
+        Terms::new::<T, L, _>(
+            m,
+            &law_parts,
+            &law_finite,
+            &[false, no_reference, true, false, false, false]
         )
     ));
     let law_tiles = shared_tiles(&k_law, &law_terms, &law_parts).zip(shared_tiles(
