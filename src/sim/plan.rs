@@ -125,17 +125,24 @@ impl StationMemo {
     /// evaluates the others with `at` (in step order).
     #[inline]
     fn slide(&mut self, from: usize, period: usize, w: usize, mut at: impl FnMut(usize) -> f64) {
-        let overlaps = self.count > 0
-            && from >= self.first
-            && (from - self.first).is_multiple_of(period)
-            && (from - self.first) / period <= self.count;
-        if w > self.values.len() || !overlaps {
-            self.values.resize(w.max(self.values.len()), 0.0);
-            (self.head, self.count) = (0, 0);
+        // The window moved on by `drop` periods (one from tick to tick: no division then).
+        let drop = if self.count == 0 || from < self.first {
+            None
+        } else if from == self.first + period {
+            Some(1)
         } else {
-            let drop = (from - self.first) / period;
-            self.head = self.wrap(self.head + drop);
-            self.count -= drop;
+            let d = from - self.first;
+            d.is_multiple_of(period).then_some(d / period)
+        };
+        match drop.filter(|&d| d <= self.count && w <= self.values.len()) {
+            Some(d) => {
+                self.head = self.wrap(self.head + d);
+                self.count -= d;
+            }
+            None => {
+                self.values.resize(w.max(self.values.len()), 0.0);
+                (self.head, self.count) = (0, 0);
+            }
         }
         self.first = from;
         while self.count < w {
@@ -232,11 +239,16 @@ impl GustInput {
     ) {
         let nw = held.len().max(1);
         let period_s = period_steps as f64 * dt;
-        // Element by element: a copy of nw values per block would be a library call each.
-        for (o, h) in out.iter_mut().zip(held.iter().cycle()) {
-            *o = *h;
-        }
         let blocks = out.len() / nw;
+        // Channels without a station hold `held` (the stations' columns are written below).
+        // Column by column: a copy of nw values per block would be a library call each.
+        for (c, &h) in held.iter().enumerate() {
+            if !stations.iter().any(|s| s.channel == c) {
+                for i in 0..blocks {
+                    out[i * nw + c] = h;
+                }
+            }
+        }
         if memo.stations.len() != stations.len() || memo.period_steps != period_steps {
             memo.period_steps = period_steps;
             memo.stations = stations
@@ -260,16 +272,19 @@ impl GustInput {
             sm.slide(k + period_steps, period_steps, w, at);
             let covered = lead.min(blocks);
             let beyond = if hold { sm.value(w - 1) } else { 0.0 };
-            let (ring, cap, mut slot) = (&sm.values, sm.values.len(), sm.head);
-            let column = out.iter_mut().skip(s.channel).step_by(nw);
-            for (i, o) in column.enumerate() {
-                *o = if i < covered {
-                    let v = ring[slot];
-                    slot = if slot + 1 == cap { 0 } else { slot + 1 };
-                    v
-                } else {
-                    beyond
-                };
+            // The covered values run from the ring's head to its end, then from its start;
+            // each run is one loop without a branch (the slice leads each zip, so the column
+            // is not advanced past it).
+            let mut column = out[s.channel..].iter_mut().step_by(nw);
+            let (tail, front) = sm.values.split_at(sm.head);
+            let n1 = covered.min(front.len());
+            for run in [&front[..n1], &tail[..covered - n1]] {
+                for (v, o) in run.iter().zip(&mut column) {
+                    *o = *v;
+                }
+            }
+            for o in column {
+                *o = beyond;
             }
         }
     }
