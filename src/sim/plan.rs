@@ -276,9 +276,9 @@ impl GustInput {
             // each run is one loop without a branch (the slice leads each zip, so the column
             // is not advanced past it).
             let mut column = out[s.channel..].iter_mut().step_by(nw);
-            let (tail, front) = sm.values.split_at(sm.head);
-            let n1 = covered.min(front.len());
-            for run in [&front[..n1], &tail[..covered - n1]] {
+            let (wrapped, from_head) = sm.values.split_at(sm.head);
+            let n1 = covered.min(from_head.len());
+            for run in [&from_head[..n1], &wrapped[..covered - n1]] {
                 for (v, o) in run.iter().zip(&mut column) {
                     *o = *v;
                 }
