@@ -586,7 +586,9 @@ const GEMV_ROWS: usize = 8;
 /// p), then + a_ij x_j in column order; nalgebra starts from a_i0 x_0 [+ y_i], the same bits.
 /// A left-out term a_ij · ±0 is ±0 for finite a_ij, and adding ±0 leaves a nonzero sum as it
 /// is and a zero sum zero: so each row has the same value either way and only the sign of a
-/// zero can differ, and a row that sums to zero is folded again over every column.
+/// zero can differ. A sum (from its start) is −0 only when every term is −0 (x + (−x) is +0,
+/// and +0 + ±0 is +0), so a +0 of the shortened fold is the full fold's +0 too; a row that
+/// sums to −0 is folded again over every column.
 /// [`GEMV_ROWS`] rows' sums stay in registers across the columns instead of y being loaded
 /// and stored once per column. (An AVX2 flavour measured no faster: the shortcut's S and U,
 /// 105 KB for the GLA du = 3 QP, stream from L2.)
@@ -623,7 +625,7 @@ fn gemv(a: &DMatrix<f64>, x: &[f64], cols: &[usize], y: &mut [f64], add: bool) {
         }
         if partial {
             for (r, yi) in yb.iter_mut().enumerate() {
-                if *yi == 0.0 {
+                if *yi == 0.0 && yi.is_sign_negative() {
                     *yi = fold_row(data, rows, i0 + r, x, 0..x.len(), start(y0[r]));
                 }
             }
