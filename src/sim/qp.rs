@@ -11,8 +11,8 @@
 //!    step goes to Clarabel as before. The products with θ (S θ, U θ, and F θ and the
 //!    certificate's scales on the later routes) fold only its nonzero entries — x_ref is zero
 //!    in every GLA study, and w and the preview are zero outside the gust — with the same
-//!    bits as the full products (see `gemv`): in `callgrind`, `bench qp gla_nominal` runs 57%
-//!    fewer instructions in them.
+//!    bits as the full products (see `gemv`): in `callgrind`, `bench qp gla_nominal` runs 58%
+//!    fewer instructions in them (11.7e9 → 4.9e9).
 //! 2. **Warm start** ([`WarmStart`], [`QpSolver::solve_warm`]; after the explicit partition
 //!    when there is one). The lane's last certified active set, corrected and certified by
 //!    the polish's active-set steps ([`polish::Polisher::solve_from`]): in MPC the active set

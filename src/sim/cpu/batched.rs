@@ -858,19 +858,11 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let law_parts = [nx, nx, nw, nu, lay.preview * nw, du * nu];
     let law_finite = [kalman_free, true, true, false, true, false];
     let no_reference = job.scenarios.iter().all(|s| s.reference.is_empty());
+    // The parts known 0: x_ref without reference steps, and w on a quiet step.
+    let law_zero = |quiet: bool| [false, no_reference, quiet, false, false, false];
     let (law_terms, law_terms_quiet) = with_coefs!(&k_law, |m| (
-        Terms::new::<T, L, _>(
-            m,
-            &law_parts,
-            &law_finite,
-            &[false, no_reference, false, false, false, false]
-        ),
-        Terms::new::<T, L, _>(
-            m,
-            &law_parts,
-            &law_finite,
-            &[false, no_reference, true, false, false, false]
-        )
+        Terms::new::<T, L, _>(m, &law_parts, &law_finite, &law_zero(false)),
+        Terms::new::<T, L, _>(m, &law_parts, &law_finite, &law_zero(true))
     ));
     let law_tiles = shared_tiles(&k_law, &law_terms, &law_parts).zip(shared_tiles(
         &k_law,
