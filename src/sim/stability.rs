@@ -55,67 +55,110 @@ pub fn monodromy(
             DMatrix::from_fn(meas.len(), nu, |i, j| im.d[(meas[i], j)]),
         ]
     });
+    // Every product below is nalgebra's `gemv` into a buffer kept across columns and steps
+    // (the arithmetic of `&A * &x`, which is that gemv into a new vector), and every sum and
+    // difference the same element-wise operation in the same order as the expressions in
+    // the comments: the matrix is the one those expressions give, bit for bit, with no
+    // allocation per step. The delay line and the committed moves are rings (oldest at
+    // `fifo_at`, `ring_at`).
+    let zeros = |n: usize| DVector::<f64>::zeros(n);
+    let (mut x, mut x_next, mut x_in) = (zeros(nx), zeros(nx), zeros(nx));
+    let (mut xe, mut xe_next) = (zeros(nxe), zeros(nxe));
+    let (mut xe_u, mut xe_l) = (zeros(nxe), zeros(nxe));
+    let (mut u_hold, mut u_app) = (zeros(nu), zeros(nu));
+    let mut fifo: Vec<DVector<f64>> = vec![zeros(nu); delay_steps];
+    let mut ring: Vec<DVector<f64>> = vec![zeros(nu); du];
+    let mut flat = zeros(du * nu);
+    let (mut schedule, mut sched_u, mut sched_c) =
+        (zeros(moves * nu), zeros(moves * nu), zeros(moves * nu));
+    let nm = measured.as_ref().map_or(0, |[cm, ..]| cm.nrows());
+    let (mut y, mut y_u, mut innov, mut pred) = (zeros(nm), zeros(nm), zeros(nm), zeros(nm));
+    let mut u_plant = zeros(nu);
     let mut m = DMatrix::zeros(nz, nz);
     for col in 0..nz {
-        let mut z = DVector::zeros(nz);
-        z[col] = 1.0;
-        let mut x = z.rows(0, nx).into_owned();
-        let mut xe = z.rows(nx, nxe).into_owned();
-        let mut u_hold = z.rows(o_u, nu).into_owned();
-        let mut fifo: Vec<DVector<f64>> =
-            (0..delay_steps).map(|i| z.rows(o_fifo + i * nu, nu).into_owned()).collect();
-        let mut ring: Vec<DVector<f64>> =
-            (0..du).map(|i| z.rows(o_ring + i * nu, nu).into_owned()).collect();
-        let mut schedule = DVector::zeros(moves * nu);
+        let unit = |i: usize| if i == col { 1.0 } else { 0.0 };
+        x.iter_mut().enumerate().for_each(|(i, v)| *v = unit(i));
+        xe.iter_mut().enumerate().for_each(|(i, v)| *v = unit(nx + i));
+        u_hold.iter_mut().enumerate().for_each(|(i, v)| *v = unit(o_u + i));
+        for (f, slot) in fifo.iter_mut().enumerate() {
+            slot.iter_mut().enumerate().for_each(|(i, v)| *v = unit(o_fifo + f * nu + i));
+        }
+        for (r, slot) in ring.iter_mut().enumerate() {
+            slot.iter_mut().enumerate().for_each(|(i, v)| *v = unit(o_ring + r * nu + i));
+        }
+        let (mut fifo_at, mut ring_at) = (0, 0);
+        schedule.fill(0.0);
         for tick in 0..moves {
             for s in 0..controller.period_steps {
                 if s == 0 {
                     if tick == 0 {
+                        // schedule = kx est + kup u_hold + kc [ring, oldest first]
                         let est = if kalman.is_some() { &xe } else { &x };
-                        let flat = DVector::from_iterator(
-                            du * nu,
-                            ring.iter().flat_map(|r| r.iter().copied()),
-                        );
-                        schedule = &kx * est + &kup * &u_hold + &kc * flat;
+                        for r in 0..du {
+                            flat.rows_mut(r * nu, nu).copy_from(&ring[(ring_at + r) % du]);
+                        }
+                        schedule.gemv(1.0, &kx, est, 0.0);
+                        sched_u.gemv(1.0, &kup, &u_hold, 0.0);
+                        sched_c.gemv(1.0, &kc, &flat, 0.0);
+                        schedule += &sched_u;
+                        schedule += &sched_c;
                     }
-                    u_hold = schedule.rows(tick * nu, nu).into_owned();
+                    u_hold.copy_from(&schedule.rows(tick * nu, nu));
                 }
-                let u_app = &alloc * &u_hold;
-                let u_plant = if delay_steps == 0 {
-                    u_app.clone()
+                // u_app = alloc u_hold; the delay line's oldest entry reaches the plant.
+                u_app.gemv(1.0, &alloc, &u_hold, 0.0);
+                if delay_steps == 0 {
+                    u_plant.copy_from(&u_app);
                 } else {
-                    fifo.push(u_app.clone());
-                    fifo.remove(0)
-                };
+                    u_plant.copy_from(&fifo[fifo_at]);
+                    fifo[fifo_at].copy_from(&u_app);
+                    fifo_at = (fifo_at + 1) % delay_steps;
+                }
                 if s == 0 {
                     // A law compensating du periods feeds its estimator the command it applied
                     // du periods ago (what the plant receives when the delay is du periods).
-                    let u_est = if du > 0 { ring[0].clone() } else { u_app.clone() };
+                    let u_est = if du > 0 { &ring[ring_at] } else { &u_app };
                     if let (Some(k), Some([cm, dm, cmi, dmi])) = (kalman, &measured) {
+                        // y = cm x + dm u_plant; innov = y − cmi x̂ − dmi u_est;
+                        // x̂ = Ai x̂ + Bi u_est + L innov
                         let im = &k.model;
-                        let y = cm * &x + dm * &u_plant;
-                        let innov = y - cmi * &xe - dmi * &u_est;
-                        xe = &im.a * &xe + &im.b * &u_est + &k.l * innov;
+                        y.gemv(1.0, cm, &x, 0.0);
+                        y_u.gemv(1.0, dm, &u_plant, 0.0);
+                        y += &y_u;
+                        pred.gemv(1.0, cmi, &xe, 0.0);
+                        innov.copy_from(&y);
+                        innov -= &pred;
+                        pred.gemv(1.0, dmi, u_est, 0.0);
+                        innov -= &pred;
+                        xe_next.gemv(1.0, &im.a, &xe, 0.0);
+                        xe_u.gemv(1.0, &im.b, u_est, 0.0);
+                        xe_l.gemv(1.0, &k.l, &innov, 0.0);
+                        xe_next += &xe_u;
+                        xe_next += &xe_l;
+                        std::mem::swap(&mut xe, &mut xe_next);
                     }
                     if du > 0 {
-                        ring.remove(0);
-                        ring.push(u_app.clone());
+                        ring[ring_at].copy_from(&u_app);
+                        ring_at = (ring_at + 1) % du;
                     }
                 }
-                x = &p.a * &x + &p.b * &u_plant;
+                // x = A x + B u_plant
+                x_next.gemv(1.0, &p.a, &x, 0.0);
+                x_in.gemv(1.0, &p.b, &u_plant, 0.0);
+                x_next += &x_in;
+                std::mem::swap(&mut x, &mut x_next);
             }
         }
-        let mut out = DVector::zeros(nz);
+        let mut out = m.column_mut(col);
         out.rows_mut(0, nx).copy_from(&x);
         out.rows_mut(nx, nxe).copy_from(&xe);
         out.rows_mut(o_u, nu).copy_from(&u_hold);
-        for (i, f) in fifo.iter().enumerate() {
-            out.rows_mut(o_fifo + i * nu, nu).copy_from(f);
+        for i in 0..delay_steps {
+            out.rows_mut(o_fifo + i * nu, nu).copy_from(&fifo[(fifo_at + i) % delay_steps]);
         }
-        for (i, r) in ring.iter().enumerate() {
-            out.rows_mut(o_ring + i * nu, nu).copy_from(r);
+        for i in 0..du {
+            out.rows_mut(o_ring + i * nu, nu).copy_from(&ring[(ring_at + i) % du]);
         }
-        m.set_column(col, &out);
     }
     m
 }

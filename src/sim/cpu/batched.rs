@@ -35,7 +35,11 @@
 //! vector is loaded once per tile and the sums stay in registers. Per-lane matrices (lanes
 //! on different plants, the wide kernels) fold row by row over their nonzero terms, which is
 //! bound by loading every lane's entries. Either way each row's sum keeps the reference's
-//! column order and its products are the reference's, so `f64` stays bit for bit.
+//! column order and its products are the reference's, so `f64` stays bit for bit. The
+//! vectors the products read (x, u, w, x̂, x_ref, the held command, the preview, the
+//! committed moves) live in one workspace, each in its own slot, and a product reads its
+//! parts where they are (a tile column holds its element's workspace index): no product
+//! gathers [x; u; w] or θ into a vector of its own first.
 
 #![allow(
     clippy::needless_range_loop,
@@ -533,12 +537,14 @@ fn affine_terms<T: Real, const L: usize, M: Entries<T, L> + ?Sized>(
 /// Rows of a shared matrix's [`Terms`] advanced together by [`affine_tiles`].
 const TILE_ROWS: usize = 4;
 
-/// One column of a tile: its index in z and the tile's rows' entries.
+/// One column of a tile: its element's index in the workspace and the tile's rows' entries.
 type TileColumn<T> = (u32, [T; TILE_ROWS]);
 
 /// A shared matrix's [`Terms`] cut into tiles of [`TILE_ROWS`] rows, for [`affine_tiles`]:
-/// per tile the union of its rows' terms in column order, as an index into the concatenated
-/// vector z, with the tile's entries of that column packed beside it (0 for a row that does
+/// per tile the union of its rows' terms in column order, each as the index of its element in
+/// the kernel's workspace (part p's element j at `at[p] + j`: the product's parts are read
+/// where they live, never gathered into one vector), with the tile's entries of that column
+/// packed beside it (0 for a row that does
 /// not have the term; a last tile may be short). A row's fold then runs over more
 /// terms than its own, but every added term is an exact 0 times an element its part's
 /// `finite` flag vouches for (a part `Terms` drops whole is dropped from the union too, and
@@ -552,28 +558,29 @@ struct Tiles<T> {
 }
 
 impl<T: Real> Tiles<T> {
-    fn new(terms: &Terms, m: &[T], lens: &[usize]) -> Self {
+    fn new(terms: &Terms, m: &[T], lens: &[usize], at: &[usize]) -> Self {
         let n: usize = lens.iter().sum();
         let rows = terms.rows.len();
         let tiles = (0..rows)
             .step_by(TILE_ROWS)
             .map(|row0| {
-                // A term's column is its index in the concatenated z.
-                let mut cols: Vec<usize> = terms.rows[row0..(row0 + TILE_ROWS).min(rows)]
+                // A term's column (its index in [part 0; part 1; …], the fold's order) and
+                // where its element lives.
+                let mut cols: Vec<(usize, usize)> = terms.rows[row0..(row0 + TILE_ROWS).min(rows)]
                     .iter()
                     .flatten()
-                    .map(|&(e, _, _)| e as usize % n)
+                    .map(|&(e, p, j)| (e as usize % n, at[p as usize] + j as usize))
                     .collect();
                 cols.sort_unstable();
                 cols.dedup();
                 let packed = cols
                     .iter()
-                    .map(|&col| {
+                    .map(|&(col, slot)| {
                         let entries = std::array::from_fn(|r| {
                             let row = row0 + r;
                             if row < rows { m[row * n + col] } else { T::ZERO }
                         });
-                        (col as u32, entries)
+                        (slot as u32, entries)
                     })
                     .collect();
                 (row0, packed)
@@ -642,7 +649,7 @@ fn axpy<T: Real, const L: usize>(a: &mut V<T, L>, m: T, z: &V<T, L>) {
 /// out\[i\] = c\[i\] + Σ m\[i, col\] z\[col\] over a shared matrix's [`Tiles`], per lane: the
 /// rows of a tile advance together (independent add chains, each entry broadcast, each
 /// element of z loaded once per tile), each row's sum in column order as [`affine_terms`]
-/// folds it. `z` is the concatenation of the product's parts.
+/// folds it. `z` is the workspace the tiles index.
 #[inline(always)]
 fn affine_tiles<T: Real, const L: usize>(
     tiles: &Tiles<T>,
@@ -679,36 +686,68 @@ fn affine_tiles<T: Real, const L: usize>(
     }
 }
 
-/// The parts of a product's vector, one after the other, into `z`.
-#[inline(always)]
-fn concat<T: Real, const L: usize>(z: &mut [V<T, L>], parts: &[&[V<T, L>]]) {
-    let mut off = 0;
-    for part in parts {
-        z[off..off + part.len()].copy_from_slice(part);
-        off += part.len();
-    }
-}
-
 /// The tiles of a product's terms when its matrix is shared by the lanes and the lanes are
 /// narrow enough ([`PLANT_LANES_F64`], [`PLANT_LANES_F32`]: 64 bytes) for a tile's
-/// [`TILE_ROWS`] sums to stay in registers; wider lanes fold row by row.
+/// [`TILE_ROWS`] sums to stay in registers; wider lanes fold row by row. The parts live in
+/// the workspace at `at` ([`Tiles::new`]).
 fn shared_tiles<T: Real, const L: usize>(
     m: &Coefs<T, L>,
     terms: &Terms,
     lens: &[usize],
+    at: &[usize],
 ) -> Option<Tiles<T>> {
     match m {
-        Coefs::Shared(v) if L * std::mem::size_of::<T>() <= 64 => Some(Tiles::new(terms, v, lens)),
+        Coefs::Shared(v) if L * std::mem::size_of::<T>() <= 64 => {
+            Some(Tiles::new(terms, v, lens, at))
+        }
         _ => None,
     }
 }
 
 /// Every term of a dense product over parts of lengths `lens`, tiled when its matrix is
 /// shared (products whose vector is not known finite, folded in full as the reference does).
-fn dense_tiles<T: Real, const L: usize>(m: &Coefs<T, L>, lens: &[usize]) -> Option<Tiles<T>> {
+fn dense_tiles<T: Real, const L: usize>(
+    m: &Coefs<T, L>,
+    lens: &[usize],
+    at: &[usize],
+) -> Option<Tiles<T>> {
     let Coefs::Shared(v) = m else { return None };
     let none = vec![false; lens.len()];
-    shared_tiles(m, &Terms::new::<T, L, _>(&Splat(v), lens, &none, &none), lens)
+    shared_tiles(m, &Terms::new::<T, L, _>(&Splat(v), lens, &none, &none), lens, at)
+}
+
+/// A vector's place in the kernel's workspace: `len` elements from `at`.
+#[derive(Debug, Clone, Copy)]
+struct Slot {
+    at: usize,
+    len: usize,
+}
+
+impl Slot {
+    /// Slots of lengths `lens`, one after the other from 0.
+    fn packed<const N: usize>(lens: [usize; N]) -> [Slot; N] {
+        let mut at = 0;
+        lens.map(|len| {
+            let s = Slot { at, len };
+            at += len;
+            s
+        })
+    }
+
+    /// One past the last element.
+    fn end(self) -> usize {
+        self.at + self.len
+    }
+
+    #[inline(always)]
+    fn of<E>(self, ws: &[E]) -> &[E] {
+        &ws[self.at..self.end()]
+    }
+
+    #[inline(always)]
+    fn of_mut<E>(self, ws: &mut [E]) -> &mut [E] {
+        &mut ws[self.at..self.end()]
+    }
 }
 
 /// The `f64` buffers of a `Qp` law's per-lane solves.
@@ -824,6 +863,17 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         m
     });
     let mut xy: Vec<V<T, L>> = vec![[T::ZERO; L]; nx + y_rows.len()];
+    // The workspace: every vector a product reads, each in its own slot, read where it
+    // lives (the tiles index the workspace; the parts of a row-by-row product are its slots),
+    // so no product gathers its vector. θ's blocks: x̂ (x without an estimator), x_ref, w,
+    // u_prev, then the preview and the committed moves (empty without them).
+    let lay = ld0.layout;
+    let (du, moves) = (lay.committed, lay.moves());
+    let nxe = if kalman.is_some() { nx } else { 0 };
+    let [sx, su_plant, sw, sxe, su_est, sx_ref, su_hold, spreview, scommitted] =
+        Slot::packed([nx, nu, nw, nxe, nu, nx, nu, lay.preview * nw, du * nu]);
+    let mut ws: Vec<V<T, L>> = vec![[T::ZERO; L]; scommitted.end()];
+    let sest = if kalman.is_some() { sxe } else { sx };
     const EMPTY: &[f64] = &[];
     let k_law: Coefs<T, L> = Coefs::of(&job.loops, |d| match &d.law {
         LoopLaw::Affine { k, .. } => k.clone(),
@@ -843,18 +893,16 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         Terms::new::<T, L, _>(m, &plant_parts, &plant_finite, &[false, false, true])
     ));
     // Lanes on one plant: its product tiled (more rows per pass over z).
-    let plant_tiles = shared_tiles(&m_xy, &plant_terms, &plant_parts).zip(shared_tiles(
+    let plant_at = [sx.at, su_plant.at, sw.at];
+    let plant_tiles = shared_tiles(&m_xy, &plant_terms, &plant_parts, &plant_at).zip(shared_tiles(
         &m_xy,
         &plant_terms_quiet,
         &plant_parts,
+        &plant_at,
     ));
-    let mut z_plant: Vec<V<T, L>> = vec![[T::ZERO; L]; nz];
-    // θ's blocks: x̂, x_ref, w, u_prev, then the preview and the committed moves (empty
-    // without them). The preview is the gust ahead, nonzero before w is: never dropped.
-    // x_ref starts at 0 and changes only at a reference step: without any in the block it
-    // is 0 at every step (every GLA study), and its part is dropped.
-    let lay = ld0.layout;
-    let (du, moves) = (lay.committed, lay.moves());
+    // The preview is the gust ahead, nonzero before w is: never dropped. x_ref starts at 0
+    // and changes only at a reference step: without any in the block it is 0 at every step
+    // (every GLA study), and its part is dropped.
     let law_parts = [nx, nx, nw, nu, lay.preview * nw, du * nu];
     let law_finite = [kalman_free, true, true, false, true, false];
     let no_reference = job.scenarios.iter().all(|s| s.reference.is_empty());
@@ -864,12 +912,14 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         Terms::new::<T, L, _>(m, &law_parts, &law_finite, &law_zero(false)),
         Terms::new::<T, L, _>(m, &law_parts, &law_finite, &law_zero(true))
     ));
-    let law_tiles = shared_tiles(&k_law, &law_terms, &law_parts).zip(shared_tiles(
+    let law_slots = [sest, sx_ref, sw, su_hold, spreview, scommitted];
+    let law_at = law_slots.map(|s| s.at);
+    let law_tiles = shared_tiles(&k_law, &law_terms, &law_parts, &law_at).zip(shared_tiles(
         &k_law,
         &law_terms_quiet,
         &law_parts,
+        &law_at,
     ));
-    let mut z_law: Vec<V<T, L>> = vec![[T::ZERO; L]; law_parts.iter().sum()];
     let kal = |get: fn(&super::super::loop_data::LoopKalman) -> &Vec<f64>| {
         Coefs::<T, L>::of(&job.loops, move |d| {
             d.kalman.as_ref().map_or(Vec::new(), |k| get(k).clone())
@@ -878,9 +928,10 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let ke_x = kal(|k| &k.m_x);
     let ke_y = kal(|k| &k.m_y);
     let ke_l = kal(|k| &k.l);
-    let ke_tiles = (dense_tiles(&ke_y, &plant_parts), dense_tiles(&ke_x, &plant_parts));
-    let ke_l_tiles = dense_tiles(&ke_l, &[nm]);
-    let mut z_est: Vec<V<T, L>> = vec![[T::ZERO; L]; nz];
+    let est_at = [sxe.at, su_est.at, sw.at];
+    let ke_tiles =
+        (dense_tiles(&ke_y, &plant_parts, &est_at), dense_tiles(&ke_x, &plant_parts, &est_at));
+    let ke_l_tiles = dense_tiles(&ke_l, &[nm], &[0]);
     let alloc: Coefs<T, L> = Coefs::of(&job.loops, |d| d.alloc.clone());
     let alloc_trim: Vec<V<T, L>> = interleave(&job.loops, |d| &d.alloc_trim);
     let design_lower: Vec<V<T, L>> = interleave(&job.loops, |d| &d.design_lower);
@@ -932,11 +983,12 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let rho: V<f64, L> = std::array::from_fn(|l| job.loops[l].rho);
 
     // Per-lane scenario.
-    let mut x: Vec<V<T, L>> =
-        (0..nx).map(|i| std::array::from_fn(|l| T::of(job.scenarios[l].x0[i]))).collect();
-    let mut xe: Vec<V<T, L>> = if kalman.is_some() { x.clone() } else { Vec::new() };
-    let mut x_ref: Vec<V<T, L>> = vec![[T::ZERO; L]; nx];
-    let mut w: Vec<V<T, L>> = vec![[T::ZERO; L]; nw];
+    // x and x̂ start at x0; everything else in the workspace at 0.
+    for s in [sx, sxe] {
+        for (i, v) in s.of_mut(&mut ws).iter_mut().enumerate() {
+            *v = std::array::from_fn(|l| T::of(job.scenarios[l].x0[i]));
+        }
+    }
     let mut steps_of: Vec<Steps> = job
         .scenarios
         .iter()
@@ -966,20 +1018,15 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     // The moves of the last solve (one per period), the commands of the last du periods, the
     // estimator's input, and the preview (per lane in f64 as the reference forms it).
     let mut u_new: Vec<V<T, L>> = vec![[T::ZERO; L]; moves * nu];
-    let mut committed: Vec<V<T, L>> = vec![[T::ZERO; L]; du * nu];
-    let mut u_est: Vec<V<T, L>> = vec![[T::ZERO; L]; nu];
-    let mut preview: Vec<V<T, L>> = vec![[T::ZERO; L]; lay.preview * nw];
     let mut preview_f64 = vec![0.0f64; lay.preview * nw];
     let mut memos: Vec<PreviewMemo> = vec![PreviewMemo::default(); L];
     let mut held_f64 = vec![0.0f64; nw];
-    let mut u_hold: Vec<V<T, L>> = vec![[T::ZERO; L]; nu];
     let mut a_cmd: Vec<V<T, L>> = vec![[T::ZERO; L]; na];
     let mut a: Vec<V<T, L>> = trim.clone();
     let mut a_dev: Vec<V<T, L>> = vec![[T::ZERO; L]; na];
     let mut u_app: Vec<V<T, L>> = vec![[T::ZERO; L]; nu];
     let mut fifo: Vec<Vec<V<T, L>>> = vec![vec![[T::ZERO; L]; nu]; delay];
     let mut fifo_pos = 0usize;
-    let mut u_plant: Vec<V<T, L>> = vec![[T::ZERO; L]; nu];
     let mut y: Vec<V<T, L>> = vec![[T::ZERO; L]; ny];
     let mut innov: Vec<V<T, L>> = vec![[T::ZERO; L]; nm];
     let mut pred: Vec<V<T, L>> = vec![[T::ZERO; L]; nm];
@@ -1131,14 +1178,14 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             for (l, st) in steps_of.iter_mut().enumerate() {
                 while st.next < st.list.len() && t + 1e-12 >= st.list[st.next].0 {
                     let (_, i, v) = st.list[st.next];
-                    x_ref[i][l] = T::of(v);
+                    ws[sx_ref.at + i][l] = T::of(v);
                     st.next += 1;
                 }
             }
             next_ref_s = pending(&steps_of);
         }
         // Disturbances: the gust, the reference channels, then turbulence (f64 per lane).
-        for wc in w.iter_mut() {
+        for wc in sw.of_mut(&mut ws) {
             *wc = [T::ZERO; L];
         }
         let gust_now = gust_range.as_ref().is_some_and(|r| r.contains(&k));
@@ -1148,15 +1195,16 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                 if let Some(g) = &s.gust {
                     gust_w.fill(0.0);
                     g.add_at(&stations[l], t, &mut gust_w);
-                    for (wc, &v) in w.iter_mut().zip(&gust_w) {
+                    for (wc, &v) in sw.of_mut(&mut ws).iter_mut().zip(&gust_w) {
                         wc[l] = T::of(v);
                     }
                 }
             }
         }
         for &(state, ch) in &reference_inputs {
+            let (c, r) = (sw.at + ch, sx_ref.at + state);
             for l in 0..L {
-                w[ch][l] = w[ch][l] + x_ref[state][l];
+                ws[c][l] = ws[c][l] + ws[r][l];
             }
         }
         if any_turbulence {
@@ -1167,8 +1215,8 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                         f.advance(tb);
                     }
                     for st in &turb_stations[l] {
-                        let c = st.channel;
-                        w[c][l] = T::of(w[c][l].f64() + f.behind(st.delay_steps));
+                        let c = sw.at + st.channel;
+                        ws[c][l] = T::of(ws[c][l].f64() + f.behind(st.delay_steps));
                     }
                 }
             }
@@ -1178,8 +1226,9 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         // non-finite state or one beyond the bound; the scale test runs only while some lane
         // is past its scaling window, the scale itself is measured only while some lane is
         // in it.
+        let (x, x_ref) = (sx.of(&ws), sx_ref.of(&ws));
         let mut bad: V<bool, L> = [false; L];
-        for xi in &x {
+        for xi in x {
             for l in 0..L {
                 bad[l] |= !(xi[l].abs() <= bound_ok);
             }
@@ -1193,7 +1242,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             // value as the running maximum over i (every term is ≥ +0 or NaN, which neither
             // selects).
             let mut err: V<T, L> = [T::ZERO; L];
-            for (xi, ri) in x.iter().zip(&x_ref) {
+            for (xi, ri) in x.iter().zip(x_ref) {
                 for l in 0..L {
                     err[l] = sel_max(err[l], (xi[l] - ri[l]).abs());
                 }
@@ -1203,7 +1252,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         }
         let mut beyond: V<bool, L> = [false; L];
         if k > scale_first {
-            for (xi, ri) in x.iter().zip(&x_ref) {
+            for (xi, ri) in x.iter().zip(x_ref) {
                 for l in 0..L {
                     let err = (xi[l] - ri[l]).abs();
                     beyond[l] |= !(err <= scale_limit[l]);
@@ -1253,9 +1302,12 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             // A stopped lane is frozen at zero so it cannot poison its neighbours' speed.
             for l in 0..L {
                 if !alive[l] {
-                    let held =
-                        u_hold.iter_mut().chain(u_new.iter_mut()).chain(committed.iter_mut());
-                    for v in x.iter_mut().chain(xe.iter_mut()).chain(held) {
+                    for s in [sx, sxe, su_hold, scommitted] {
+                        for v in s.of_mut(&mut ws) {
+                            v[l] = T::ZERO;
+                        }
+                    }
+                    for v in &mut u_new {
                         v[l] = T::ZERO;
                     }
                 }
@@ -1266,8 +1318,8 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         if tick && tick_index.is_multiple_of(moves) {
             if lay.preview > 0 {
                 for l in 0..L {
-                    for (c, h) in held_f64.iter_mut().enumerate() {
-                        *h = w[c][l].f64();
+                    for (h, wc) in held_f64.iter_mut().zip(sw.of(&ws)) {
+                        *h = wc[l].f64();
                     }
                     let hold = job.loops[l].preview_hold;
                     let out = &mut preview_f64;
@@ -1283,7 +1335,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                         out,
                         &mut memos[l],
                     );
-                    for (p, &v) in preview.iter_mut().zip(&preview_f64) {
+                    for (p, &v) in spreview.of_mut(&mut ws).iter_mut().zip(&preview_f64) {
                         p[l] = T::of(v);
                     }
                 }
@@ -1294,32 +1346,29 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                 }
             } else if qp_law {
                 if let Some(qp) = qp.as_mut() {
-                    let est = if kalman.is_some() { &xe } else { &x };
-                    let extra: [&[V<T, L>]; 2] = [&preview, &committed];
+                    let extra: [&[V<T, L>]; 2] = [spreview.of(&ws), scommitted.of(&ws)];
                     qp_tick(
                         qp,
                         &mut qp_scratch,
                         samples,
                         &alive,
-                        est,
-                        &x_ref,
-                        &w,
-                        &u_hold,
+                        sest.of(&ws),
+                        sx_ref.of(&ws),
+                        sw.of(&ws),
+                        su_hold.of(&ws),
                         extra,
                         &mut u_new,
                     );
                 } else {
                     // No solver: the command is held, as the reference does.
                     for (i, m) in u_new.iter_mut().enumerate() {
-                        *m = u_hold[i % nu];
+                        *m = ws[su_hold.at + i % nu];
                     }
                 }
             } else {
-                let est = if kalman.is_some() { &xe } else { &x };
-                let z: [&[V<T, L>]; 6] = [est, &x_ref, &w, &u_hold, &preview, &committed];
+                let z: [&[V<T, L>]; 6] = law_slots.map(|s| s.of(&ws));
                 if let Some((loud, calm)) = &law_tiles {
-                    concat(&mut z_law, &z);
-                    affine_tiles(if quiet { calm } else { loud }, &z_law, Some(&k0), &mut u_new);
+                    affine_tiles(if quiet { calm } else { loud }, &ws, Some(&k0), &mut u_new);
                 } else {
                     let terms = if quiet { &law_terms_quiet } else { &law_terms };
                     with_coefs!(&k_law, |m| affine_terms(terms, m, &z, Some(&k0), &mut u_new));
@@ -1328,9 +1377,10 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         }
         if tick {
             let m = tick_index % moves;
-            u_hold.copy_from_slice(&u_new[m * nu..(m + 1) * nu]);
+            su_hold.of_mut(&mut ws).copy_from_slice(&u_new[m * nu..(m + 1) * nu]);
         }
-        with_coefs!(&alloc, |m| affine_lanes(m, &u_hold, Some(&alloc_trim), &mut a_cmd));
+        let u_hold = su_hold.of(&ws);
+        with_coefs!(&alloc, |m| affine_lanes(m, u_hold, Some(&alloc_trim), &mut a_cmd));
         // The limiter, per actuator: every per-lane array borrowed once outside the lane loop
         // (so no bounds check or reload inside it) and the flags kept as 0/1 counts of the
         // counters' width, so the lane loop is one vector operation per line.
@@ -1379,20 +1429,17 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             u_app.copy_from_slice(&a);
         }
         if delay == 0 {
-            u_plant.copy_from_slice(&u_app);
+            su_plant.of_mut(&mut ws).copy_from_slice(&u_app);
         } else {
-            u_plant.copy_from_slice(&fifo[fifo_pos]);
+            su_plant.of_mut(&mut ws).copy_from_slice(&fifo[fifo_pos]);
             fifo[fifo_pos].copy_from_slice(&u_app);
             fifo_pos = (fifo_pos + 1) % delay;
         }
         if let Some((loud, calm)) = &plant_tiles {
-            z_plant[..nx].copy_from_slice(&x);
-            z_plant[nx..nx + nu].copy_from_slice(&u_plant);
-            z_plant[nx + nu..].copy_from_slice(&w);
-            affine_tiles(if quiet { calm } else { loud }, &z_plant, None, &mut xy);
+            affine_tiles(if quiet { calm } else { loud }, &ws, None, &mut xy);
         } else {
             let terms = if quiet { &plant_terms_quiet } else { &plant_terms };
-            let z: [&[V<T, L>]; 3] = [&x, &u_plant, &w];
+            let z: [&[V<T, L>]; 3] = [sx.of(&ws), su_plant.of(&ws), sw.of(&ws)];
             with_coefs!(&m_xy, |m| affine_terms(terms, m, &z, None, &mut xy));
         }
         for (&i, v) in y_rows.iter().zip(&xy[nx..]) {
@@ -1402,20 +1449,18 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             // The estimator's input: the command applied now, or du periods ago; then this
             // period's command joins the committed moves.
             if du > 0 {
-                u_est.copy_from_slice(&committed[..nu]);
-                committed.copy_within(nu.., 0);
-                committed[(du - 1) * nu..].copy_from_slice(&u_app);
+                let c = scommitted.at;
+                ws.copy_within(c..c + nu, su_est.at);
+                ws.copy_within(c + nu..scommitted.end(), c);
+                ws[c + (du - 1) * nu..scommitted.end()].copy_from_slice(&u_app);
             } else {
-                u_est.copy_from_slice(&u_app);
+                su_est.of_mut(&mut ws).copy_from_slice(&u_app);
             }
         }
         if tick && kalman.is_some() {
-            let ze: [&[V<T, L>]; 3] = [&xe, &u_est, &w];
-            if ke_tiles.0.is_some() || ke_tiles.1.is_some() {
-                concat(&mut z_est, &ze);
-            }
+            let ze: [&[V<T, L>]; 3] = [sxe.of(&ws), su_est.of(&ws), sw.of(&ws)];
             match &ke_tiles.0 {
-                Some(t) => affine_tiles(t, &z_est, None, &mut pred),
+                Some(t) => affine_tiles(t, &ws, None, &mut pred),
                 None => with_coefs!(&ke_y, |m| affine_parts(m, &ze, None, &mut pred)),
             }
             for (r, &oi) in measured.iter().enumerate() {
@@ -1433,20 +1478,21 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                 }
             }
             match &ke_tiles.1 {
-                Some(t) => affine_tiles(t, &z_est, None, &mut xe_pred),
+                Some(t) => affine_tiles(t, &ws, None, &mut xe_pred),
                 None => with_coefs!(&ke_x, |m| affine_parts(m, &ze, None, &mut xe_pred)),
             }
+            let xe = sxe.of_mut(&mut ws);
             match &ke_l_tiles {
-                Some(t) => affine_tiles(t, &innov, Some(&xe_pred), &mut xe),
-                None => with_coefs!(&ke_l, |m| affine_lanes(m, &innov, Some(&xe_pred), &mut xe)),
+                Some(t) => affine_tiles(t, &innov, Some(&xe_pred), xe),
+                None => with_coefs!(&ke_l, |m| affine_lanes(m, &innov, Some(&xe_pred), xe)),
             }
         }
         // Signal vector.
         for &(i, src) in &sig_src {
             sig[i] = match src {
                 SigSrc::Output(j) => y[j],
-                SigSrc::Input(j) => u_plant[j],
-                SigSrc::Command(j) => u_hold[j],
+                SigSrc::Input(j) => ws[su_plant.at + j],
+                SigSrc::Command(j) => ws[su_hold.at + j],
                 SigSrc::Actuator(j) => a[j],
                 SigSrc::ActuatorCommand(j) => a_cmd[j],
             };
@@ -1558,7 +1604,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         // Verdict tracks on [x; a_cmd] (the reference's `Track::push`, per lane).
         let phase = segments.phase(k);
         for i in 0..tracks.len() {
-            let v = if i < nx { &x[i] } else { &a_cmd[i - nx] };
+            let v = if i < nx { &ws[sx.at + i] } else { &a_cmd[i - nx] };
             // Each accumulator is read at `i` and written at `i + zero` (see `zero`).
             update(&mut tracks, i, zero, |t| &mut t.lo, |l, a| sel_min(a, v[l]));
             update(&mut tracks, i, zero, |t| &mut t.hi, |l, a| sel_max(a, v[l]));
@@ -1608,7 +1654,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             }
             r.push(k, t, &row0);
         }
-        x.copy_from_slice(&xy[..nx]);
+        sx.of_mut(&mut ws).copy_from_slice(&xy[..nx]);
     }
 
     // Per lane: the totals, turned into status and metrics as every backend does.
@@ -1875,8 +1921,9 @@ mod tests {
         // A shared matrix whose rows have different zero patterns (so a tile's union adds
         // exact-zero terms to some rows), 1 to 9 rows (short last tiles), odd and even column
         // counts per tile (the two-column passes and their remainder), ±0 in z, a part not
-        // known finite that holds ±∞, constants with +0 or none: every row equals the reference's
-        // fold over all its entries in every bit.
+        // known finite that holds ±∞, constants with +0 or none, the parts apart and out of
+        // order in the workspace: every row equals the reference's fold over all its entries
+        // in every bit.
         for seed in 1..200u64 {
             let v = values(seed, 300);
             let rows = 1 + (seed as usize % 9);
@@ -1910,11 +1957,17 @@ mod tests {
             affine_parts(&Splat(&m[..]), &[&z1, &z2], c, &mut full);
             let terms =
                 Terms::new::<f64, 4, _>(&Splat(&m[..]), &[n1, n2], &[true, false], &[false, false]);
-            let tiles = Tiles::new(&terms, &m, &[n1, n2]);
-            let mut z = vec![[0.0; 4]; n];
-            concat(&mut z, &[&z1, &z2]);
+            // The parts where a workspace keeps them: the second first, NaN around and
+            // between them (read by mistake, it would show in every bit).
+            let gap = [f64::NAN; 4];
+            let mut ws = vec![gap; 2];
+            ws.extend(&z2);
+            ws.push(gap);
+            ws.extend(&z1);
+            ws.push(gap);
+            let tiles = Tiles::new(&terms, &m, &[n1, n2], &[3 + n2, 2]);
             let mut tiled = vec![[0.0; 4]; rows];
-            affine_tiles(&tiles, &z, c, &mut tiled);
+            affine_tiles(&tiles, &ws, c, &mut tiled);
             for (a, b) in full.iter().flatten().zip(tiled.iter().flatten()) {
                 assert_eq!(a.to_bits(), b.to_bits(), "seed {seed}, {rows} rows: {a} vs {b}");
             }
