@@ -273,18 +273,20 @@ impl GustInput {
             let covered = lead.min(blocks);
             let beyond = if hold { sm.value(w - 1) } else { 0.0 };
             // The covered values run from the ring's head to its end, then from its start;
-            // each run is one loop without a branch (the slice leads each zip, so the column
-            // is not advanced past it).
-            let mut column = out[s.channel..].iter_mut().step_by(nw);
+            // each run is one loop without a branch, writing the channel's column by index
+            // (a `step_by` iterator over it cost about 160e6 instructions of callgrind's
+            // 6.6e9 for `gla_monte_carlo --samples 16` in f32).
             let (wrapped, from_head) = sm.values.split_at(sm.head);
             let n1 = covered.min(from_head.len());
-            for run in [&from_head[..n1], &wrapped[..covered - n1]] {
-                for (v, o) in run.iter().zip(&mut column) {
-                    *o = *v;
-                }
+            let column = &mut out[s.channel..];
+            for (i, &v) in from_head[..n1].iter().enumerate() {
+                column[i * nw] = v;
             }
-            for o in column {
-                *o = beyond;
+            for (i, &v) in wrapped[..covered - n1].iter().enumerate() {
+                column[(n1 + i) * nw] = v;
+            }
+            for i in covered..blocks {
+                column[i * nw] = beyond;
             }
         }
     }
