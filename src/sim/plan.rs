@@ -159,6 +159,7 @@ impl StationMemo {
     }
 
     /// The i-th value of the window.
+    #[inline]
     fn value(&self, i: usize) -> f64 {
         self.values[self.wrap(self.head + i)]
     }
@@ -238,14 +239,39 @@ impl GustInput {
         memo: &mut PreviewMemo,
     ) {
         let nw = held.len().max(1);
-        let period_s = period_steps as f64 * dt;
         let blocks = out.len() / nw;
-        // Channels without a station hold `held` (the stations' columns are written below).
-        // Column by column: a copy of nw values per block would be a library call each.
+        let put = |i: usize, c: usize, v: f64| out[i * nw + c] = v;
+        self.preview_entries(stations, k, period_steps, dt, hold, held, blocks, blocks, memo, put);
+    }
+
+    /// The entries of [`GustInput::preview_into`]'s block of `blocks` periods that a
+    /// block `moved` solve ticks older cannot supply, as `put(period i, channel, value)`:
+    /// block i of the last preview, `moved` blocks on, is block i − `moved` now, so where a
+    /// station's covered values (its lead) reach that far they are the same values (the
+    /// same steps, the same expression) and the caller keeps them, moved to the front;
+    /// every other entry is put: the newly covered ones, those beyond the lead, every entry
+    /// of a station without lead and of a channel without a station (they change from tick
+    /// to tick). `moved` ≥ `blocks` puts every entry (the whole block, no older one).
+    #[allow(clippy::too_many_arguments, reason = "the tick and what fills its preview")]
+    pub fn preview_entries(
+        &self,
+        stations: &[GustStation],
+        k: usize,
+        period_steps: usize,
+        dt: f64,
+        hold: bool,
+        held: &[f64],
+        blocks: usize,
+        moved: usize,
+        memo: &mut PreviewMemo,
+        mut put: impl FnMut(usize, usize, f64),
+    ) {
+        let period_s = period_steps as f64 * dt;
+        // Channels without a station hold `held`.
         for (c, &h) in held.iter().enumerate() {
             if !stations.iter().any(|s| s.channel == c) {
                 for i in 0..blocks {
-                    out[i * nw + c] = h;
+                    put(i, c, h);
                 }
             }
         }
@@ -264,29 +290,19 @@ impl GustInput {
             if w == 0 {
                 // No lead: 0, or with hold the gust the station sees now.
                 let v = if hold && blocks > 0 { at(k) } else { 0.0 };
-                for block in out.chunks_exact_mut(nw) {
-                    block[s.channel] = v;
+                for i in 0..blocks {
+                    put(i, s.channel, v);
                 }
                 continue;
             }
             sm.slide(k + period_steps, period_steps, w, at);
             let covered = lead.min(blocks);
             let beyond = if hold { sm.value(w - 1) } else { 0.0 };
-            // The covered values run from the ring's head to its end, then from its start;
-            // each run is one loop without a branch, writing the channel's column by index
-            // (a `step_by` iterator over it cost about 160e6 instructions of callgrind's
-            // 6.6e9 for `gla_monte_carlo --samples 16` in f32).
-            let (wrapped, from_head) = sm.values.split_at(sm.head);
-            let n1 = covered.min(from_head.len());
-            let column = &mut out[s.channel..];
-            for (i, &v) in from_head[..n1].iter().enumerate() {
-                column[i * nw] = v;
-            }
-            for (i, &v) in wrapped[..covered - n1].iter().enumerate() {
-                column[(n1 + i) * nw] = v;
+            for i in covered.saturating_sub(moved)..covered {
+                put(i, s.channel, sm.value(i));
             }
             for i in covered..blocks {
-                column[i * nw] = beyond;
+                put(i, s.channel, beyond);
             }
         }
     }
@@ -588,6 +604,47 @@ impl Scenario {
         }
     }
 
+    /// The entries of [`Scenario::preview_into`]'s block that the block `moved` solve ticks
+    /// older, moved to the front by the caller, cannot supply ([`GustInput::preview_entries`]).
+    /// For a scenario without turbulence (its field's preview is written whole).
+    #[allow(clippy::too_many_arguments, reason = "the tick and what fills its preview")]
+    pub fn preview_entries(
+        &self,
+        stations: &[GustStation],
+        k: usize,
+        period_steps: usize,
+        dt: f64,
+        hold: bool,
+        held: &[f64],
+        blocks: usize,
+        moved: usize,
+        memo: &mut PreviewMemo,
+        mut put: impl FnMut(usize, usize, f64),
+    ) {
+        debug_assert!(self.turbulence.is_none());
+        match &self.gust {
+            Some(g) => g.preview_entries(
+                stations,
+                k,
+                period_steps,
+                dt,
+                hold,
+                held,
+                blocks,
+                moved,
+                memo,
+                put,
+            ),
+            None => {
+                for i in 0..blocks {
+                    for (c, &h) in held.iter().enumerate() {
+                        put(i, c, h);
+                    }
+                }
+            }
+        }
+    }
+
     /// Disturbance vector at time `t`: the gust at its `stations` (see
     /// [`GustInput::stations`]) plus the reference channels.
     pub fn w_into(
@@ -827,6 +884,51 @@ mod tests {
                             let got = out[i * nw + s.channel];
                             assert_eq!(got.to_bits(), want.to_bits(), "k {k} i {i} hold {hold}");
                         }
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_preview_block_moved_on_and_completed_is_the_direct_evaluation_bit_for_bit() {
+        // As the batched kernels keep it: the last tick's block moved `moves` blocks to the
+        // front (the vacated blocks poisoned with NaN), then `preview_entries` puts what the
+        // move cannot supply. Leads 0, 3 and 13 periods against 5 blocks, channel 1 without
+        // a station and held at a value that changes every tick, with and without hold, the
+        // window moving 1, 2, 3 or 7 (more than the block) periods per solve.
+        let field = FrozenField {
+            airspeed_m_s: Some(100.0),
+            stations: vec![(0, 0.0), (2, 9.0), (3, 40.0)],
+        };
+        let g = gust(None, None);
+        let sc = Scenario {
+            name: "g".into(),
+            x0: DVector::zeros(1),
+            reference: vec![],
+            gust: Some(g.clone()),
+            turbulence: None,
+            sensor_noise: None,
+        };
+        let st = g.stations(&field);
+        let (p, dt, blocks, nw) = (3, 0.01, 5, 4);
+        for hold in [false, true] {
+            for moves in [1, 2, 3, 7] {
+                let (mut memo, mut direct_memo) = (PreviewMemo::default(), PreviewMemo::default());
+                let mut block = vec![f64::NAN; blocks * nw];
+                for (n, k) in (0..240).step_by(moves * p).enumerate() {
+                    let held = [7.0, n as f64, 9.0, 10.0];
+                    let moved = if n == 0 { blocks } else { moves };
+                    if moved < blocks {
+                        block.copy_within(moved * nw.., 0);
+                        block[(blocks - moved) * nw..].fill(f64::NAN);
+                    }
+                    let put = |i: usize, c: usize, v: f64| block[i * nw + c] = v;
+                    sc.preview_entries(&st, k, p, dt, hold, &held, blocks, moved, &mut memo, put);
+                    let mut want = vec![f64::NAN; blocks * nw];
+                    sc.preview_into(&st, None, k, p, dt, hold, &held, &mut want, &mut direct_memo);
+                    for (i, (a, b)) in block.iter().zip(&want).enumerate() {
+                        assert_eq!(a.to_bits(), b.to_bits(), "k {k} entry {i} hold {hold}");
                     }
                 }
             }

@@ -1317,26 +1317,50 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         let tick_index = k / period;
         if tick && tick_index.is_multiple_of(moves) {
             if lay.preview > 0 {
+                // From the second solve on the window has moved `moves` periods: the entries
+                // still covered move to the front with it, one copy for every lane, and each
+                // lane writes only the others (`Scenario::preview_entries`). With turbulence
+                // every lane writes its whole block.
+                let blocks = lay.preview;
+                let moved = if k > 0 && !any_turbulence { moves } else { blocks };
+                if moved < blocks {
+                    ws.copy_within(spreview.at + moved * nw..spreview.end(), spreview.at);
+                }
                 for l in 0..L {
                     for (h, wc) in held_f64.iter_mut().zip(sw.of(&ws)) {
                         *h = wc[l].f64();
                     }
                     let hold = job.loops[l].preview_hold;
-                    let out = &mut preview_f64;
-                    let tf = turb_field[l].as_ref().map(|f| (&turb_stations[l][..], f));
-                    job.scenarios[l].preview_into(
-                        &stations[l],
-                        tf,
-                        k,
-                        period,
-                        dt,
-                        hold,
-                        &held_f64,
-                        out,
-                        &mut memos[l],
-                    );
-                    for (p, &v) in spreview.of_mut(&mut ws).iter_mut().zip(&preview_f64) {
-                        p[l] = T::of(v);
+                    if any_turbulence {
+                        let tf = turb_field[l].as_ref().map(|f| (&turb_stations[l][..], f));
+                        job.scenarios[l].preview_into(
+                            &stations[l],
+                            tf,
+                            k,
+                            period,
+                            dt,
+                            hold,
+                            &held_f64,
+                            &mut preview_f64,
+                            &mut memos[l],
+                        );
+                        for (p, &v) in spreview.of_mut(&mut ws).iter_mut().zip(&preview_f64) {
+                            p[l] = T::of(v);
+                        }
+                    } else {
+                        let block = spreview.of_mut(&mut ws);
+                        job.scenarios[l].preview_entries(
+                            &stations[l],
+                            k,
+                            period,
+                            dt,
+                            hold,
+                            &held_f64,
+                            blocks,
+                            moved,
+                            &mut memos[l],
+                            |i, c, v| block[i * nw + c][l] = T::of(v),
+                        );
                     }
                 }
             }
