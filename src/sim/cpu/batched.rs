@@ -26,7 +26,10 @@
 //! Limiter clipping, divergence stops and settling are lane masks; a lane that stops is
 //! frozen at zero, its verdict kept and its QP no longer solved.
 //! Gusts and turbulence are evaluated per lane in `f64` (as the reference does) and rounded
-//! to `T`; a lane's gust preview slides from tick to tick ([`crate::sim::plan::PreviewMemo`]).
+//! to `T`; a lane's gust preview slides from tick to tick ([`crate::sim::plan::PreviewMemo`]):
+//! from a law's second solve on, the block moves to the front by the periods since the last
+//! solve, one copy for every lane, and each lane writes only the entries the move cannot
+//! supply ([`crate::sim::plan::Scenario::preview_entries`]; with turbulence, the whole block).
 //!
 //! Products: a matrix every lane shares bit for bit (the nominal law and estimator, and the
 //! plant when the lanes are runs of one plant variant) is broadcast entry by entry. In the
