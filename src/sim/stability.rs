@@ -74,20 +74,22 @@ pub fn monodromy(
     let nm = measured.as_ref().map_or(0, |[cm, ..]| cm.nrows());
     let (mut y, mut y_u, mut innov, mut pred) = (zeros(nm), zeros(nm), zeros(nm), zeros(nm));
     let mut u_plant = zeros(nu);
+    let mut z = zeros(nz);
     let mut m = DMatrix::zeros(nz, nz);
     for col in 0..nz {
-        let unit = |i: usize| if i == col { 1.0 } else { 0.0 };
-        x.iter_mut().enumerate().for_each(|(i, v)| *v = unit(i));
-        xe.iter_mut().enumerate().for_each(|(i, v)| *v = unit(nx + i));
-        u_hold.iter_mut().enumerate().for_each(|(i, v)| *v = unit(o_u + i));
-        for (f, slot) in fifo.iter_mut().enumerate() {
-            slot.iter_mut().enumerate().for_each(|(i, v)| *v = unit(o_fifo + f * nu + i));
+        // The loop state starts at the unit vector e_col, its parts laid out as the column.
+        z.fill(0.0);
+        z[col] = 1.0;
+        x.copy_from(&z.rows(0, nx));
+        xe.copy_from(&z.rows(nx, nxe));
+        u_hold.copy_from(&z.rows(o_u, nu));
+        for (i, f) in fifo.iter_mut().enumerate() {
+            f.copy_from(&z.rows(o_fifo + i * nu, nu));
         }
-        for (r, slot) in ring.iter_mut().enumerate() {
-            slot.iter_mut().enumerate().for_each(|(i, v)| *v = unit(o_ring + r * nu + i));
+        for (i, r) in ring.iter_mut().enumerate() {
+            r.copy_from(&z.rows(o_ring + i * nu, nu));
         }
         let (mut fifo_at, mut ring_at) = (0, 0);
-        schedule.fill(0.0);
         for tick in 0..moves {
             for s in 0..controller.period_steps {
                 if s == 0 {

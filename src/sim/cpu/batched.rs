@@ -1393,10 +1393,10 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                     }
                 }
             } else {
-                let z: [&[V<T, L>]; 6] = law_slots.map(|s| s.of(&ws));
                 if let Some((loud, calm)) = &law_tiles {
                     affine_tiles(if quiet { calm } else { loud }, &ws, Some(&k0), &mut u_new);
                 } else {
+                    let z: [&[V<T, L>]; 6] = law_slots.map(|s| s.of(&ws));
                     let terms = if quiet { &law_terms_quiet } else { &law_terms };
                     with_coefs!(&k_law, |m| affine_terms(terms, m, &z, Some(&k0), &mut u_new));
                 }
