@@ -248,10 +248,12 @@ impl GustInput {
     /// block `moved` solve ticks older cannot supply, as `put(period i, channel, value)`:
     /// block i of the last preview, `moved` blocks on, is block i − `moved` now, so where a
     /// station's covered values (its lead) reach that far they are the same values (the
-    /// same steps, the same expression) and the caller keeps them, moved to the front;
-    /// every other entry is put: the newly covered ones, those beyond the lead, every entry
-    /// of a station without lead and of a channel without a station (they change from tick
-    /// to tick). `moved` ≥ `blocks` puts every entry (the whole block, no older one).
+    /// same steps, the same expression) and the caller keeps them, moved to the front (the
+    /// blocks the move vacates left as they were); every other entry is put: the newly
+    /// covered ones, with `hold` those beyond the lead and every entry of a station without
+    /// lead (they change from tick to tick; without hold they are 0 in every block, so the
+    /// moved block holds them already), and every entry of a channel without a station.
+    /// `moved` ≥ `blocks` puts every entry (the whole block, no older one).
     #[allow(clippy::too_many_arguments, reason = "the tick and what fills its preview")]
     pub fn preview_entries(
         &self,
@@ -287,10 +289,13 @@ impl GustInput {
             // The values read: steps k + i·period for i = 1 … w.
             let at = |m: usize| 0.0 + self.gust.at_time(m as f64 * dt, s.airspeed_m_s, s.start_s);
             let w = if hold { lead } else { lead.min(blocks) };
+            // Without hold the entries beyond the lead are 0 in every block, so a moved block
+            // already holds them (moved from beyond the lead, or left in place there).
+            let fill = if hold || moved >= blocks { blocks } else { 0 };
             if w == 0 {
                 // No lead: 0, or with hold the gust the station sees now.
                 let v = if hold && blocks > 0 { at(k) } else { 0.0 };
-                for i in 0..blocks {
+                for i in 0..fill {
                     put(i, s.channel, v);
                 }
                 continue;
@@ -301,7 +306,7 @@ impl GustInput {
             for i in covered.saturating_sub(moved)..covered {
                 put(i, s.channel, sm.value(i));
             }
-            for i in covered..blocks {
+            for i in covered..fill.max(covered) {
                 put(i, s.channel, beyond);
             }
         }
@@ -893,7 +898,7 @@ mod tests {
     #[test]
     fn a_preview_block_moved_on_and_completed_is_the_direct_evaluation_bit_for_bit() {
         // As the batched kernels keep it: the last tick's block moved `moves` blocks to the
-        // front (the vacated blocks poisoned with NaN), then `preview_entries` puts what the
+        // front (with hold the vacated blocks poisoned with NaN), then `preview_entries` puts what the
         // move cannot supply. Leads 0, 3 and 13 periods against 5 blocks, channel 1 without
         // a station and held at a value that changes every tick, with and without hold, the
         // window moving 1, 2, 3 or 7 (more than the block) periods per solve.
@@ -921,7 +926,11 @@ mod tests {
                     let moved = if n == 0 { blocks } else { moves };
                     if moved < blocks {
                         block.copy_within(moved * nw.., 0);
-                        block[(blocks - moved) * nw..].fill(f64::NAN);
+                        // Without hold the vacated blocks as the move leaves them (their
+                        // zeros beyond the leads stay); with hold every entry there is put.
+                        if hold {
+                            block[(blocks - moved) * nw..].fill(f64::NAN);
+                        }
                     }
                     let put = |i: usize, c: usize, v: f64| block[i * nw + c] = v;
                     sc.preview_entries(&st, k, p, dt, hold, &held, blocks, moved, &mut memo, put);

@@ -1224,44 +1224,34 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                 }
             }
         }
-        // Divergence of the state the step starts from: the tests as lane masks, the
-        // (rare) stop itself per lane. `bad`: some |x_i| not ≤ min(bound, MAX), i.e. a
-        // non-finite state or one beyond the bound; the scale test runs only while some lane
-        // is past its scaling window, the scale itself is measured only while some lane is
-        // in it.
+        // Divergence of the state the step starts from: one pass over x keeps, per lane, the
+        // largest |x_i|, the largest |x_i − x_ref,i| and Σ (x_i − x_i) (+0, or NaN once some
+        // x_i is not finite) in registers, then the tests are lane masks and the (rare) stop
+        // itself is per lane. `bad`: a non-finite state or some |x_i| beyond min(bound,
+        // MAX); `beyond` (tested once some lane is past its scaling window): the largest
+        // distance beyond the lane's scale limit. The maxima are selects, which never pick a
+        // NaN, so they equal the tests element by element wherever x is finite; where it is
+        // not, `bad` stops the lane whatever the others say. The scale is measured only while
+        // some lane is in its window.
         let (x, x_ref) = (sx.of(&ws), sx_ref.of(&ws));
-        let mut bad: V<bool, L> = [false; L];
-        for xi in x {
+        let mut big: V<T, L> = [T::ZERO; L];
+        let mut err: V<T, L> = [T::ZERO; L];
+        let mut nan: V<T, L> = [T::ZERO; L];
+        for (xi, ri) in x.iter().zip(x_ref) {
             for l in 0..L {
-                bad[l] |= !(xi[l].abs() <= bound_ok);
+                big[l] = sel_max(big[l], xi[l].abs());
+                err[l] = sel_max(err[l], (xi[l] - ri[l]).abs());
+                nan[l] = nan[l] + (xi[l] - xi[l]);
             }
         }
-        let mut scaling: V<bool, L> = [false; L];
-        for l in 0..L {
-            scaling[l] = k <= scale_until[l];
-        }
+        let bad: V<bool, L> = lanes(|l| !(big[l] + nan[l] <= bound_ok));
+        let scaling: V<bool, L> = lanes(|l| k <= scale_until[l]);
         if k <= scale_last {
-            // The largest |x_i − x_ref,i| of the step in registers, then one update: the same
-            // value as the running maximum over i (every term is ≥ +0 or NaN, which neither
-            // selects).
-            let mut err: V<T, L> = [T::ZERO; L];
-            for (xi, ri) in x.iter().zip(x_ref) {
-                for l in 0..L {
-                    err[l] = sel_max(err[l], (xi[l] - ri[l]).abs());
-                }
-            }
             let cur = sigma[0];
             sigma[zero] = lanes(|l| if scaling[l] { sel_max(cur[l], err[l]) } else { cur[l] });
         }
-        let mut beyond: V<bool, L> = [false; L];
-        if k > scale_first {
-            for (xi, ri) in x.iter().zip(x_ref) {
-                for l in 0..L {
-                    let err = (xi[l] - ri[l]).abs();
-                    beyond[l] |= !(err <= scale_limit[l]);
-                }
-            }
-        }
+        let past = k > scale_first;
+        let beyond: V<bool, L> = lanes(|l| past & !(err[l] <= scale_limit[l]));
         // Any lane to look at (a stop, or its scale fixed this step)? Most steps none.
         let mut act = false;
         for l in 0..L {
