@@ -16,7 +16,7 @@ mod common;
 use std::sync::Arc;
 
 use squall::run::{self, Quiet, Results, RunOptions};
-use squall::sim::{Reason, SampleStatus};
+use squall::sim::{BackendChoice, Precision, Reason, SampleStatus};
 
 fn metric(r: &Results, name: &str) -> usize {
     r.metrics.iter().position(|m| m.name == name).unwrap_or_else(|| panic!("no metric {name}"))
@@ -216,4 +216,68 @@ fn a_user_controller_may_not_take_the_name_of_the_added_open_loop() {
     let msg = e.to_string();
     assert!(msg.contains("controller[0].name") && msg.contains("another name"), "{msg}");
     assert!(msg.starts_with("m.toml:27:"), "names the line: {msg}");
+}
+
+#[test]
+fn overflow_bound_and_scale_stops_agree_with_the_reference_lane_by_lane() {
+    // x' = 3000 x + u (e^30 ≈ 1.07e13 per 10 ms step) under a discrete LQR, stable (ρ < 1)
+    // but |u| ≤ 0.1, so any |x| beyond about 0.1 / 3000 grows as the open loop does; |x| ≤
+    // 1e300 as the absolute bound; four initial states flown side by side in the batched
+    // kernel's lanes (one plant):
+    // 0 stays 0; 1e270 passes 1.2e296 and then overflows to +∞ in one step (non-finite);
+    // 1e275 passes the bound at its second step (1.2e301); 1 is 3.9e261 at the end of its
+    // scale phase (20 steps) and leaves 1000× that scale the step after (4.2e274, within the
+    // bound). The
+    // batched f64 kernel must stop each lane at the reference's step with its reason; f32
+    // lanes (1e270 is +∞ there from the start) must give the same statuses.
+    let model = r#"{"continuous": true, "A": [[3000.0]], "B": [[1.0]], "C": [[1.0]],
+        "states": ["x"], "inputs": ["u"], "outputs": ["y"], "input_limits": {"u": [-0.1, 0.1]}}"#;
+    let mut text = String::from(
+        "[study]\nname = \"overflow\"\nsamples = 1\ndt_s = 0.01\nduration_s = 2.0\n\
+         [plant]\nfile = \"m.json\"\n[verdict]\ndivergence_bound = 1e300\n\
+         [[controller]]\nname = \"lqr\"\nkind = \"lqr\"\ntime = \"discrete\"\nq = [1.0]\nr = [1.0]\n\
+         [metrics]\nlist = [\"peak:y\"]\n",
+    );
+    for (name, x0) in [("zero", "0.0"), ("overflow", "1e270"), ("bound", "1e275"), ("scale", "1.0")]
+    {
+        text.push_str(&format!("[[scenario]]\nname = \"{name}\"\ninitial = {{ x = {x0} }}\n"));
+    }
+    let study =
+        common::parse_with_files("overflow.toml", &text, &[("m.json", model)]).expect("study");
+    let study = Arc::new(study);
+    let on = |backend, precision| {
+        let opts = RunOptions { backend, precision, ..RunOptions::default() };
+        run::run(study.clone(), &opts, &Quiet).expect("run")
+    };
+    let reference = on(BackendChoice::CpuScalar, None);
+    let batched = on(BackendChoice::Cpu, Some(Precision::F64));
+    let f32_lanes = on(BackendChoice::Cpu, Some(Precision::F32));
+    // The Monte Carlo runs (the four scenarios of the one sample, grouped on one plant: the
+    // batched kernel's lanes) and the nominal runs (one lane each, recorded).
+    let lanes = |r: &Results, s: usize| r.outcomes.runs[0][s].clone();
+    let nominal = |r: &Results, s: usize| r.controllers[0].nominal[s].outcome.clone();
+    let want =
+        [None, Some(Reason::NonFinite), Some(Reason::BeyondBound), Some(Reason::BeyondScale)];
+    assert_eq!(batched.outcomes.runs[0].len(), want.len());
+    for (s, reason) in want.iter().enumerate() {
+        let a = lanes(&reference, s);
+        match reason {
+            Some(r) => {
+                assert_eq!((a.status, a.evidence.reason), (SampleStatus::Diverged, *r), "{s}");
+            }
+            None => assert_ne!(a.status, SampleStatus::Diverged, "{s}: {:?}", a.evidence),
+        }
+        for (what, b) in [("lanes", lanes(&batched, s)), ("nominal", nominal(&batched, s))] {
+            assert_eq!(a.status, b.status, "scenario {s}, {what}");
+            let (ea, eb) = (format!("{:?}", a.evidence), format!("{:?}", b.evidence));
+            assert_eq!(ea, eb, "scenario {s}, {what}");
+            assert_eq!(a.metrics[0].to_bits(), b.metrics[0].to_bits(), "scenario {s}, {what}");
+        }
+        let c = lanes(&f32_lanes, s);
+        assert_eq!(a.status, c.status, "scenario {s}, f32: {:?}", c.evidence);
+    }
+    // The stops: the overflow at step 3, the bound at step 2, the scale at step 21.
+    let stop = |s: usize| lanes(&reference, s).evidence.stopped_s.expect("stopped");
+    assert!((stop(1) - 0.03).abs() < 1e-9 && (stop(2) - 0.02).abs() < 1e-9, "{}", stop(1));
+    assert!((stop(3) - 0.21).abs() < 1e-9, "{}", stop(3));
 }

@@ -1225,7 +1225,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             }
         }
         // Divergence of the state the step starts from: one pass over x keeps, per lane, the
-        // largest |x_i|, the largest |x_i − x_ref,i| and Σ (x_i − x_i) (+0, or NaN once some
+        // largest |x_i|, the largest |x_i − x_ref,i| and Σ 0·x_i (±0, or NaN once some
         // x_i is not finite) in registers, then the tests are lane masks and the (rare) stop
         // itself is per lane. `bad`: a non-finite state or some |x_i| beyond min(bound,
         // MAX); `beyond` (tested once some lane is past its scaling window): the largest
@@ -1241,7 +1241,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             for l in 0..L {
                 big[l] = sel_max(big[l], xi[l].abs());
                 err[l] = sel_max(err[l], (xi[l] - ri[l]).abs());
-                nan[l] = nan[l] + (xi[l] - xi[l]);
+                nan[l] = nan[l] + xi[l] * T::ZERO;
             }
         }
         let bad: V<bool, L> = lanes(|l| !(big[l] + nan[l] <= bound_ok));
