@@ -101,7 +101,34 @@ pub struct PreviewMemo {
     period_steps: usize,
     /// Per station.
     stations: Vec<StationMemo>,
+    /// The sample's gust on the step grid, when its runner evaluated it once for every
+    /// controller ([`GustTable`]): the values are read from it instead of evaluated.
+    table: Option<Arc<GustTable>>,
 }
+
+impl PreviewMemo {
+    /// An empty memo whose values are read from `table` when given (see [`GustTable`]).
+    pub fn reading(table: Option<Arc<GustTable>>) -> Self {
+        PreviewMemo { table, ..PreviewMemo::default() }
+    }
+}
+
+/// One sample's gust at each of its stations on the simulation's step grid, evaluated once:
+/// per station the values at the steps where its gust can be nonzero (the support with a
+/// step's margin each side), each the expression the simulation evaluates, `at_time(m·dt)`
+/// ([`GustInput::at_step`] evaluates any other step). Built per sample by a runner that flies
+/// it under several controllers, so every controller reads the same values for w and for the
+/// preview instead of evaluating the cosine again.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct GustTable {
+    /// Per station (in [`GustInput::stations`] order): the first step held and the values,
+    /// exactly 0 before and after them; `None` where the support is not finite or too long.
+    stations: Vec<Option<(usize, Vec<f64>)>>,
+}
+
+/// The longest support a [`GustTable`] holds per station (steps); a longer one (a very slow
+/// penetration) is evaluated step by step instead.
+const GUST_TABLE_MAX: usize = 1 << 16;
 
 /// The gust one station will see at the steps a preview reads: `count` values at steps
 /// `first`, `first` + period, …, oldest at `values[head]`, in a ring.
@@ -284,10 +311,16 @@ impl GustInput {
                 .map(|s| StationMemo { lead: s.lead_periods(period_s), ..Default::default() })
                 .collect();
         }
-        for (s, sm) in stations.iter().zip(&mut memo.stations) {
+        let table = memo.table.as_deref();
+        for (si, (s, sm)) in stations.iter().zip(&mut memo.stations).enumerate() {
             let lead = sm.lead;
             // The values read: steps k + i·period for i = 1 … w.
-            let at = |m: usize| 0.0 + self.gust.at_time(m as f64 * dt, s.airspeed_m_s, s.start_s);
+            let at = |m: usize| {
+                0.0 + match table {
+                    Some(t) => self.at_step(t, si, s, m, dt),
+                    None => self.gust.at_time(m as f64 * dt, s.airspeed_m_s, s.start_s),
+                }
+            };
             let w = if hold { lead } else { lead.min(blocks) };
             // Without hold the entries beyond the lead are 0 in every block, so a moved block
             // already holds them (moved from beyond the lead, or left in place there).
@@ -300,11 +333,19 @@ impl GustInput {
                 }
                 continue;
             }
-            sm.slide(k + period_steps, period_steps, w, at);
+            // Value i of the window, step k + (i + 1)·period: read from the table, or kept in
+            // the memo's ring from tick to tick.
+            if table.is_none() {
+                sm.slide(k + period_steps, period_steps, w, at);
+            }
+            let value = |i: usize| match table {
+                Some(_) => at(k + (i + 1) * period_steps),
+                None => sm.value(i),
+            };
             let covered = lead.min(blocks);
-            let beyond = if hold { sm.value(w - 1) } else { 0.0 };
+            let beyond = if hold { value(w - 1) } else { 0.0 };
             for i in covered.saturating_sub(moved)..covered {
-                put(i, s.channel, sm.value(i));
+                put(i, s.channel, value(i));
             }
             for i in covered..fill.max(covered) {
                 put(i, s.channel, beyond);
@@ -317,6 +358,55 @@ impl GustInput {
         for s in stations {
             w[s.channel] += self.gust.at_time(t, s.airspeed_m_s, s.start_s);
         }
+    }
+
+    /// [`GustInput::add_at`] at step `k` (time k·dt), reading `table` (built by
+    /// [`GustInput::table`] for these stations and dt): the same values.
+    pub fn add_at_step(
+        &self,
+        stations: &[GustStation],
+        table: &GustTable,
+        k: usize,
+        dt: f64,
+        w: &mut [f64],
+    ) {
+        for (si, s) in stations.iter().enumerate() {
+            w[s.channel] += self.at_step(table, si, s, k, dt);
+        }
+    }
+
+    /// The gust station `si` (`s`) sees at step `m`, `at_time(m·dt)`: read from `table`
+    /// (0 outside the steps it holds, as the gust is there), evaluated where it holds none.
+    #[inline]
+    pub fn at_step(&self, table: &GustTable, si: usize, s: &GustStation, m: usize, dt: f64) -> f64 {
+        match table.stations.get(si) {
+            Some(Some((first, v))) => {
+                m.checked_sub(*first).and_then(|i| v.get(i)).map_or(0.0, |&x| x)
+            }
+            _ => self.gust.at_time(m as f64 * dt, s.airspeed_m_s, s.start_s),
+        }
+    }
+
+    /// The gust at `stations` on the step grid of `dt` ([`GustTable`]): per station the steps
+    /// from two before its front arrives (step ⌊t₀/dt⌋ − 1) to one after its tail leaves
+    /// (⌈t₁/dt⌉ + 1, exclusive), so at every other step m the distance V (m·dt − t₀) is
+    /// below 0 or beyond 2H by at least V·dt less rounding, where the gust is exactly 0;
+    /// none where the airspeed, gradient or dt is not positive or that span not finite or
+    /// longer than 65 536 steps.
+    pub fn table(&self, stations: &[GustStation], dt: f64) -> GustTable {
+        let held = |s: &GustStation| {
+            let end = s.start_s + 2.0 * self.gust.gradient_m / s.airspeed_m_s;
+            let (first, last) = ((s.start_s / dt).floor() - 1.0, (end / dt).ceil() + 1.0);
+            let positive = s.airspeed_m_s > 0.0 && self.gust.gradient_m > 0.0 && dt > 0.0;
+            let finite = positive && first.is_finite() && last.is_finite();
+            if !(finite && last - first < GUST_TABLE_MAX as f64) {
+                return None;
+            }
+            let (first, last) = (first.max(0.0) as usize, last.max(0.0) as usize);
+            let at = |m: usize| self.gust.at_time(m as f64 * dt, s.airspeed_m_s, s.start_s);
+            Some((first, (first..last.max(first)).map(at).collect()))
+        };
+        GustTable { stations: stations.iter().map(held).collect() }
     }
 }
 
@@ -815,6 +905,47 @@ mod tests {
     }
 
     #[test]
+    fn a_gust_table_reads_what_evaluating_the_gust_gives_at_every_step_bit_for_bit() {
+        // Stations 0, 9 and 40 m aft at 100 and 37.3 m/s, on 10 ms and 7 ms steps, gusts
+        // starting before the run, on a step and between steps, with gradients of 9 and
+        // 20 m: every step of a long run (the front, the tail, both margins, after the
+        // table) reads the value the simulation evaluates. A non-positive airspeed or a
+        // non-finite start holds nothing and evaluates.
+        let stations = vec![(0, 0.0), (2, 9.0), (3, 40.0)];
+        for (v, dt, start, h) in
+            [(100.0, 0.01, 1.0, 20.0), (37.3, 0.007, -0.25, 9.0), (100.0, 0.01, 0.123_456, 9.0)]
+        {
+            let field = FrozenField { airspeed_m_s: Some(v), stations: stations.clone() };
+            let mut g = gust(None, None);
+            (g.start_s, g.gust.gradient_m) = (start, h);
+            let st = g.stations(&field);
+            let table = g.table(&st, dt);
+            assert!(table.stations.iter().all(Option::is_some));
+            let mut nonzero = 0;
+            for (si, s) in st.iter().enumerate() {
+                for m in 0..2000 {
+                    let want = g.gust.at_time(m as f64 * dt, s.airspeed_m_s, s.start_s);
+                    let got = g.at_step(&table, si, s, m, dt);
+                    assert_eq!(got.to_bits(), want.to_bits(), "station {si} step {m}");
+                    nonzero += usize::from(want != 0.0);
+                }
+            }
+            assert!(nonzero > 3 * 10, "the gust is seen: {nonzero} nonzero steps");
+        }
+        let field = FrozenField { airspeed_m_s: Some(-50.0), stations: stations.clone() };
+        let g = gust(None, None);
+        let st = g.stations(&field);
+        let table = g.table(&st, 0.01);
+        assert!(table.stations.iter().all(Option::is_none));
+        for (si, s) in st.iter().enumerate() {
+            for m in 0..500 {
+                let want = g.gust.at_time(m as f64 * 0.01, s.airspeed_m_s, s.start_s);
+                assert_eq!(g.at_step(&table, si, s, m, 0.01).to_bits(), want.to_bits());
+            }
+        }
+    }
+
+    #[test]
     fn each_station_sees_the_frozen_gust_distance_over_airspeed_later() {
         let field = FrozenField { airspeed_m_s: Some(100.0), stations: vec![(0, 0.0), (2, 25.0)] };
         let g = gust(None, None);
@@ -917,9 +1048,12 @@ mod tests {
         };
         let st = g.stations(&field);
         let (p, dt, blocks, nw) = (3, 0.01, 5, 4);
-        for hold in [false, true] {
+        // The memo reading the sample's gust table gives the same blocks.
+        let table = Arc::new(g.table(&st, dt));
+        for (hold, tabled) in [(false, false), (true, false), (false, true), (true, true)] {
             for moves in [1, 2, 3, 7] {
-                let (mut memo, mut direct_memo) = (PreviewMemo::default(), PreviewMemo::default());
+                let mut memo = PreviewMemo::reading(tabled.then(|| table.clone()));
+                let mut direct_memo = PreviewMemo::default();
                 let mut block = vec![f64::NAN; blocks * nw];
                 for (n, k) in (0..240).step_by(moves * p).enumerate() {
                     let held = [7.0, n as f64, 9.0, 10.0];

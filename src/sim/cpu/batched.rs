@@ -50,6 +50,7 @@
 )]
 
 use std::ops::{Add, Mul, Sub};
+use std::sync::Arc;
 
 use nalgebra::DVector;
 
@@ -58,7 +59,8 @@ use super::simd::{Isa, IsaKernels, run_isa};
 use crate::sim::loop_data::{LoopData, LoopLaw};
 use crate::sim::outcome::{LaneTotals, MetricTotals};
 use crate::sim::plan::{
-    GustStation, Plan, PreviewMemo, Scenario, TurbulenceField, TurbulenceInput, TurbulenceStation,
+    GustStation, GustTable, Plan, PreviewMemo, Scenario, TurbulenceField, TurbulenceInput,
+    TurbulenceStation,
 };
 use crate::sim::qp::{QpSolver, WarmStart};
 use crate::sim::signal::MetricKind;
@@ -268,6 +270,9 @@ pub struct LaneJob<'a, const L: usize> {
     pub loops: [&'a LoopData; L],
     /// Per lane: the scenario.
     pub scenarios: [&'a Scenario; L],
+    /// Per lane: its gust on the step grid, when the runner built it ([`GustTable`]; the
+    /// same values as evaluating the gust, read instead).
+    pub gusts: [Option<&'a Arc<GustTable>>; L],
     /// Lanes that are samples (1..=L); the others repeat the last of them.
     pub samples: usize,
     /// The solver of a `Qp` law (None for other laws; a `Qp` law without one holds its
@@ -1022,7 +1027,8 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     // estimator's input, and the preview (per lane in f64 as the reference forms it).
     let mut u_new: Vec<V<T, L>> = vec![[T::ZERO; L]; moves * nu];
     let mut preview_f64 = vec![0.0f64; lay.preview * nw];
-    let mut memos: Vec<PreviewMemo> = vec![PreviewMemo::default(); L];
+    let mut memos: Vec<PreviewMemo> =
+        (0..L).map(|l| PreviewMemo::reading(job.gusts[l].cloned())).collect();
     let mut held_f64 = vec![0.0f64; nw];
     let mut a_cmd: Vec<V<T, L>> = vec![[T::ZERO; L]; na];
     let mut a: Vec<V<T, L>> = trim.clone();
@@ -1197,7 +1203,10 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             for (l, s) in job.scenarios.iter().enumerate() {
                 if let Some(g) = &s.gust {
                     gust_w.fill(0.0);
-                    g.add_at(&stations[l], t, &mut gust_w);
+                    match job.gusts[l] {
+                        Some(table) => g.add_at_step(&stations[l], table, k, dt, &mut gust_w),
+                        None => g.add_at(&stations[l], t, &mut gust_w),
+                    }
                     for (wc, &v) in sw.of_mut(&mut ws).iter_mut().zip(&gust_w) {
                         wc[l] = T::of(v);
                     }
@@ -1794,6 +1803,7 @@ fn run_group<'a, const L: usize>(
     plan: &'a Plan,
     loops: &[&'a LoopData],
     scenarios: &[&'a Scenario],
+    gusts: &'a [Option<Arc<GustTable>>],
     qp: Option<LaneQp<'a>>,
     record: Option<usize>,
 ) -> (Vec<SampleOutcome>, Option<Trajectory>) {
@@ -1804,6 +1814,7 @@ fn run_group<'a, const L: usize>(
         plan,
         loops: std::array::from_fn(|l| loops[pick(l)]),
         scenarios: std::array::from_fn(|l| scenarios[pick(l)]),
+        gusts: std::array::from_fn(|l| gusts.get(pick(l)).and_then(Option::as_ref)),
         samples: n,
         qp,
         record,
@@ -1819,12 +1830,15 @@ fn run_group<'a, const L: usize>(
 /// kernel (a lone sample in a one-lane kernel). `qp` must be a solver for the loops' law when
 /// it is a QP — one design for every sample of the group — as in
 /// [`super::closed_loop::run`]; its Clarabel call times are added to `solve_times`. With
-/// `record = Some(n)` the first sample's first n steps are recorded.
+/// `record = Some(n)` the first sample's first n steps are recorded. `gusts`: per sample its
+/// [`GustTable`] (for its variant's stations and the plan's dt), or empty.
+#[allow(clippy::too_many_arguments, reason = "the group and what it reads")]
 pub fn run_samples<'a>(
     f32_lanes: bool,
     plan: &'a Plan,
     loops: &[&'a LoopData],
     scenarios: &[&'a Scenario],
+    gusts: &'a [Option<Arc<GustTable>>],
     qp: Option<&'a mut QpSolver>,
     solve_times: &'a mut SolveTimes,
     record: Option<usize>,
@@ -1834,27 +1848,27 @@ pub fn run_samples<'a>(
     let one_plant = loops.iter().all(|d| std::ptr::eq(*d, loops[0]));
     let small = if f32_lanes { PLANT_LANES_F32 } else { PLANT_LANES_F64 };
     match (f32_lanes, loops.len()) {
-        (false, 1) => run_group(one_lane::<f64>, plan, loops, scenarios, qp, record),
-        (true, 1) => run_group(one_lane::<f32>, plan, loops, scenarios, qp, record),
+        (false, 1) => run_group(one_lane::<f64>, plan, loops, scenarios, gusts, qp, record),
+        (true, 1) => run_group(one_lane::<f32>, plan, loops, scenarios, gusts, qp, record),
         (false, n) if one_plant && n <= small => {
             let kernels = f64_plant_lanes::kernels();
             let kernel = |job: &mut LaneJob<'a, PLANT_LANES_F64>| run_isa(isa, &kernels, job);
-            run_group(kernel, plan, loops, scenarios, qp, record)
+            run_group(kernel, plan, loops, scenarios, gusts, qp, record)
         }
         (true, n) if one_plant && n <= small => {
             let kernels = f32_plant_lanes::kernels();
             let kernel = |job: &mut LaneJob<'a, PLANT_LANES_F32>| run_isa(isa, &kernels, job);
-            run_group(kernel, plan, loops, scenarios, qp, record)
+            run_group(kernel, plan, loops, scenarios, gusts, qp, record)
         }
         (false, _) => {
             let kernels = f64_lanes::kernels();
             let kernel = |job: &mut LaneJob<'a, LANES_F64>| run_isa(isa, &kernels, job);
-            run_group(kernel, plan, loops, scenarios, qp, record)
+            run_group(kernel, plan, loops, scenarios, gusts, qp, record)
         }
         (true, _) => {
             let kernels = f32_lanes::kernels();
             let kernel = |job: &mut LaneJob<'a, LANES_F32>| run_isa(isa, &kernels, job);
-            run_group(kernel, plan, loops, scenarios, qp, record)
+            run_group(kernel, plan, loops, scenarios, gusts, qp, record)
         }
     }
 }

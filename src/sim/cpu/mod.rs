@@ -22,6 +22,7 @@ use std::sync::Arc;
 use rayon::prelude::*;
 
 use super::loop_data::LoopData;
+use super::plan::GustTable;
 use super::qp::{QpSettings, QpSolver};
 use super::{
     Backend, Outcomes, Plan, Precision, Progress, SampleOutcome, Scenario, SimError, SolveTimes,
@@ -307,6 +308,13 @@ impl BatchedBackend {
         let f32 = self.precision == Precision::F32;
         let n = block.scenarios.len();
         let scenarios: Vec<&Scenario> = block.scenarios.iter().map(|s| s.as_ref()).collect();
+        // Each sample's gust on the step grid, evaluated once for every controller.
+        let gusts: Vec<Option<Arc<GustTable>>> = (0..n)
+            .map(|i| {
+                let (g, field) = (scenarios[i].gust.as_ref()?, &block.loops[i].first()?.field);
+                Some(Arc::new(g.table(&g.stations(field), plan.settings.dt_s)))
+            })
+            .collect();
         let mut out = Vec::with_capacity(times.len());
         for (slot, slot_times) in times.iter_mut().enumerate() {
             let loops: Vec<&LoopData> = block.loops.iter().map(|l| l[slot].as_ref()).collect();
@@ -341,6 +349,7 @@ impl BatchedBackend {
                     plan,
                     &loops[start..end],
                     &scenarios[start..end],
+                    &gusts[start..end],
                     solver,
                     slot_times,
                     None,
@@ -403,6 +412,7 @@ impl Backend for BatchedBackend {
             plan,
             &[block.loops[0][0].as_ref()],
             &[block.scenarios[0].as_ref()],
+            &[],
             solver,
             &mut times,
             Some(record_steps),
