@@ -101,6 +101,8 @@ pub struct PreviewMemo {
     period_steps: usize,
     /// Per station.
     stations: Vec<StationMemo>,
+    /// Per station: its channel and lead (whole periods), as [`preview_plan`] reads them.
+    leads: Vec<(usize, usize)>,
     /// The sample's gust on the step grid, when its runner evaluated it once for every
     /// controller ([`GustTable`]): the values are read from it instead of evaluated.
     table: Option<Arc<GustTable>>,
@@ -189,6 +191,77 @@ impl StationMemo {
     #[inline]
     fn value(&self, i: usize) -> f64 {
         self.values[self.wrap(self.head + i)]
+    }
+}
+
+/// Where an entry of a gust preview block comes from ([`preview_plan`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PreviewSource {
+    /// 0: beyond a station's lead without hold.
+    Zero,
+    /// The channel's current w: a channel without a station.
+    Held,
+    /// The gust `station` sees at simulation step `step` (0.0 + its value).
+    Gust {
+        /// The station (in [`GustInput::stations`] order).
+        station: usize,
+        /// The step.
+        step: usize,
+    },
+}
+
+/// The rule of [`GustInput::preview_entries`] for stations of `leads` (per station its
+/// channel and lead in whole periods) on `nw` channels at the tick of step `k`: the entries
+/// of the block of `blocks` periods that the block `moved` solve ticks older (moved to the
+/// front) cannot supply, as `put(period i, channel, source)`; `moved` ≥ `blocks` puts
+/// every entry. The same rule for every lane whose stations have these channels and leads,
+/// whatever their gusts: a batched kernel applies it once for all its lanes.
+#[allow(clippy::too_many_arguments, reason = "the tick and the block's shape")]
+pub fn preview_plan(
+    leads: &[(usize, usize)],
+    nw: usize,
+    k: usize,
+    period_steps: usize,
+    hold: bool,
+    blocks: usize,
+    moved: usize,
+    mut put: impl FnMut(usize, usize, PreviewSource),
+) {
+    // Channels without a station hold their current w.
+    for c in 0..nw {
+        if !leads.iter().any(|&(ch, _)| ch == c) {
+            for i in 0..blocks {
+                put(i, c, PreviewSource::Held);
+            }
+        }
+    }
+    // Without hold the entries beyond the lead are 0 in every block, so a moved block
+    // already holds them (moved from beyond the lead, or left in place there).
+    let fill = if hold || moved >= blocks { blocks } else { 0 };
+    for (station, &(c, lead)) in leads.iter().enumerate() {
+        let w = if hold { lead } else { lead.min(blocks) };
+        if w == 0 {
+            // No lead: 0, or with hold the gust the station sees now.
+            let v = if hold && blocks > 0 {
+                PreviewSource::Gust { station, step: k }
+            } else {
+                PreviewSource::Zero
+            };
+            for i in 0..fill {
+                put(i, c, v);
+            }
+            continue;
+        }
+        // Entry i: the gust at step k + (i + 1)·period, where the probe has measured it.
+        let at = |i: usize| PreviewSource::Gust { station, step: k + (i + 1) * period_steps };
+        let covered = lead.min(blocks);
+        let beyond = if hold { at(w - 1) } else { PreviewSource::Zero };
+        for i in covered.saturating_sub(moved)..covered {
+            put(i, c, at(i));
+        }
+        for i in covered..fill.max(covered) {
+            put(i, c, beyond);
+        }
     }
 }
 
@@ -296,61 +369,48 @@ impl GustInput {
         mut put: impl FnMut(usize, usize, f64),
     ) {
         let period_s = period_steps as f64 * dt;
-        // Channels without a station hold `held`.
-        for (c, &h) in held.iter().enumerate() {
-            if !stations.iter().any(|s| s.channel == c) {
-                for i in 0..blocks {
-                    put(i, c, h);
-                }
-            }
-        }
         if memo.stations.len() != stations.len() || memo.period_steps != period_steps {
             memo.period_steps = period_steps;
             memo.stations = stations
                 .iter()
                 .map(|s| StationMemo { lead: s.lead_periods(period_s), ..Default::default() })
                 .collect();
+            memo.leads =
+                stations.iter().zip(&memo.stations).map(|(s, m)| (s.channel, m.lead)).collect();
         }
-        let table = memo.table.as_deref();
-        for (si, (s, sm)) in stations.iter().zip(&mut memo.stations).enumerate() {
-            let lead = sm.lead;
-            // The values read: steps k + i·period for i = 1 … w.
-            let at = |m: usize| {
-                0.0 + match table {
-                    Some(t) => self.at_step(t, si, s, m, dt),
-                    None => self.gust.at_time(m as f64 * dt, s.airspeed_m_s, s.start_s),
+        let PreviewMemo { stations: rings, leads, table, .. } = memo;
+        let table = table.as_deref();
+        // The gust station si sees at step m, as the simulation evaluates it (0.0 + …).
+        let at = |si: usize, m: usize| {
+            let s = &stations[si];
+            0.0 + match table {
+                Some(t) => self.at_step(t, si, s, m, dt),
+                None => self.gust.at_time(m as f64 * dt, s.airspeed_m_s, s.start_s),
+            }
+        };
+        // Without the table each station's ring keeps the values its window reads (steps
+        // k + i·period for i = 1 … w) from tick to tick.
+        if table.is_none() {
+            for (si, sm) in rings.iter_mut().enumerate() {
+                let w = if hold { sm.lead } else { sm.lead.min(blocks) };
+                if w > 0 {
+                    sm.slide(k + period_steps, period_steps, w, |m| at(si, m));
                 }
-            };
-            let w = if hold { lead } else { lead.min(blocks) };
-            // Without hold the entries beyond the lead are 0 in every block, so a moved block
-            // already holds them (moved from beyond the lead, or left in place there).
-            let fill = if hold || moved >= blocks { blocks } else { 0 };
-            if w == 0 {
-                // No lead: 0, or with hold the gust the station sees now.
-                let v = if hold && blocks > 0 { at(k) } else { 0.0 };
-                for i in 0..fill {
-                    put(i, s.channel, v);
-                }
-                continue;
-            }
-            // Value i of the window, step k + (i + 1)·period: read from the table, or kept in
-            // the memo's ring from tick to tick.
-            if table.is_none() {
-                sm.slide(k + period_steps, period_steps, w, at);
-            }
-            let value = |i: usize| match table {
-                Some(_) => at(k + (i + 1) * period_steps),
-                None => sm.value(i),
-            };
-            let covered = lead.min(blocks);
-            let beyond = if hold { value(w - 1) } else { 0.0 };
-            for i in covered.saturating_sub(moved)..covered {
-                put(i, s.channel, value(i));
-            }
-            for i in covered..fill.max(covered) {
-                put(i, s.channel, beyond);
             }
         }
+        let value = |si: usize, m: usize| match table {
+            Some(_) => at(si, m),
+            None if m == k => at(si, m),
+            None => rings[si].value((m - k) / period_steps - 1),
+        };
+        preview_plan(leads, held.len(), k, period_steps, hold, blocks, moved, |i, c, src| {
+            let v = match src {
+                PreviewSource::Zero => 0.0,
+                PreviewSource::Held => held[c],
+                PreviewSource::Gust { station, step } => value(station, step),
+            };
+            put(i, c, v);
+        });
     }
 
     /// Adds the gust at time `t` to `w` (f64, per channel), station by station.

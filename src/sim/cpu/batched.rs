@@ -26,10 +26,15 @@
 //! Limiter clipping, divergence stops and settling are lane masks; a lane that stops is
 //! frozen at zero, its verdict kept and its QP no longer solved.
 //! Gusts and turbulence are evaluated per lane in `f64` (as the reference does) and rounded
-//! to `T`; a lane's gust preview slides from tick to tick ([`crate::sim::plan::PreviewMemo`]):
-//! from a law's second solve on, the block moves to the front by the periods since the last
-//! solve, one copy for every lane, and each lane writes only the entries the move cannot
-//! supply ([`crate::sim::plan::Scenario::preview_entries`]; with turbulence, the whole block).
+//! to `T`; a 1-cos gust is read from the sample's [`crate::sim::plan::GustTable`] when the
+//! runner built one (each station's gust on the step grid, evaluated once for every
+//! controller flying the sample: the same values). The gust preview moves on from solve to
+//! solve: from a law's second solve on, the block moves to the front by the periods since the
+//! last solve, one copy for every lane, and only the entries the move cannot supply are
+//! written ([`crate::sim::plan::preview_plan`]), for all lanes at once where the rule is the
+//! same for every lane (one plant's stations, every lane with a gust table), else lane by
+//! lane ([`crate::sim::plan::Scenario::preview_entries`]; with turbulence, the whole block).
+//! The divergence tests take one pass over x with per-lane maxima in registers.
 //!
 //! Products: a matrix every lane shares bit for bit (the nominal law and estimator, and the
 //! plant when the lanes are runs of one plant variant) is broadcast entry by entry. In the
@@ -59,8 +64,8 @@ use super::simd::{Isa, IsaKernels, run_isa};
 use crate::sim::loop_data::{LoopData, LoopLaw};
 use crate::sim::outcome::{LaneTotals, MetricTotals};
 use crate::sim::plan::{
-    GustStation, GustTable, Plan, PreviewMemo, Scenario, TurbulenceField, TurbulenceInput,
-    TurbulenceStation,
+    GustInput, GustStation, GustTable, Plan, PreviewMemo, PreviewSource, Scenario, TurbulenceField,
+    TurbulenceInput, TurbulenceStation, preview_plan,
 };
 use crate::sim::qp::{QpSolver, WarmStart};
 use crate::sim::signal::MetricKind;
@@ -284,6 +289,38 @@ pub struct LaneJob<'a, const L: usize> {
     pub out: Vec<SampleOutcome>,
     /// Lane 0's histories, when recorded.
     pub trajectory: Option<Trajectory>,
+}
+
+/// A gust preview whose rule ([`preview_plan`]) is the same for every lane of a job: per
+/// lane a gust with its table, on stations of the same channels and leads, with the same
+/// hold.
+struct LaneGusts<'a, const L: usize> {
+    /// The stations' channels and leads (whole periods).
+    leads: Vec<(usize, usize)>,
+    /// Per lane: the gust and its table.
+    gusts: [(&'a GustInput, &'a GustTable); L],
+}
+
+impl<'a, const L: usize> LaneGusts<'a, L> {
+    /// The lanes' shared rule, if they have one, for `stations` (per lane) and controller
+    /// periods of `period_s`.
+    fn of(job: &LaneJob<'a, L>, stations: &[Vec<GustStation>], period_s: f64) -> Option<Self> {
+        let leads_of = |l: usize| -> Vec<(usize, usize)> {
+            stations[l].iter().map(|s| (s.channel, s.lead_periods(period_s))).collect()
+        };
+        let leads = leads_of(0);
+        let lane = |l: usize| {
+            let hold = job.loops[l].preview_hold == job.loops[0].preview_hold;
+            let gust = job.scenarios[l].gust.as_ref()?;
+            (hold && leads_of(l) == leads).then_some((gust, job.gusts[l]?.as_ref()))
+        };
+        let first = lane(0)?;
+        if (1..L).any(|l| lane(l).is_none()) {
+            return None;
+        }
+        let gusts = std::array::from_fn(|l| lane(l).unwrap_or(first));
+        Some(LaneGusts { leads, gusts })
+    }
 }
 
 /// Metric accumulators of one metric, per lane (the reference's `Acc`, interleaved).
@@ -1179,6 +1216,11 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         .collect();
     let mut gust_w = vec![0.0f64; nw];
     let mut any_stopped = false;
+    let lane_gusts = if lay.preview == 0 || any_turbulence {
+        None
+    } else {
+        LaneGusts::of(job, &stations, period as f64 * dt)
+    };
 
     for k in 0..steps {
         let t = k as f64 * dt;
@@ -1320,15 +1362,32 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         if tick && tick_index.is_multiple_of(moves) {
             if lay.preview > 0 {
                 // From the second solve on the window has moved `moves` periods: the entries
-                // still covered move to the front with it, one copy for every lane, and each
-                // lane writes only the others (`Scenario::preview_entries`). With turbulence
-                // every lane writes its whole block.
+                // still covered move to the front with it, one copy for every lane, and the
+                // others are written (`preview_plan`): for every lane at once where the rule
+                // is the same for all (`lane_gusts`), else lane by lane
+                // (`Scenario::preview_entries`). With turbulence every lane writes its whole
+                // block.
                 let blocks = lay.preview;
                 let moved = if k > 0 && !any_turbulence { moves } else { blocks };
                 if moved < blocks {
                     ws.copy_within(spreview.at + moved * nw..spreview.end(), spreview.at);
                 }
-                for l in 0..L {
+                if let Some(LaneGusts { leads, gusts }) = &lane_gusts {
+                    // One rule for every lane, each entry read from the lanes' gust tables.
+                    let (hold, at, w_at) = (job.loops[0].preview_hold, spreview.at, sw.at);
+                    preview_plan(leads, nw, k, period, hold, blocks, moved, |i, c, src| {
+                        ws[at + i * nw + c] = match src {
+                            PreviewSource::Zero => [T::ZERO; L],
+                            PreviewSource::Held => ws[w_at + c],
+                            PreviewSource::Gust { station, step } => lanes(|l| {
+                                let (g, table) = gusts[l];
+                                let st = &stations[l][station];
+                                T::of(0.0 + g.at_step(table, station, st, step, dt))
+                            }),
+                        };
+                    });
+                }
+                for l in (0..L).filter(|_| lane_gusts.is_none()) {
                     for (h, wc) in held_f64.iter_mut().zip(sw.of(&ws)) {
                         *h = wc[l].f64();
                     }
