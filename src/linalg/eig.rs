@@ -25,6 +25,13 @@ use super::{LinalgError, all_finite};
 /// `A` contains NaN/infinity (reported with 0 iterations) or the QR iteration exceeds its
 /// cap of 30·max(n, 10) iterations (which does not happen in practice for finite input).
 pub fn try_eigenvalues(a: &DMatrix<f64>) -> Result<Vec<(f64, f64)>, LinalgError> {
+    let mut eigs = unsorted_eigenvalues(a)?;
+    sort_eigenvalues(&mut eigs);
+    Ok(eigs)
+}
+
+/// [`try_eigenvalues`] in the order the QR iteration finds them.
+fn unsorted_eigenvalues(a: &DMatrix<f64>) -> Result<Vec<(f64, f64)>, LinalgError> {
     if !a.is_square() {
         return Err(LinalgError::Dimension {
             what: "eigenvalues",
@@ -45,13 +52,11 @@ pub fn try_eigenvalues(a: &DMatrix<f64>) -> Result<Vec<(f64, f64)>, LinalgError>
     let mut m = a.clone();
     balance(&mut m);
     let mut h = if n > 2 { Hessenberg::new(m).unpack_h() } else { m };
-    let mut eigs = hqr(&mut h, None).map_err(|iterations| LinalgError::NotConverged {
+    hqr(&mut h, None).map_err(|iterations| LinalgError::NotConverged {
         what: "eigenvalues (Hessenberg QR)",
         iterations,
         residual: f64::NAN,
-    })?;
-    sort_eigenvalues(&mut eigs);
-    Ok(eigs)
+    })
 }
 
 /// Eigenvalues of a square matrix as `(re, im)` pairs, sorted as in [`try_eigenvalues`].
@@ -67,7 +72,8 @@ pub fn eigenvalues(a: &DMatrix<f64>) -> Vec<(f64, f64)> {
 /// Returns NaN if the eigenvalues cannot be computed (see [`eigenvalues`]); callers testing
 /// stability with `rho < 1.0` therefore treat that case as "not stable".
 pub fn spectral_radius(a: &DMatrix<f64>) -> f64 {
-    match try_eigenvalues(a) {
+    // The largest modulus does not depend on the order: no sort.
+    match unsorted_eigenvalues(a) {
         Ok(e) => e.iter().map(|&(re, im)| re.hypot(im)).fold(0.0, f64::max),
         Err(_) => f64::NAN,
     }
