@@ -1386,42 +1386,43 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                             }),
                         };
                     });
-                }
-                for l in (0..L).filter(|_| lane_gusts.is_none()) {
-                    for (h, wc) in held_f64.iter_mut().zip(sw.of(&ws)) {
-                        *h = wc[l].f64();
-                    }
-                    let hold = job.loops[l].preview_hold;
-                    if any_turbulence {
-                        let tf = turb_field[l].as_ref().map(|f| (&turb_stations[l][..], f));
-                        job.scenarios[l].preview_into(
-                            &stations[l],
-                            tf,
-                            k,
-                            period,
-                            dt,
-                            hold,
-                            &held_f64,
-                            &mut preview_f64,
-                            &mut memos[l],
-                        );
-                        for (p, &v) in spreview.of_mut(&mut ws).iter_mut().zip(&preview_f64) {
-                            p[l] = T::of(v);
+                } else {
+                    for l in 0..L {
+                        for (h, wc) in held_f64.iter_mut().zip(sw.of(&ws)) {
+                            *h = wc[l].f64();
                         }
-                    } else {
-                        let block = spreview.of_mut(&mut ws);
-                        job.scenarios[l].preview_entries(
-                            &stations[l],
-                            k,
-                            period,
-                            dt,
-                            hold,
-                            &held_f64,
-                            blocks,
-                            moved,
-                            &mut memos[l],
-                            |i, c, v| block[i * nw + c][l] = T::of(v),
-                        );
+                        let hold = job.loops[l].preview_hold;
+                        if any_turbulence {
+                            let tf = turb_field[l].as_ref().map(|f| (&turb_stations[l][..], f));
+                            job.scenarios[l].preview_into(
+                                &stations[l],
+                                tf,
+                                k,
+                                period,
+                                dt,
+                                hold,
+                                &held_f64,
+                                &mut preview_f64,
+                                &mut memos[l],
+                            );
+                            for (p, &v) in spreview.of_mut(&mut ws).iter_mut().zip(&preview_f64) {
+                                p[l] = T::of(v);
+                            }
+                        } else {
+                            let block = spreview.of_mut(&mut ws);
+                            job.scenarios[l].preview_entries(
+                                &stations[l],
+                                k,
+                                period,
+                                dt,
+                                hold,
+                                &held_f64,
+                                blocks,
+                                moved,
+                                &mut memos[l],
+                                |i, c, v| block[i * nw + c][l] = T::of(v),
+                            );
+                        }
                     }
                 }
             }
