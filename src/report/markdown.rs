@@ -344,11 +344,17 @@ pub fn report(r: &Results) -> String {
     if let Some(rf) = &s.reference {
         let _ = writeln!(o, "Seed: {rf}\n");
     }
+    let per_draw = s.runs_per_draw();
+    let draws = r.plan.samples() / per_draw;
+    let noun = if draws == 1 { "sample" } else { "samples" };
+    let runs = match per_draw {
+        1 => format!("{draws} {noun}"),
+        _ => format!("{draws} {noun} × {per_draw} runs = {} runs", r.plan.samples()),
+    };
     let _ = writeln!(
         o,
-        "Model `{}`; {} samples ({} design, seed {}), {} steps of {} s per run, backend `{}`.\n",
+        "Model `{}`; {runs} ({} design, seed {}), {} steps of {} s per run, backend `{}`.\n",
         s.model.name(),
-        r.plan.samples(),
         design_name(s.design),
         r.seed,
         s.sim.steps,
@@ -475,16 +481,14 @@ pub fn report(r: &Results) -> String {
         o.push('\n');
     }
 
-    let per_draw = s.runs_per_draw();
-    let draws = r.plan.samples() / per_draw;
     if per_draw > 1 {
         let _ = writeln!(
             o,
-            "## Monte Carlo ({draws} samples × {per_draw} runs each = {} runs)\n",
+            "## Monte Carlo ({draws} {noun} × {per_draw} runs each = {} runs)\n",
             r.plan.samples()
         );
     } else {
-        let _ = writeln!(o, "## Monte Carlo ({} samples)\n", r.plan.samples());
+        let _ = writeln!(o, "## Monte Carlo ({draws} {noun})\n");
     }
     if !s.uncertain.is_empty() {
         let _ = writeln!(
