@@ -149,7 +149,10 @@ fn a_gust_grid_flies_every_draw_s_plant_through_every_gust() {
     let report = squall::report::markdown::report(&r);
     assert!(report.contains("## Monte Carlo (2 samples × 15 runs each = 30 runs)"));
     // The header counts the same way (draws × runs), not the runs as samples.
-    assert!(report.contains("; 2 samples × 15 runs = 30 runs (latin_hypercube design"), "{report}");
+    assert!(
+        report.contains("; 2 samples × 15 runs each = 30 runs (latin_hypercube design"),
+        "{report}"
+    );
     let f = squall::report::markdown::fmt;
     let row = |h: usize| {
         let (a, b) = (lqg[h].metrics[0], lqg[15 + h].metrics[0]);

@@ -227,9 +227,8 @@ fn overflow_bound_and_scale_stops_agree_with_the_reference_lane_by_lane() {
     // 0 stays 0; 1e270 passes 1.2e296 and then overflows to +∞ in one step (non-finite);
     // 1e275 passes the bound at its second step (1.2e301); 1 is 3.9e261 at the end of its
     // scale phase (20 steps) and leaves 1000× that scale the step after (4.2e274, within the
-    // bound). The
-    // batched f64 kernel must stop each lane at the reference's step with its reason; f32
-    // lanes (1e270 is +∞ there from the start) must give the same statuses.
+    // bound). The batched f64 kernel must stop each lane at the reference's step with its
+    // reason; f32 lanes (1e270 is +∞ there from the start) must give the same statuses.
     let model = r#"{"continuous": true, "A": [[3000.0]], "B": [[1.0]], "C": [[1.0]],
         "states": ["x"], "inputs": ["u"], "outputs": ["y"], "input_limits": {"u": [-0.1, 0.1]}}"#;
     let mut text = String::from(
@@ -278,6 +277,7 @@ fn overflow_bound_and_scale_stops_agree_with_the_reference_lane_by_lane() {
     }
     // The stops: the overflow at step 3, the bound at step 2, the scale at step 21.
     let stop = |s: usize| lanes(&reference, s).evidence.stopped_s.expect("stopped");
-    assert!((stop(1) - 0.03).abs() < 1e-9 && (stop(2) - 0.02).abs() < 1e-9, "{}", stop(1));
+    assert!((stop(1) - 0.03).abs() < 1e-9, "{}", stop(1));
+    assert!((stop(2) - 0.02).abs() < 1e-9, "{}", stop(2));
     assert!((stop(3) - 0.21).abs() < 1e-9, "{}", stop(3));
 }

@@ -349,7 +349,7 @@ pub fn report(r: &Results) -> String {
     let noun = if draws == 1 { "sample" } else { "samples" };
     let runs = match per_draw {
         1 => format!("{draws} {noun}"),
-        _ => format!("{draws} {noun} × {per_draw} runs = {} runs", r.plan.samples()),
+        _ => format!("{draws} {noun} × {per_draw} runs each = {} runs", r.plan.samples()),
     };
     let _ = writeln!(
         o,
@@ -481,15 +481,7 @@ pub fn report(r: &Results) -> String {
         o.push('\n');
     }
 
-    if per_draw > 1 {
-        let _ = writeln!(
-            o,
-            "## Monte Carlo ({draws} {noun} × {per_draw} runs each = {} runs)\n",
-            r.plan.samples()
-        );
-    } else {
-        let _ = writeln!(o, "## Monte Carlo ({draws} {noun})\n");
-    }
+    let _ = writeln!(o, "## Monte Carlo ({runs})\n");
     if !s.uncertain.is_empty() {
         let _ = writeln!(
             o,

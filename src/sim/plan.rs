@@ -1089,10 +1089,10 @@ mod tests {
     #[test]
     fn a_preview_block_moved_on_and_completed_is_the_direct_evaluation_bit_for_bit() {
         // As the batched kernels keep it: the last tick's block moved `moves` blocks to the
-        // front (with hold the vacated blocks poisoned with NaN), then `preview_entries` puts what the
-        // move cannot supply. Leads 0, 3 and 13 periods against 5 blocks, channel 1 without
-        // a station and held at a value that changes every tick, with and without hold, the
-        // window moving 1, 2, 3 or 7 (more than the block) periods per solve.
+        // front (with hold the vacated blocks poisoned with NaN), then `preview_entries` puts
+        // what the move cannot supply. Leads 0, 3 and 13 periods against 5 blocks, channel 1
+        // without a station and held at a value that changes every tick, with and without
+        // hold, the window moving 1, 2, 3 or 7 (more than the block) periods per solve.
         let field = FrozenField {
             airspeed_m_s: Some(100.0),
             stations: vec![(0, 0.0), (2, 9.0), (3, 40.0)],

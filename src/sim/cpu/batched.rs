@@ -308,18 +308,16 @@ impl<'a, const L: usize> LaneGusts<'a, L> {
         let leads_of = |l: usize| -> Vec<(usize, usize)> {
             stations[l].iter().map(|s| (s.channel, s.lead_periods(period_s))).collect()
         };
-        let leads = leads_of(0);
+        let (leads, hold) = (leads_of(0), job.loops[0].preview_hold);
         let lane = |l: usize| {
-            let hold = job.loops[l].preview_hold == job.loops[0].preview_hold;
-            let gust = job.scenarios[l].gust.as_ref()?;
-            (hold && leads_of(l) == leads).then_some((gust, job.gusts[l]?.as_ref()))
+            let same = job.loops[l].preview_hold == hold && leads_of(l) == leads;
+            Some((job.scenarios[l].gust.as_ref().filter(|_| same)?, job.gusts[l]?.as_ref()))
         };
-        let first = lane(0)?;
-        if (1..L).any(|l| lane(l).is_none()) {
+        let gusts: [_; L] = std::array::from_fn(lane);
+        if gusts.iter().any(Option::is_none) {
             return None;
         }
-        let gusts = std::array::from_fn(|l| lane(l).unwrap_or(first));
-        Some(LaneGusts { leads, gusts })
+        Some(LaneGusts { leads, gusts: gusts.map(|g| g.expect("every lane has one")) })
     }
 }
 
