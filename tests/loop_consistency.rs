@@ -14,16 +14,16 @@ use common::diag;
 
 use nalgebra::DVector;
 use squall::control::{
-    self, AfterHorizon, ControllerSpec, EstimatorSpec, KalmanSettings, Law, LawSpec, LqrTime,
-    MpcSettings, Terminal,
+    self, AfterHorizon, ControllerSpec, Estimator, EstimatorSpec, KalmanSettings, Law, LawSpec,
+    LqrTime, MpcSettings, Terminal,
 };
 use squall::model::Plant;
 use squall::run::{self, Quiet, Results, RunOptions};
 use squall::sim::cpu::CpuBackend;
 use squall::sim::qp::QpSettings;
 use squall::sim::{
-    Backend, ControllerSet, FixedSource, MetricKind, MetricSpec, NoProgress, Plan, Sample,
-    SampleStatus, Scenario, SignalSet, SimSettings, Variant, stability,
+    Backend, ControllerSet, FixedSource, LoopData, MetricKind, MetricSpec, NoProgress, Plan,
+    Sample, SampleStatus, Scenario, SignalSet, SimSettings, Variant, stability,
 };
 
 fn citation() -> Plant {
@@ -133,6 +133,143 @@ fn simulated_states_follow_the_monodromy_matrix() {
             );
         }
         z = &m * z;
+    }
+}
+
+/// `ctrl` with its Kalman predictor's modal form removed: the loop then runs the predictor
+/// in physical coordinates.
+fn physical(ctrl: &control::Controller) -> control::Controller {
+    let mut c = ctrl.clone();
+    match &mut c.estimator {
+        Estimator::Kalman(k) => k.modal = None,
+        Estimator::FullState => panic!("{} has no predictor", c.name),
+    }
+    c
+}
+
+/// An affine law's Kalman predictor runs in modal coordinates (`LoopKalman`): x̂_m = V⁻¹ x̂,
+/// a block-diagonal state matrix, the law's gain K_x V and the start V⁻¹ x0. Every signal of
+/// the run equals the run of the same design in physical coordinates to rounding (and
+/// `simulated_states_follow_the_monodromy_matrix` checks the modal run against the
+/// physical monodromy).
+#[test]
+fn the_modal_predictor_flies_the_physical_predictors_loop() {
+    let plant = citation();
+    let (dt, delay) = (0.05, 2);
+    let spec = ControllerSpec {
+        name: "lqg".into(),
+        period_steps: 1,
+        estimator: kalman_h_q_theta(),
+        law: LawSpec::Lqr {
+            time: LqrTime::Discrete,
+            q: diag(&[1.0, 50.0, 10.0, 1.0, 1.0]),
+            r: diag(&[1e4]),
+            q_outputs: vec![],
+        },
+        delay_steps: None,
+    };
+    let modal = control::design(&spec, &plant, dt).expect("design");
+    let Estimator::Kalman(kf) = &modal.estimator else { panic!("an LQG") };
+    let form = kf.modal.as_ref().expect("the Citation's internal model has a modal form");
+    assert!(form.blocks.len() > 1, "block diagonal, not one block: {:?}", form.blocks);
+    let phys = physical(&modal);
+    let x0 = DVector::from_vec(vec![1.0, -0.5, 0.01, 0.02, 10.0]);
+    let steps = 200;
+    let run = |ctrl: control::Controller| {
+        let plan = plan_for(&plant, vec![ctrl], dt, steps, delay, x0.clone());
+        let variant = plan.source.variant(0).expect("variant");
+        let ld = LoopData::compile(&variant, &plan.controllers[0].nominal, delay);
+        let to_modal = ld.kalman.as_ref().expect("a predictor").to_modal.is_some();
+        let (_, traj) = CpuBackend::default().trajectory(&plan, 0, 0, steps).expect("simulate");
+        (to_modal, traj)
+    };
+    let ((is_modal, a), (is_phys_modal, b)) = (run(modal), run(phys));
+    assert!(is_modal && !is_phys_modal, "the two loops are the two realisations");
+    for (sig, (sa, sb)) in a.signals.iter().zip(&b.signals).enumerate() {
+        let scale = sb.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for (k, (va, vb)) in sa.iter().zip(sb).enumerate() {
+            assert!(
+                (va - vb).abs() <= 1e-11 * scale,
+                "signal {sig} step {k}: modal {va} vs physical {vb} (scale {scale})"
+            );
+        }
+    }
+}
+
+/// The flexible transport's LQG and MPC_LQG predictors (gla_monte_carlo) run in modal form,
+/// with a state matrix that keeps at most a tenth of its entries (the saving the kernels
+/// see), and the modal loop's signals equal the physical loop's to rounding from a bending
+/// offset.
+#[test]
+fn the_transport_predictor_is_block_diagonal_and_flies_the_same_loop() {
+    let study = Arc::new(common::shipped_study("gla_monte_carlo.toml"));
+    let specs: Vec<ControllerSpec> = study.controllers.clone();
+    let designs = run::plan::design_all(&specs, &study, &study.internal).expect("designs");
+    let variant =
+        run::plan::make_variant(&study, study.nominal.clone(), designs.clone()).expect("variant");
+    for ctrl in designs.iter().filter(|c| matches!(c.law, Law::Affine(_))) {
+        let ld = LoopData::compile(&variant, ctrl, 0);
+        let kf = ld.kalman.as_ref().expect("a predictor");
+        assert!(kf.to_modal.is_some(), "{}: no modal form", ctrl.name);
+        let nx = ld.nx;
+        let nz = kf.m_x.len() / nx;
+        let kept = (0..nx)
+            .flat_map(|i| (0..nx).map(move |j| (i, j)))
+            .filter(|&(i, j)| kf.m_x[i * nz + j] != 0.0)
+            .count();
+        assert!(kept * 10 <= nx * nx, "{}: Λ keeps {kept} of {} entries", ctrl.name, nx * nx);
+    }
+    // The nominal plant from a wing-bending offset (the first elastic mode's displacement,
+    // state 2), each affine law in both realisations: every signal to rounding.
+    let signals = SignalSet::of(&study.nominal_plant);
+    let mut x0 = DVector::zeros(variant.plant.nx());
+    x0[2] = 0.05;
+    let steps = 400;
+    for ctrl in designs.iter().filter(|c| matches!(c.law, Law::Affine(_))) {
+        let run = |c: control::Controller| {
+            let c = Arc::new(c);
+            let source = FixedSource {
+                variants: vec![Variant { designs: vec![c.clone()], ..variant.clone() }],
+                scenarios: vec![Arc::new(Scenario {
+                    name: "ic".into(),
+                    x0: x0.clone(),
+                    reference: vec![],
+                    gust: None,
+                    turbulence: None,
+                    sensor_noise: None,
+                })],
+                samples: vec![Sample { variant: 0, scenario: 0 }],
+            };
+            let metrics = vec![MetricSpec {
+                name: "peak:M_bend".into(),
+                kind: MetricKind::Peak,
+                signal: signals.index("M_bend").expect("M_bend"),
+                limits: None,
+            }];
+            let settings = SimSettings { dt_s: study.sim.dt_s, steps, ..SimSettings::default() };
+            let set = ControllerSet { name: c.name.clone(), nominal: c };
+            let plan = Plan::fixed(settings, source, vec![set], signals.clone(), metrics);
+            CpuBackend::default().trajectory(&plan, 0, 0, steps).expect("simulate").1
+        };
+        // Rounding, amplified by the basis's condition number κ(V) (≈ 1.7e4 here) and summed
+        // over the loop's memory 1/(1 − ρ) (ρ ≈ 0.993): about 5e-10 of each signal's scale.
+        let Estimator::Kalman(kf) = &ctrl.estimator else { panic!("an LQG") };
+        let kappa = kf.modal.as_ref().expect("modal").condition();
+        let rho = LoopData::compile(&variant, ctrl, 0).rho;
+        let bound = kappa * f64::EPSILON / (1.0 - rho);
+        assert!(bound < 1e-9, "{}: κ {kappa:e}, ρ {rho}", ctrl.name);
+        let (a, b) = (run((**ctrl).clone()), run(physical(ctrl)));
+        for (sig, (sa, sb)) in a.signals.iter().zip(&b.signals).enumerate() {
+            let scale = sb.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            for (k, (va, vb)) in sa.iter().zip(sb).enumerate() {
+                assert!(
+                    (va - vb).abs() <= bound * scale,
+                    "{}: signal {sig} step {k}: modal {va} vs physical {vb} (scale {scale}, \
+                     bound {bound:e})",
+                    ctrl.name
+                );
+            }
+        }
     }
 }
 

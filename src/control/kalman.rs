@@ -35,6 +35,10 @@ pub struct KalmanPredictor {
     pub model: StateSpace,
     /// Predictor gain (nx × n_measured).
     pub l: DMatrix<f64>,
+    /// The internal model's A in modal form (A = V Λ V⁻¹, Λ block diagonal), when it has a
+    /// trusted one ([`linalg::modal_form`]): the simulation runs the predictor of an `Affine`
+    /// law in these coordinates (see [`crate::sim::loop_data`]).
+    pub modal: Option<linalg::ModalForm>,
 }
 
 /// Designs the predictor gain L = A P C_mᵀ (C_m P C_mᵀ + R_v)⁻¹ with P the dual DARE solution.
@@ -74,7 +78,8 @@ pub fn design(
             message: "innovation covariance is singular".into(),
         })?
         .transpose();
-    Ok(KalmanPredictor { measured, model: internal.clone(), l })
+    let modal = linalg::modal_form(&internal.a);
+    Ok(KalmanPredictor { measured, model: internal.clone(), l, modal })
 }
 
 /// The error for a failed dual DARE (Aᵀ, C_mᵀ): in the estimator's own terms — a mode the

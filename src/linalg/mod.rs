@@ -14,6 +14,7 @@
 //! | `care.rs`      | [`care`], [`lqr_gain`]: Cayley transform + SDA                  |
 //! | `lyapunov.rs`  | [`dlyap`]: Smith doubling for `A X Aᵀ − X + Q = 0`              |
 //! | `eig.rs`       | [`eigenvalues`], [`try_eigenvalues`], [`spectral_radius`]       |
+//! | `modal.rs`     | [`modal_form`]: real block-diagonal similarity (Bavely–Stewart) |
 //! | `nnls.rs`      | [`nnls`]: Lawson–Hanson non-negative least squares              |
 //! | `checks.rs`    | input validation and PBH diagnostics shared by the solvers      |
 //!
@@ -42,6 +43,7 @@ mod dare;
 mod eig;
 mod expm;
 mod lyapunov;
+pub mod modal;
 mod nnls;
 mod zoh;
 
@@ -53,6 +55,7 @@ pub use dare::{dare, dlqr_gain};
 pub use eig::{eigenvalues, spectral_radius, try_eigenvalues};
 pub use expm::expm;
 pub use lyapunov::dlyap;
+pub use modal::{ModalForm, modal_form};
 pub use nnls::nnls;
 pub use zoh::{zoh, zoh_sum};
 

@@ -63,7 +63,11 @@ fn controller(c: &Controller) -> u64 {
     };
     let est = match &c.estimator {
         Estimator::FullState => 0,
-        Estimator::Kalman(k) => state_space(&k.model) + mat(&k.l),
+        Estimator::Kalman(k) => {
+            state_space(&k.model)
+                + mat(&k.l)
+                + k.modal.as_ref().map_or(0, |f| mat(&f.v) + mat(&f.v_inv) + mat(&f.lambda))
+        }
     };
     size_of::<Controller>() as u64
         + law

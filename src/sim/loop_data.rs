@@ -12,7 +12,8 @@
 
 use super::plan::{FrozenField, Variant};
 use super::stability;
-use crate::control::{Controller, Estimator, Law, QpLaw, ThetaLayout};
+use crate::control::{Controller, Estimator, KalmanPredictor, Law, QpLaw, ThetaLayout};
+use crate::linalg::ModalForm;
 
 /// Matrices with equal row counts side by side, [M1 | M2 | …], as row-major data.
 pub fn row_major(blocks: &[&nalgebra::DMatrix<f64>]) -> Vec<f64> {
@@ -39,7 +40,15 @@ pub enum LoopLaw {
     Qp(Box<QpLaw>),
 }
 
-/// The Kalman predictor of a compiled loop (internal model, measured rows, gain).
+/// The Kalman predictor of a compiled loop (internal model, measured rows, gain), in
+/// physical coordinates or, for an `Affine` or `Zero` law whose design found a trusted modal
+/// form of the internal A = V Λ V⁻¹ ([`crate::linalg::modal_form`]), in modal coordinates
+/// x̂_m = V⁻¹ x̂: `[Λ | V⁻¹Bi | V⁻¹Bwi]`, the measured rows of `[Ci V | Di | Dwi]`, gain V⁻¹L,
+/// and the law's gain on x̂ becomes K_x V. The same predictor up to rounding (a similarity;
+/// ‖V‖_F ‖V⁻¹‖_F ≤ 1e6 and the residual is checked at design), with Λ exactly
+/// zero outside its small diagonal blocks, which the kernels leave out: on `transport_gla` the
+/// predictor's state matrix keeps 96 of its 1600 entries. A QP law keeps physical
+/// coordinates: its θ is the design's.
 #[derive(Debug, Clone, PartialEq)]
 pub struct LoopKalman {
     /// Indices of the measured outputs.
@@ -50,6 +59,47 @@ pub struct LoopKalman {
     pub m_y: Vec<f64>,
     /// Gain L row-major (nx × nm).
     pub l: Vec<f64>,
+    /// In modal coordinates: V⁻¹ row-major (nx × nx), which maps the physical start to the
+    /// predictor's ([`LoopKalman::start`]).
+    pub to_modal: Option<Vec<f64>>,
+}
+
+impl LoopKalman {
+    fn compile(kf: &KalmanPredictor, modal: Option<&ModalForm>) -> Self {
+        let im = &kf.model;
+        let nx = im.nx();
+        let (a, b, bw, c, l) = match modal {
+            None => (im.a.clone(), im.b.clone(), im.bw.clone(), im.c.clone(), kf.l.clone()),
+            Some(f) => {
+                let w = &f.v_inv;
+                (f.lambda.clone(), w * &im.b, w * &im.bw, &im.c * &f.v, w * &kf.l)
+            }
+        };
+        let rows = row_major(&[&c, &im.d, &im.dw]);
+        let nz = nx + im.nu() + im.nw();
+        let m_y = kf.measured.iter().flat_map(|&i| rows[i * nz..(i + 1) * nz].to_vec()).collect();
+        LoopKalman {
+            measured: kf.measured.clone(),
+            m_x: row_major(&[&a, &b, &bw]),
+            m_y,
+            l: row_major(&[&l]),
+            to_modal: modal.map(|f| row_major(&[&f.v_inv])),
+        }
+    }
+
+    /// The predictor's initial state for a plant that starts at `x0` (x̂(0) = x0): `x0` in
+    /// physical coordinates, V⁻¹ x0 in modal ones (each row summed in column order from 0).
+    pub fn start(&self, x0: &[f64]) -> Vec<f64> {
+        match &self.to_modal {
+            None => x0.to_vec(),
+            Some(w) => {
+                let n = x0.len();
+                (0..n)
+                    .map(|i| w[i * n..(i + 1) * n].iter().zip(x0).fold(0.0, |s, (a, b)| s + a * b))
+                    .collect()
+            }
+        }
+    }
 }
 
 /// One compiled closed loop.
@@ -117,33 +167,30 @@ impl LoopData {
         let delay_steps = controller.loop_delay(simulation_delay);
         let p = &variant.plant;
         let act = &variant.actuation;
+        // The predictor runs in modal coordinates under an affine (or zero) law; a QP law's θ is
+        // its design's.
+        let modal = match (&controller.estimator, &controller.law) {
+            (Estimator::Kalman(kf), Law::Affine(_) | Law::Zero) => kf.modal.as_ref(),
+            _ => None,
+        };
         let law = match &controller.law {
             Law::Zero => LoopLaw::Zero,
             Law::Affine(l) => {
+                let mut k = l.k.clone();
+                if let Some(f) = modal {
+                    let nx = f.v.nrows();
+                    let kx = k.columns(0, nx) * &f.v;
+                    k.columns_mut(0, nx).copy_from(&kx);
+                }
                 // A zero constant is stored as +0 (never −0): the batched kernels leave out terms
                 // that are ±0, which is exact only for folds that do not start from −0.
-                LoopLaw::Affine {
-                    k: row_major(&[&l.k]),
-                    k0: l.k0.iter().map(|&v| v + 0.0).collect(),
-                }
+                LoopLaw::Affine { k: row_major(&[&k]), k0: l.k0.iter().map(|&v| v + 0.0).collect() }
             }
             Law::Qp(q) => LoopLaw::Qp(Box::new(q.clone())),
         };
         let kalman = match &controller.estimator {
             Estimator::FullState => None,
-            Estimator::Kalman(kf) => {
-                let im = &kf.model;
-                let rows = row_major(&[&im.c, &im.d, &im.dw]);
-                let nz = im.nx() + im.nu() + im.nw();
-                let m_y =
-                    kf.measured.iter().flat_map(|&i| rows[i * nz..(i + 1) * nz].to_vec()).collect();
-                Some(LoopKalman {
-                    measured: kf.measured.clone(),
-                    m_x: row_major(&[&im.a, &im.b, &im.bw]),
-                    m_y,
-                    l: row_major(&[&kf.l]),
-                })
-            }
+            Estimator::Kalman(kf) => Some(LoopKalman::compile(kf, modal)),
         };
         LoopData {
             nx: p.nx(),
@@ -176,20 +223,18 @@ impl LoopData {
     }
 
     /// Floating-point operations per simulation step, counting a multiply-add as two (the
-    /// convention of GFLOP/s figures): the plant and outputs every step, the estimator and
-    /// allocation once per controller period, the law once per solve. Limiters and metrics are not counted.
+    /// convention of GFLOP/s figures) and only the nonzero entries (the kernels leave exact
+    /// zeros out): the plant and outputs every step, the estimator and allocation once per
+    /// controller period, the law once per solve. Limiters and metrics are not counted.
     pub fn flops_per_step(&self) -> f64 {
-        let nz = (self.nx + self.nu + self.nw) as f64;
-        let plant = 2.0 * (self.nx + self.ny) as f64 * nz;
+        let nnz = |m: &[f64]| 2.0 * m.iter().filter(|&&v| v != 0.0).count() as f64;
+        let plant = nnz(&self.m_x) + nnz(&self.m_y);
         let law = match &self.law {
-            LoopLaw::Affine { k, .. } => 2.0 * k.len() as f64,
+            LoopLaw::Affine { k, .. } => nnz(k),
             _ => 0.0,
         };
-        let kalman = self
-            .kalman
-            .as_ref()
-            .map_or(0.0, |k| 2.0 * (k.m_x.len() + k.m_y.len() + k.l.len()) as f64);
-        let alloc = 2.0 * (self.alloc.len() + if self.mixer { self.back.len() } else { 0 }) as f64;
+        let kalman = self.kalman.as_ref().map_or(0.0, |k| nnz(&k.m_x) + nnz(&k.m_y) + nnz(&k.l));
+        let alloc = nnz(&self.alloc) + if self.mixer { nnz(&self.back) } else { 0.0 };
         // The law runs once per solve (every du periods under delay compensation).
         let periods = self.period_steps.max(1) as f64;
         plant + law / (periods * self.layout.moves() as f64) + (kalman + alloc) / periods
@@ -208,7 +253,10 @@ impl LoopData {
             LoopLaw::Affine { k, k0 } => v(k) + v(k0),
             LoopLaw::Qp(q) => 8 * (q.h.len() + q.f.len() + q.g.len() + q.w.len() + q.s.len()),
         };
-        let kal = self.kalman.as_ref().map_or(0, |k| v(&k.m_x) + v(&k.m_y) + v(&k.l));
+        let kal = self
+            .kalman
+            .as_ref()
+            .map_or(0, |k| v(&k.m_x) + v(&k.m_y) + v(&k.l) + k.to_modal.as_ref().map_or(0, v));
         v(&self.m_x) + v(&self.m_y) + law + kal + v(&self.alloc) + v(&self.back) + 8 * 8 * self.na
     }
 }

@@ -681,6 +681,20 @@ fn fold_tile_pairs<T: Real, const L: usize, const R: usize>(
     out[..R].copy_from_slice(&a);
 }
 
+/// Whether every element of `v` is finite in every lane: Σ 0·v_i from +0 is +0 exactly
+/// then, and NaN once some element is ±∞ or NaN (one multiply-add per element, no branch).
+#[inline(always)]
+fn finite_lanes<T: Real, const L: usize>(v: &[V<T, L>]) -> bool {
+    let mut s: V<T, L> = [T::ZERO; L];
+    for vi in v {
+        for l in 0..L {
+            s[l] = s[l] + T::ZERO * vi[l];
+        }
+    }
+    #[allow(clippy::float_cmp, reason = "exactly +0 or NaN")]
+    s.iter().all(|&x| x.f64() == 0.0)
+}
+
 /// a += m z, per lane.
 #[inline(always)]
 fn axpy<T: Real, const L: usize>(a: &mut V<T, L>, m: T, z: &V<T, L>) {
@@ -974,6 +988,16 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let est_at = [sxe.at, su_est.at, sw.at];
     let ke_tiles =
         (dense_tiles(&ke_y, &plant_parts, &est_at), dense_tiles(&ke_x, &plant_parts, &est_at));
+    // The predictor's state update on a step where x̂ is finite in every lane: its entries
+    // zero in every lane leave out (in modal coordinates its state matrix is block diagonal,
+    // see `LoopKalman`); x̂ is not one of the tested states, so the kernel checks it first.
+    let ke_x_terms = with_coefs!(&ke_x, |m| Terms::new::<T, L, _>(
+        m,
+        &plant_parts,
+        &[true, false, true],
+        &[false, false, false]
+    ));
+    let ke_x_tiles = shared_tiles(&ke_x, &ke_x_terms, &plant_parts, &est_at);
     let ke_l_tiles = dense_tiles(&ke_l, &[nm], &[0]);
     let alloc: Coefs<T, L> = Coefs::of(&job.loops, |d| d.alloc.clone());
     let alloc_trim: Vec<V<T, L>> = interleave(&job.loops, |d| &d.alloc_trim);
@@ -1026,10 +1050,21 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let rho: V<f64, L> = std::array::from_fn(|l| job.loops[l].rho);
 
     // Per-lane scenario.
-    // x and x̂ start at x0; everything else in the workspace at 0.
-    for s in [sx, sxe] {
-        for (i, v) in s.of_mut(&mut ws).iter_mut().enumerate() {
-            *v = std::array::from_fn(|l| T::of(job.scenarios[l].x0[i]));
+    // x starts at x0 and x̂ at the predictor's start for it; everything else in the workspace
+    // at 0.
+    for (i, v) in sx.of_mut(&mut ws).iter_mut().enumerate() {
+        *v = std::array::from_fn(|l| T::of(job.scenarios[l].x0[i]));
+    }
+    if kalman.is_some() {
+        let starts: Vec<Vec<f64>> = (0..L)
+            .map(|l| {
+                let kf =
+                    job.loops[l].kalman.as_ref().expect("every lane has the block's estimator");
+                kf.start(job.scenarios[l].x0.as_slice())
+            })
+            .collect();
+        for (i, v) in sxe.of_mut(&mut ws).iter_mut().enumerate() {
+            *v = std::array::from_fn(|l| T::of(starts[l][i]));
         }
     }
     let mut steps_of: Vec<Steps> = job
@@ -1561,9 +1596,22 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                     }
                 }
             }
-            match &ke_tiles.1 {
-                Some(t) => affine_tiles(t, &ws, None, &mut xe_pred),
-                None => with_coefs!(&ke_x, |m| affine_parts(m, &ze, None, &mut xe_pred)),
+            if finite_lanes(ze[0]) {
+                match &ke_x_tiles {
+                    Some(t) => affine_tiles(t, &ws, None, &mut xe_pred),
+                    None => with_coefs!(&ke_x, |m| affine_terms(
+                        &ke_x_terms,
+                        m,
+                        &ze,
+                        None,
+                        &mut xe_pred
+                    )),
+                }
+            } else {
+                match &ke_tiles.1 {
+                    Some(t) => affine_tiles(t, &ws, None, &mut xe_pred),
+                    None => with_coefs!(&ke_x, |m| affine_parts(m, &ze, None, &mut xe_pred)),
+                }
             }
             let xe = sxe.of_mut(&mut ws);
             match &ke_l_tiles {

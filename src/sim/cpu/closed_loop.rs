@@ -253,7 +253,7 @@ pub fn run(
 
     let mut x = scenario.x0.clone();
     let mut xe = match &ld.kalman {
-        Some(_) => scenario.x0.clone(),
+        Some(kf) => DVector::from_vec(kf.start(scenario.x0.as_slice())),
         None => DVector::zeros(0),
     };
     let mut x_ref = DVector::zeros(nx);

@@ -896,7 +896,11 @@ fn pack<T: GpuReal>(
         }
         for i in 0..nx {
             put(p.s_x + i as u32, T::of(sc.x0[i]));
-            put(p.s_xe + i as u32, T::of(sc.x0[i]));
+        }
+        if let Some(kf) = &ld.kalman {
+            for (i, v) in kf.start(sc.x0.as_slice()).into_iter().enumerate() {
+                put(p.s_xe + i as u32, T::of(v));
+            }
         }
         for j in 0..na {
             put(p.s_a + j as u32, T::of(ld.trim[j]));
