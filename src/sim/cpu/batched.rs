@@ -1983,6 +1983,24 @@ pub fn run_samples<'a>(
 mod tests {
     use super::*;
 
+    #[test]
+    fn finite_lanes_is_false_exactly_when_some_lane_holds_an_infinity_or_a_nan() {
+        let finite: Vec<V<f64, 4>> =
+            vec![[0.0, -0.0, f64::MAX, -f64::MAX], [1e-320, -3.0, 5e300, f64::MIN_POSITIVE]];
+        assert!(finite_lanes(&finite));
+        assert!(finite_lanes::<f32, 4>(&[[f32::MAX, -0.0, 1.0, f32::MIN_POSITIVE]]));
+        assert!(finite_lanes::<f64, 4>(&[]));
+        for bad in [f64::INFINITY, f64::NEG_INFINITY, f64::NAN] {
+            for lane in 0..4 {
+                for row in 0..2 {
+                    let mut v = finite.clone();
+                    v[row][lane] = bad;
+                    assert!(!finite_lanes(&v), "{bad} in lane {lane}, row {row}");
+                }
+            }
+        }
+    }
+
     /// A small deterministic generator (xorshift) for test data.
     fn values(seed: u64, n: usize) -> Vec<f64> {
         let mut s = seed;
