@@ -297,6 +297,15 @@ fn random_case(case: u64) -> Study {
     } else {
         scenario
     };
+    // Half the LQG cases start away from trim (drawn after the noise, so the other cases stay
+    // as they were): the predictor starts at the true state, in its own coordinates.
+    let scenario = if lqg && g.next() < 0.5 {
+        let initial = format!("initial = {{ x0 = {:e} }}\n", g.range(-1.0, 1.0));
+        let name_end = scenario.find("\"\n").expect("name line") + 2;
+        format!("{}{initial}{}", &scenario[..name_end], &scenario[name_end..])
+    } else {
+        scenario
+    };
     // An MPC with gust preview and delay compensation beside the law, its loop delayed by the
     // du periods it compensates (drawn last: the other draws stay as they were).
     let du = g.int(0, 2);
@@ -375,6 +384,11 @@ fn conformance(
     studies.extend((0..cases).map(random_case));
     let noisy = studies.iter().filter(|s| s.scenarios.iter().any(|c| !c.sensor_noise.is_empty()));
     assert!(cases < 24 || noisy.count() >= 2, "fewer than two randomised loops with sensor noise");
+    let offset = studies.iter().filter(|s| {
+        s.controllers.iter().any(|c| matches!(c.estimator, EstimatorSpec::Kalman(_)))
+            && s.scenarios.iter().any(|c| !c.initial.is_empty())
+    });
+    assert!(cases < 24 || offset.count() >= 2, "fewer than two LQG loops starting off trim");
     let field = studies.iter().filter(|s| {
         s.scenarios.iter().any(|c| c.turbulence.as_ref().is_some_and(|t| t.channel.is_none()))
     });

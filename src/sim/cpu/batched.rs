@@ -988,9 +988,10 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let est_at = [sxe.at, su_est.at, sw.at];
     let ke_tiles =
         (dense_tiles(&ke_y, &plant_parts, &est_at), dense_tiles(&ke_x, &plant_parts, &est_at));
-    // The predictor's state update on a step where x̂ is finite in every lane: its entries
-    // zero in every lane leave out (in modal coordinates its state matrix is block diagonal,
-    // see `LoopKalman`); x̂ is not one of the tested states, so the kernel checks it first.
+    // The predictor's state update on a step where x̂ is finite in every lane leaves out the
+    // entries that are zero in every lane (in modal coordinates its state matrix is block
+    // diagonal, see `LoopKalman`); x̂ is not one of the tested states, so the kernel checks
+    // it first and folds in full when it is not finite, as the reference does.
     let ke_x_terms = with_coefs!(&ke_x, |m| Terms::new::<T, L, _>(
         m,
         &plant_parts,
