@@ -23,7 +23,7 @@ use squall::sim::cpu::CpuBackend;
 use squall::sim::qp::QpSettings;
 use squall::sim::{
     Backend, ControllerSet, FixedSource, LoopData, MetricKind, MetricSpec, NoProgress, Plan,
-    Sample, SampleStatus, Scenario, SignalSet, SimSettings, Variant, stability,
+    Sample, SampleStatus, Scenario, SignalSet, SimSettings, Trajectory, Variant, stability,
 };
 
 fn citation() -> Plant {
@@ -42,17 +42,32 @@ fn plan_for(
     delay: usize,
     x0: DVector<f64>,
 ) -> Plan {
-    let signals = SignalSet::of(plant);
+    let variant = Variant {
+        params: vec![],
+        plant: plant.model.discretise(dt).expect("zoh"),
+        actuation: plant.actuation.clone(),
+        reference_inputs: vec![],
+        field: Default::default(),
+        designs: vec![],
+    };
+    plan_on(variant, SignalSet::of(plant), "h", ctrls, dt, steps, delay, x0)
+}
+
+/// One sample of `variant` from `x0` closed by each of `ctrls`, with the peak of `metric`.
+#[allow(clippy::too_many_arguments, reason = "the plan's parts")]
+fn plan_on(
+    variant: Variant,
+    signals: SignalSet,
+    metric: &str,
+    ctrls: Vec<control::Controller>,
+    dt: f64,
+    steps: usize,
+    delay: usize,
+    x0: DVector<f64>,
+) -> Plan {
     let ctrls: Vec<Arc<control::Controller>> = ctrls.into_iter().map(Arc::new).collect();
     let source = FixedSource {
-        variants: vec![Variant {
-            params: vec![],
-            plant: plant.model.discretise(dt).expect("zoh"),
-            actuation: plant.actuation.clone(),
-            reference_inputs: vec![],
-            field: Default::default(),
-            designs: ctrls.clone(),
-        }],
+        variants: vec![Variant { designs: ctrls.clone(), ..variant }],
         scenarios: vec![Arc::new(Scenario {
             name: "ic".into(),
             x0,
@@ -64,9 +79,9 @@ fn plan_for(
         samples: vec![Sample { variant: 0, scenario: 0 }],
     };
     let metrics = vec![MetricSpec {
-        name: "peak:h".into(),
+        name: format!("peak:{metric}"),
         kind: MetricKind::Peak,
-        signal: signals.index("h").expect("h"),
+        signal: signals.index(metric).expect("the metric's signal"),
         limits: None,
     }];
     Plan::fixed(
@@ -88,11 +103,9 @@ fn kalman_h_q_theta() -> EstimatorSpec {
     })
 }
 
-#[test]
-fn simulated_states_follow_the_monodromy_matrix() {
-    let plant = citation();
-    let (dt, period, delay) = (0.05, 3, 2);
-    let spec = ControllerSpec {
+/// A discrete LQG of the Citation from h, q and θ, solved every `period` steps.
+fn citation_lqg(period: usize) -> ControllerSpec {
+    ControllerSpec {
         name: "lqg".into(),
         period_steps: period,
         estimator: kalman_h_q_theta(),
@@ -103,8 +116,14 @@ fn simulated_states_follow_the_monodromy_matrix() {
             q_outputs: vec![],
         },
         delay_steps: None,
-    };
-    let ctrl = control::design(&spec, &plant, dt).expect("design");
+    }
+}
+
+#[test]
+fn simulated_states_follow_the_monodromy_matrix() {
+    let plant = citation();
+    let (dt, period, delay) = (0.05, 3, 2);
+    let ctrl = control::design(&citation_lqg(period), &plant, dt).expect("design");
     let x0 = DVector::from_vec(vec![1.0, -0.5, 0.01, 0.02, 10.0]);
     let periods = 40;
     let plan = plan_for(&plant, vec![ctrl], dt, periods * period + 1, delay, x0.clone());
@@ -147,6 +166,21 @@ fn physical(ctrl: &control::Controller) -> control::Controller {
     c
 }
 
+/// Every signal of the modal run `a` within `bound` × that signal's largest |value| in the
+/// physical run `b`, at every step.
+fn assert_same_signals(name: &str, a: &Trajectory, b: &Trajectory, bound: f64) {
+    for (sig, (sa, sb)) in a.signals.iter().zip(&b.signals).enumerate() {
+        let scale = sb.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        for (k, (va, vb)) in sa.iter().zip(sb).enumerate() {
+            assert!(
+                (va - vb).abs() <= bound * scale,
+                "{name}: signal {sig} step {k}: modal {va} vs physical {vb} (scale {scale}, \
+                 bound {bound:e})"
+            );
+        }
+    }
+}
+
 /// An affine law's Kalman predictor runs in modal coordinates (`LoopKalman`): x̂_m = V⁻¹ x̂,
 /// a block-diagonal state matrix, the law's gain K_x V and the start V⁻¹ x0. Every signal of
 /// the run equals the run of the same design in physical coordinates to rounding (and
@@ -156,19 +190,7 @@ fn physical(ctrl: &control::Controller) -> control::Controller {
 fn the_modal_predictor_flies_the_physical_predictors_loop() {
     let plant = citation();
     let (dt, delay) = (0.05, 2);
-    let spec = ControllerSpec {
-        name: "lqg".into(),
-        period_steps: 1,
-        estimator: kalman_h_q_theta(),
-        law: LawSpec::Lqr {
-            time: LqrTime::Discrete,
-            q: diag(&[1.0, 50.0, 10.0, 1.0, 1.0]),
-            r: diag(&[1e4]),
-            q_outputs: vec![],
-        },
-        delay_steps: None,
-    };
-    let modal = control::design(&spec, &plant, dt).expect("design");
+    let modal = control::design(&citation_lqg(1), &plant, dt).expect("design");
     let Estimator::Kalman(kf) = &modal.estimator else { panic!("an LQG") };
     let form = kf.modal.as_ref().expect("the Citation's internal model has a modal form");
     assert!(form.blocks.len() > 1, "block diagonal, not one block: {:?}", form.blocks);
@@ -185,15 +207,7 @@ fn the_modal_predictor_flies_the_physical_predictors_loop() {
     };
     let ((is_modal, a), (is_phys_modal, b)) = (run(modal), run(phys));
     assert!(is_modal && !is_phys_modal, "the two loops are the two realisations");
-    for (sig, (sa, sb)) in a.signals.iter().zip(&b.signals).enumerate() {
-        let scale = sb.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-        for (k, (va, vb)) in sa.iter().zip(sb).enumerate() {
-            assert!(
-                (va - vb).abs() <= 1e-11 * scale,
-                "signal {sig} step {k}: modal {va} vs physical {vb} (scale {scale})"
-            );
-        }
-    }
+    assert_same_signals("lqg", &a, &b, 1e-11);
 }
 
 /// The flexible transport's LQG and MPC_LQG predictors (gla_monte_carlo) run in modal form,
@@ -207,6 +221,12 @@ fn the_transport_predictor_is_block_diagonal_and_flies_the_same_loop() {
     let designs = run::plan::design_all(&specs, &study, &study.internal).expect("designs");
     let variant =
         run::plan::make_variant(&study, study.nominal.clone(), designs.clone()).expect("variant");
+    // Each affine law in both realisations from a wing-bending offset (the first elastic
+    // mode's displacement, state 2) on the nominal plant: every signal to rounding.
+    let signals = SignalSet::of(&study.nominal_plant);
+    let mut x0 = DVector::zeros(variant.plant.nx());
+    x0[2] = 0.05;
+    let (dt, steps) = (study.sim.dt_s, 400);
     for ctrl in designs.iter().filter(|c| matches!(c.law, Law::Affine(_))) {
         let ld = LoopData::compile(&variant, ctrl, 0);
         let kf = ld.kalman.as_ref().expect("a predictor");
@@ -218,58 +238,27 @@ fn the_transport_predictor_is_block_diagonal_and_flies_the_same_loop() {
             .filter(|&(i, j)| kf.m_x[i * nz + j] != 0.0)
             .count();
         assert!(kept * 10 <= nx * nx, "{}: Λ keeps {kept} of {} entries", ctrl.name, nx * nx);
-    }
-    // The nominal plant from a wing-bending offset (the first elastic mode's displacement,
-    // state 2), each affine law in both realisations: every signal to rounding.
-    let signals = SignalSet::of(&study.nominal_plant);
-    let mut x0 = DVector::zeros(variant.plant.nx());
-    x0[2] = 0.05;
-    let steps = 400;
-    for ctrl in designs.iter().filter(|c| matches!(c.law, Law::Affine(_))) {
-        let run = |c: control::Controller| {
-            let c = Arc::new(c);
-            let source = FixedSource {
-                variants: vec![Variant { designs: vec![c.clone()], ..variant.clone() }],
-                scenarios: vec![Arc::new(Scenario {
-                    name: "ic".into(),
-                    x0: x0.clone(),
-                    reference: vec![],
-                    gust: None,
-                    turbulence: None,
-                    sensor_noise: None,
-                })],
-                samples: vec![Sample { variant: 0, scenario: 0 }],
-            };
-            let metrics = vec![MetricSpec {
-                name: "peak:M_bend".into(),
-                kind: MetricKind::Peak,
-                signal: signals.index("M_bend").expect("M_bend"),
-                limits: None,
-            }];
-            let settings = SimSettings { dt_s: study.sim.dt_s, steps, ..SimSettings::default() };
-            let set = ControllerSet { name: c.name.clone(), nominal: c };
-            let plan = Plan::fixed(settings, source, vec![set], signals.clone(), metrics);
-            CpuBackend::default().trajectory(&plan, 0, 0, steps).expect("simulate").1
-        };
         // Rounding, amplified by the basis's condition number κ(V) (≈ 1.7e4 here) and summed
         // over the loop's memory 1/(1 − ρ) (ρ ≈ 0.993): about 5e-10 of each signal's scale.
-        let Estimator::Kalman(kf) = &ctrl.estimator else { panic!("an LQG") };
-        let kappa = kf.modal.as_ref().expect("modal").condition();
-        let rho = LoopData::compile(&variant, ctrl, 0).rho;
-        let bound = kappa * f64::EPSILON / (1.0 - rho);
-        assert!(bound < 1e-9, "{}: κ {kappa:e}, ρ {rho}", ctrl.name);
+        let Estimator::Kalman(design) = &ctrl.estimator else { panic!("an LQG") };
+        let kappa = design.modal.as_ref().expect("modal").condition();
+        let bound = kappa * f64::EPSILON / (1.0 - ld.rho);
+        assert!(bound < 1e-9, "{}: κ {kappa:e}, ρ {}", ctrl.name, ld.rho);
+        let run = |c: control::Controller| {
+            let plan = plan_on(
+                variant.clone(),
+                signals.clone(),
+                "M_bend",
+                vec![c],
+                dt,
+                steps,
+                0,
+                x0.clone(),
+            );
+            CpuBackend::default().trajectory(&plan, 0, 0, steps).expect("simulate").1
+        };
         let (a, b) = (run((**ctrl).clone()), run(physical(ctrl)));
-        for (sig, (sa, sb)) in a.signals.iter().zip(&b.signals).enumerate() {
-            let scale = sb.iter().fold(0.0f64, |m, v| m.max(v.abs()));
-            for (k, (va, vb)) in sa.iter().zip(sb).enumerate() {
-                assert!(
-                    (va - vb).abs() <= bound * scale,
-                    "{}: signal {sig} step {k}: modal {va} vs physical {vb} (scale {scale}, \
-                     bound {bound:e})",
-                    ctrl.name
-                );
-            }
-        }
+        assert_same_signals(&ctrl.name, &a, &b, bound);
     }
 }
 

@@ -10,6 +10,7 @@
 //! θ = [x̂; x_ref; w; u_prev]; the Kalman predictor's `[Ai | Bi | Bwi]` on [x̂; u_app; w] and
 //! its measured rows of `[Ci | Di | Dwi]` on the same.
 
+use super::cpu::closed_loop::dot_from;
 use super::plan::{FrozenField, Variant};
 use super::stability;
 use crate::control::{Controller, Estimator, KalmanPredictor, Law, QpLaw, ThetaLayout};
@@ -88,16 +89,12 @@ impl LoopKalman {
     }
 
     /// The predictor's initial state for a plant that starts at `x0` (x̂(0) = x0): `x0` in
-    /// physical coordinates, V⁻¹ x0 in modal ones (each row summed in column order from 0).
+    /// physical coordinates, V⁻¹ x0 in modal ones (the reference's dot products, so every
+    /// backend starts from the same bits).
     pub fn start(&self, x0: &[f64]) -> Vec<f64> {
         match &self.to_modal {
             None => x0.to_vec(),
-            Some(w) => {
-                let n = x0.len();
-                (0..n)
-                    .map(|i| w[i * n..(i + 1) * n].iter().zip(x0).fold(0.0, |s, (a, b)| s + a * b))
-                    .collect()
-            }
+            Some(w) => w.chunks_exact(x0.len()).map(|row| dot_from(0.0, row, x0)).collect(),
         }
     }
 }
