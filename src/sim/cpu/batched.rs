@@ -4,7 +4,8 @@
 //! to interleaved per-lane data (`[T; L]` per matrix entry and state), so the compiler turns
 //! every lane loop into vector instructions; [`super::simd`] picks the widest flavour the CPU
 //! has at run time. In `f64` a lane equals the scalar reference bit for bit; `f32` lanes are
-//! the same loop in single precision.
+//! the same loop in single precision, each product's multiply-adds fused
+//! ([`Real::add_mul`]).
 //!
 //! Laws: `Zero`, `Affine` (lane products) and `Qp`. A `Qp` law is solved per lane at each
 //! controller tick by the worker's [`QpSolver`] (Clarabel behind the unconstrained shortcut,
@@ -39,8 +40,8 @@
 //! Products: a matrix every lane shares bit for bit (the nominal law and estimator, and the
 //! plant when the lanes are runs of one plant variant) is broadcast entry by entry. In the
 //! narrow kernels ([`PLANT_LANES_F64`], [`PLANT_LANES_F32`]: 64 bytes per lane vector) its
-//! product is tiled (`Tiles`): `TILE_ROWS` rows advance together, so each element of the
-//! vector is loaded once per tile and the sums stay in registers. Per-lane matrices (lanes
+//! product is tiled (`Tiles`): [`Real::TILE_ROWS`] rows advance together, so each element of
+//! the vector is loaded once per tile and the sums stay in registers. Per-lane matrices (lanes
 //! on different plants, the wide kernels) fold row by row over their nonzero terms, which is
 //! bound by loading every lane's entries. Either way each row's sum keeps the reference's
 //! column order and its products are the reference's, so `f64` stays bit for bit. The
@@ -109,6 +110,20 @@ pub trait Real:
     /// AMD EPYC VM), but merge a column's four `f64` entries into one vector load and
     /// shuffles (1.4-1.6x slower in `f64`).
     const PAIRED_TILES: bool;
+    /// Rows of a shared matrix's tile (`Tiles`) that advance together, at most
+    /// `MAX_TILE_ROWS`: as many as keep their sums and the loaded vector elements in the 16
+    /// vector registers of AVX2 with two of them per lane vector — 4 in `f64`, whose
+    /// separate multiply and add need a register for the product; 6 in `f32`, whose fused
+    /// multiply-add does not (3% more `gla_monte_carlo` throughput than 4 on the 2-core AMD
+    /// EPYC VM; 6 in `f64` was 10% slower).
+    const TILE_ROWS: usize;
+    /// `self + m·z`, the one multiply-add of every product: `f64` rounds the product and
+    /// then the sum (the reference's arithmetic, so a lane equals it bit for bit); `f32`
+    /// fuses them (one rounding, `mul_add`): one instruction where there were two, and
+    /// about 12% more `gla_monte_carlo` throughput in `f32` on the 2-core AMD EPYC VM. The
+    /// kernels have hardware FMA in every x86 flavour but the portable one, where `mul_add`
+    /// is the library's correctly rounded `fmaf`: the same bits, slower.
+    fn add_mul(self, m: Self, z: Self) -> Self;
 }
 
 impl Real for f64 {
@@ -116,6 +131,11 @@ impl Real for f64 {
     const MAX: Self = f64::MAX;
     const CLIP_REL: Self = CLIP_ULPS * f64::EPSILON;
     const PAIRED_TILES: bool = false;
+    const TILE_ROWS: usize = 4;
+    #[inline(always)]
+    fn add_mul(self, m: Self, z: Self) -> Self {
+        self + m * z
+    }
     #[inline(always)]
     fn of(v: f64) -> Self {
         v
@@ -143,6 +163,11 @@ impl Real for f32 {
     const MAX: Self = f32::MAX;
     const CLIP_REL: Self = CLIP_ULPS as f32 * f32::EPSILON;
     const PAIRED_TILES: bool = true;
+    const TILE_ROWS: usize = 6;
+    #[inline(always)]
+    fn add_mul(self, m: Self, z: Self) -> Self {
+        m.mul_add(z, self)
+    }
     #[inline(always)]
     fn of(v: f64) -> Self {
         v as f32
@@ -471,7 +496,7 @@ fn affine_parts<T: Real, const L: usize, M: Entries<T, L> + ?Sized>(
                 for (r, a) in acc.iter_mut().enumerate() {
                     let mij = m.entry((i + r) * n + off + j);
                     for l in 0..L {
-                        a[l] = a[l] + mij[l] * zj[l];
+                        a[l] = a[l].add_mul(mij[l], zj[l]);
                     }
                 }
             }
@@ -487,7 +512,7 @@ fn affine_parts<T: Real, const L: usize, M: Entries<T, L> + ?Sized>(
             for (j, zj) in part.iter().enumerate() {
                 let mij = m.entry(i * n + off + j);
                 for l in 0..L {
-                    acc[l] = acc[l] + mij[l] * zj[l];
+                    acc[l] = acc[l].add_mul(mij[l], zj[l]);
                 }
             }
             off += part.len();
@@ -570,20 +595,23 @@ fn affine_terms<T: Real, const L: usize, M: Entries<T, L> + ?Sized>(
         for &(e, p, j) in row {
             let (mij, zj) = (m.entry(e as usize), &parts[p as usize][j as usize]);
             for l in 0..L {
-                acc[l] = acc[l] + mij[l] * zj[l];
+                acc[l] = acc[l].add_mul(mij[l], zj[l]);
             }
         }
         *o = acc;
     }
 }
 
-/// Rows of a shared matrix's [`Terms`] advanced together by [`affine_tiles`].
-const TILE_ROWS: usize = 4;
+/// The most rows of a shared matrix's [`Terms`] advanced together by [`affine_tiles`]
+/// (each element type's own height is [`Real::TILE_ROWS`]).
+const MAX_TILE_ROWS: usize = 6;
 
-/// One column of a tile: its element's index in the workspace and the tile's rows' entries.
-type TileColumn<T> = (u32, [T; TILE_ROWS]);
+/// One column of a tile: its element's index in the workspace and the tile's rows' entries
+/// (the first [`Real::TILE_ROWS`] used).
+type TileColumn<T> = (u32, [T; MAX_TILE_ROWS]);
 
-/// A shared matrix's [`Terms`] cut into tiles of [`TILE_ROWS`] rows, for [`affine_tiles`]:
+/// A shared matrix's [`Terms`] cut into tiles of [`Real::TILE_ROWS`] rows, for
+/// [`affine_tiles`]:
 /// per tile the union of its rows' terms in column order, each as the index of its element in
 /// the kernel's workspace (part p's element j at `at[p] + j`: the product's parts are read
 /// where they live, never gathered into one vector), with the tile's entries of that column
@@ -605,11 +633,12 @@ impl<T: Real> Tiles<T> {
         let n: usize = lens.iter().sum();
         let rows = terms.rows.len();
         let tiles = (0..rows)
-            .step_by(TILE_ROWS)
+            .step_by(T::TILE_ROWS)
             .map(|row0| {
+                let end = (row0 + T::TILE_ROWS).min(rows);
                 // A term's column (its index in [part 0; part 1; …], the fold's order) and
                 // where its element lives.
-                let mut cols: Vec<(usize, usize)> = terms.rows[row0..(row0 + TILE_ROWS).min(rows)]
+                let mut cols: Vec<(usize, usize)> = terms.rows[row0..end]
                     .iter()
                     .flatten()
                     .map(|&(e, p, j)| (e as usize % n, at[p as usize] + j as usize))
@@ -621,7 +650,7 @@ impl<T: Real> Tiles<T> {
                     .map(|&(col, slot)| {
                         let entries = std::array::from_fn(|r| {
                             let row = row0 + r;
-                            if row < rows { m[row * n + col] } else { T::ZERO }
+                            if row < end { m[row * n + col] } else { T::ZERO }
                         });
                         (slot as u32, entries)
                     })
@@ -639,7 +668,7 @@ impl<T: Real> Tiles<T> {
 fn fold_tile<T: Real, const L: usize, const R: usize>(
     cols: &[TileColumn<T>],
     z: &[V<T, L>],
-    acc: &mut [V<T, L>; TILE_ROWS],
+    acc: &mut [V<T, L>; MAX_TILE_ROWS],
 ) {
     for (zi, m) in cols {
         let zj = &z[*zi as usize];
@@ -699,7 +728,7 @@ fn finite_lanes<T: Real, const L: usize>(v: &[V<T, L>]) -> bool {
 #[inline(always)]
 fn axpy<T: Real, const L: usize>(a: &mut V<T, L>, m: T, z: &V<T, L>) {
     for l in 0..L {
-        a[l] = a[l] + m * z[l];
+        a[l] = a[l].add_mul(m, z[l]);
     }
 }
 
@@ -717,11 +746,13 @@ fn affine_tiles<T: Real, const L: usize>(
     debug_assert_eq!(out.len(), tiles.rows);
     for (row0, cols) in &tiles.tiles {
         let row0 = *row0;
-        let rows = (tiles.rows - row0).min(TILE_ROWS);
+        let rows = (tiles.rows - row0).min(T::TILE_ROWS);
         // One loop per tile height (the last tile may be short).
         if T::PAIRED_TILES {
             let (c, out) = (c.map(|c| &c[row0..]), &mut out[row0..]);
             match rows {
+                6 => fold_tile_pairs::<T, L, 6>(cols, z, c, out),
+                5 => fold_tile_pairs::<T, L, 5>(cols, z, c, out),
                 4 => fold_tile_pairs::<T, L, 4>(cols, z, c, out),
                 3 => fold_tile_pairs::<T, L, 3>(cols, z, c, out),
                 2 => fold_tile_pairs::<T, L, 2>(cols, z, c, out),
@@ -729,7 +760,7 @@ fn affine_tiles<T: Real, const L: usize>(
             }
             continue;
         }
-        let mut acc: [V<T, L>; TILE_ROWS] = [[T::ZERO; L]; TILE_ROWS];
+        let mut acc: [V<T, L>; MAX_TILE_ROWS] = [[T::ZERO; L]; MAX_TILE_ROWS];
         if let Some(c) = c {
             acc[..rows].copy_from_slice(&c[row0..row0 + rows]);
         }
@@ -745,8 +776,8 @@ fn affine_tiles<T: Real, const L: usize>(
 
 /// The tiles of a product's terms when its matrix is shared by the lanes and the lanes are
 /// narrow enough ([`PLANT_LANES_F64`], [`PLANT_LANES_F32`]: 64 bytes) for a tile's
-/// [`TILE_ROWS`] sums to stay in registers; wider lanes fold row by row. The parts live in
-/// the workspace at `at` ([`Tiles::new`]).
+/// [`Real::TILE_ROWS`] sums to stay in registers; wider lanes fold row by row. The parts live
+/// in the workspace at `at` ([`Tiles::new`]).
 fn shared_tiles<T: Real, const L: usize>(
     m: &Coefs<T, L>,
     terms: &Terms,
@@ -1884,12 +1915,12 @@ lane_kernels!(f32_lanes, f32, 64);
 lane_kernels!(f64_plant_lanes, f64, 8);
 lane_kernels!(f32_plant_lanes, f32, 16);
 
-/// [`run_lanes`] on one lane, for a group of one sample (the recorded re-runs of reports; a
-/// QP law's lone sample on a redesigned variant): the wide kernels would simulate 31 or 63
-/// copies of it. One lane is scalar code whatever the ISA, so no flavours.
-fn one_lane<T: Real>(job: &mut LaneJob<'_, 1>) {
-    run_lanes::<T, 1>(job)
-}
+// [`run_lanes`] on one lane, for a group of one sample (the recorded re-runs of reports; a
+// QP law's lone sample on a redesigned variant): the wide kernels would simulate 31 or 63
+// copies of it. One lane is scalar code whatever the ISA, but its `f32` products want the
+// hardware FMA (see `Real::add_mul`), so it has flavours too.
+lane_kernels!(f64_one_lane, f64, 1);
+lane_kernels!(f32_one_lane, f32, 1);
 
 /// Lanes per group: 32 in f64, 64 in f32 (four 512-bit registers per lane vector, so the
 /// loop bookkeeping of every operation is shared by four vector instructions).
@@ -1955,8 +1986,16 @@ pub fn run_samples<'a>(
     let one_plant = loops.iter().all(|d| std::ptr::eq(*d, loops[0]));
     let small = if f32_lanes { PLANT_LANES_F32 } else { PLANT_LANES_F64 };
     match (f32_lanes, loops.len()) {
-        (false, 1) => run_group(one_lane::<f64>, plan, loops, scenarios, gusts, qp, record),
-        (true, 1) => run_group(one_lane::<f32>, plan, loops, scenarios, gusts, qp, record),
+        (false, 1) => {
+            let kernels = f64_one_lane::kernels();
+            let kernel = |job: &mut LaneJob<'a, 1>| run_isa(isa, &kernels, job);
+            run_group(kernel, plan, loops, scenarios, gusts, qp, record)
+        }
+        (true, 1) => {
+            let kernels = f32_one_lane::kernels();
+            let kernel = |job: &mut LaneJob<'a, 1>| run_isa(isa, &kernels, job);
+            run_group(kernel, plan, loops, scenarios, gusts, qp, record)
+        }
         (false, n) if one_plant && n <= small => {
             let kernels = f64_plant_lanes::kernels();
             let kernel = |job: &mut LaneJob<'a, PLANT_LANES_F64>| run_isa(isa, &kernels, job);
