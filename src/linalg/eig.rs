@@ -49,14 +49,46 @@ fn unsorted_eigenvalues(a: &DMatrix<f64>) -> Result<Vec<(f64, f64)>, LinalgError
             residual: f64::NAN,
         });
     }
-    let mut m = a.clone();
+    let (mut out, rest) = isolate(a);
+    let k = rest.len();
+    if k == 0 {
+        return Ok(out);
+    }
+    let mut m = DMatrix::from_fn(k, k, |i, j| a[(rest[i], rest[j])]);
     balance(&mut m);
-    let mut h = if n > 2 { Hessenberg::new(m).unpack_h() } else { m };
-    hqr(&mut h, None).map_err(|iterations| LinalgError::NotConverged {
+    let mut h = if k > 2 { Hessenberg::new(m).unpack_h() } else { m };
+    let found = hqr(&mut h, None).map_err(|iterations| LinalgError::NotConverged {
         what: "eigenvalues (Hessenberg QR)",
         iterations,
         residual: f64::NAN,
-    })
+    })?;
+    out.extend(found);
+    Ok(out)
+}
+
+/// The eigenvalues a permutation isolates (the first step of EISPACK `balanc`, LAPACK
+/// `dgebal`), and the indices of the rest, in order. A row j whose entries off the diagonal
+/// are exactly 0 over the indices left, or such a column, makes the matrix over those indices
+/// block triangular once j is moved to the end (the front): a_jj is an eigenvalue, exactly,
+/// and the others are the eigenvalues of the matrix over the indices without j. The loop
+/// monodromy of a plant with states no other state drives (the gust and lag states of
+/// `transport_gla`: 6 of its 82 loop states) so has a smaller problem for the Hessenberg QR,
+/// whose cost grows as n³.
+#[allow(clippy::float_cmp, reason = "an exact zero entry isolates")]
+fn isolate(a: &DMatrix<f64>) -> (Vec<(f64, f64)>, Vec<usize>) {
+    let mut rest: Vec<usize> = (0..a.nrows()).collect();
+    let mut isolated = Vec::new();
+    loop {
+        let free = |j: usize| {
+            let row = rest.iter().all(|&i| i == j || a[(j, i)] == 0.0);
+            row || rest.iter().all(|&i| i == j || a[(i, j)] == 0.0)
+        };
+        let Some(at) = rest.iter().position(|&j| free(j)) else {
+            return (isolated, rest);
+        };
+        isolated.push((a[(rest[at], rest[at])], 0.0));
+        rest.remove(at);
+    }
 }
 
 /// Eigenvalues of a square matrix as `(re, im)` pairs, sorted as in [`try_eigenvalues`].
@@ -442,6 +474,33 @@ mod tests {
         );
         assert_close(&eigenvalues(&a), &[(3.0, 0.0), (-3.0, 0.0), (1.0, 0.0), (0.5, 0.0)], 1e-14);
         assert!((spectral_radius(&a) - 3.0).abs() < 1e-14);
+    }
+
+    #[test]
+    fn isolated_eigenvalues_are_split_off_exactly() {
+        // Hidden by a permutation: column 0 holds only its diagonal (0.25), row 1 only its
+        // own (7), and once both are gone so does row 3 (−2); the rest, indices 2 and 4, is a
+        // rotation block of eigenvalues 0.5 ± 0.5i.
+        let a = DMatrix::from_row_slice(
+            5,
+            5,
+            &[
+                0.25, 0.0, 3.0, 1.0, 0.0, //
+                0.0, 7.0, 0.0, 0.0, 0.0, //
+                0.0, 5.0, 0.5, 9.0, -0.5, //
+                0.0, 0.0, 0.0, -2.0, 0.0, //
+                0.0, 1.0, 0.5, 4.0, 0.5,
+            ],
+        );
+        let (isolated, rest) = isolate(&a);
+        assert_eq!(isolated, [(0.25, 0.0), (7.0, 0.0), (-2.0, 0.0)]);
+        assert_eq!(rest, [2, 4]);
+        let want = [(7.0, 0.0), (-2.0, 0.0), (0.5, 0.5), (0.5, -0.5), (0.25, 0.0)];
+        assert_close(&eigenvalues(&a), &want, 1e-15);
+        // Every eigenvalue isolated: a permuted triangular matrix.
+        let p = DMatrix::from_row_slice(3, 3, &[2.0, 0.0, 0.0, 1.0, 3.0, 4.0, 5.0, 0.0, -1.0]);
+        assert_eq!(isolate(&p).1, Vec::<usize>::new());
+        assert_close(&eigenvalues(&p), &[(3.0, 0.0), (2.0, 0.0), (-1.0, 0.0)], f64::MIN_POSITIVE);
     }
 
     #[test]
