@@ -606,10 +606,32 @@ struct ModeSet {
 }
 
 /// Composite Simpson rule on [a, b] with `n` (even) intervals.
+#[cfg(test)]
 fn simpson(a: f64, b: f64, n: usize, f: impl Fn(f64) -> f64) -> f64 {
-    let h = (b - a) / n as f64;
-    let inner: f64 = (1..n).map(|k| f(a + k as f64 * h) * if k % 2 == 1 { 4.0 } else { 2.0 }).sum();
-    (f(a) + f(b) + inner) * h / 3.0
+    Sampled::new(a, b, n, f).integral(|&v| v)
+}
+
+/// A function's values at the nodes of the composite Simpson rule on [a, b] with `n` (even)
+/// intervals (a + k·(b − a)/n, and b itself last), so that several integrals of one costly
+/// function (a mode shape: hyperbolic and circular functions) evaluate it once per node.
+struct Sampled<T> {
+    h: f64,
+    values: Vec<T>,
+}
+
+impl<T> Sampled<T> {
+    fn new(a: f64, b: f64, n: usize, g: impl Fn(f64) -> T) -> Self {
+        let h = (b - a) / n as f64;
+        let values = (0..=n).map(|k| g(if k == n { b } else { a + k as f64 * h })).collect();
+        Sampled { h, values }
+    }
+
+    /// The Simpson sum of f over the values.
+    fn integral(&self, f: impl Fn(&T) -> f64) -> f64 {
+        let (v, n) = (&self.values, self.values.len() - 1);
+        let inner: f64 = (1..n).map(|k| f(&v[k]) * if k % 2 == 1 { 4.0 } else { 2.0 }).sum();
+        (f(&v[0]) + f(&v[n]) + inner) * self.h / 3.0
+    }
 }
 
 /// Simpson intervals per component for the modal integrals (error far below 1e-9).
@@ -676,32 +698,22 @@ impl ModeSet {
     fn component_integrals(&self, i: usize) -> Integrals {
         let air = &self.air;
         let mut sum = Integrals::default();
-        let wing = |f: &dyn Fn(f64, f64) -> f64| {
-            2.0 * simpson(0.0, air.wing_span, QUADRATURE, |y| {
-                let (h, th) = self.component(i, Site::Wing(y));
-                f(h, th)
-            })
-        };
+        let wing =
+            Sampled::new(0.0, air.wing_span, QUADRATURE, |y| self.component(i, Site::Wing(y)));
+        let wing = |f: &dyn Fn(f64, f64) -> f64| 2.0 * wing.integral(|&(h, th)| f(h, th));
         let (xw, xt) = (air.wing_ea_x(), air.tail_ea_x());
         sum.add(&wing, air.wing_mass, air.wing_inertia, xw);
-        let tail = |f: &dyn Fn(f64, f64) -> f64| {
-            2.0 * simpson(0.0, air.tail_span, QUADRATURE, |y| {
-                let (h, th) = self.component(i, Site::Tail(y));
-                f(h, th)
-            })
-        };
         if !matches!(MODES[i], Shape::Fuselage) {
             // The fuselage mode's tail motion is aerodynamic only (see the module notes).
+            let tail =
+                Sampled::new(0.0, air.tail_span, QUADRATURE, |y| self.component(i, Site::Tail(y)));
+            let tail = |f: &dyn Fn(f64, f64) -> f64| 2.0 * tail.integral(|&(h, th)| f(h, th));
             sum.add(&tail, air.tail_mass, air.tail_inertia, xt);
         }
         let (x0, x1) = (air.nose_x(), air.fuselage_end_x());
         let mf = air.fuselage_mass_per_m();
-        let fus = |f: &dyn Fn(f64, f64) -> f64| {
-            simpson(x0, x1, QUADRATURE, |x| {
-                let (h, _) = self.component(i, Site::Fuselage(x));
-                f(h, x)
-            })
-        };
+        let fus = Sampled::new(x0, x1, QUADRATURE, |x| (self.component(i, Site::Fuselage(x)).0, x));
+        let fus = |f: &dyn Fn(f64, f64) -> f64| fus.integral(|&(h, x)| f(h, x));
         // Fuselage sections: mass only (their rotary inertia is neglected).
         sum.first_moment += mf * fus(&|h, _| h);
         sum.pitch_moment += mf * fus(&|h, x| x * h);
@@ -713,12 +725,9 @@ impl ModeSet {
     fn root_loads(&self, i: usize) -> (f64, f64) {
         let air = &self.air;
         let w2 = self.omega[i] * self.omega[i];
-        let bend = simpson(0.0, air.wing_span, QUADRATURE, |y| {
-            air.wing_mass * self.at(i, Site::Wing(y)).0 * y
-        });
-        let tors = simpson(0.0, air.wing_span, QUADRATURE, |y| {
-            air.wing_inertia * self.at(i, Site::Wing(y)).1
-        });
+        let wing = Sampled::new(0.0, air.wing_span, QUADRATURE, |y| (self.at(i, Site::Wing(y)), y));
+        let bend = wing.integral(|&(at, y)| air.wing_mass * at.0 * y);
+        let tors = wing.integral(|&(at, _)| air.wing_inertia * at.1);
         (w2 * bend, w2 * tors)
     }
 }
