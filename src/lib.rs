@@ -24,6 +24,7 @@ pub mod report;
 pub mod run;
 pub mod sampling;
 pub mod sim;
+pub mod simd;
 pub mod stats;
 pub mod study;
 pub mod unit;

@@ -1,11 +1,14 @@
 //! Eigenvalues of a general real matrix and its spectral radius.
 //!
-//! Pipeline: diagonal balancing by powers of two (Parlett–Reinsch, as LAPACK `dgebal` without
-//! permutations) → orthogonal Hessenberg reduction (nalgebra's Householder `Hessenberg`) →
-//! Francis implicit double-shift QR on the Hessenberg matrix (the EISPACK `hqr` algorithm, with
-//! its exceptional shifts). Balancing matters for flight-dynamics models, whose entries span many
+//! Pipeline: the eigenvalues a permutation isolates are split off ([`isolate`], the first step
+//! of LAPACK `dgebal`) → diagonal balancing of the rest by powers of two (Parlett–Reinsch) →
+//! orthogonal Hessenberg reduction (Householder, EISPACK `orthes`) → Francis implicit
+//! double-shift QR on the Hessenberg matrix (the EISPACK `hqr` algorithm, with its
+//! exceptional shifts). Balancing matters for flight-dynamics models, whose entries span many
 //! orders of magnitude: it reduces ‖A‖ without changing eigenvalues, and the QR errors scale
-//! with ‖A‖.
+//! with ‖A‖. The last three run in the widest ISA flavour the CPU has ([`crate::simd`]; the
+//! same bits in every flavour): they are a fifth of a Monte Carlo's time on the transport
+//! model, where every sample's loop has its spectral radius computed.
 //!
 //! nalgebra's own `Schur` is not used because it has no exceptional shifts, so it can cycle on
 //! matrices such as permutations; here every loop has an explicit iteration cap, so the routines
@@ -16,6 +19,7 @@ use std::cmp::Ordering;
 use nalgebra::{DMatrix, Hessenberg};
 
 use super::{LinalgError, all_finite};
+use crate::simd::{Isa, isa_flavours, run_isa};
 
 /// Eigenvalues of a square matrix as `(re, im)` pairs, in a deterministic order: descending
 /// modulus, then descending real part, then descending imaginary part (so a complex-conjugate
@@ -54,16 +58,108 @@ fn unsorted_eigenvalues(a: &DMatrix<f64>) -> Result<Vec<(f64, f64)>, LinalgError
     if k == 0 {
         return Ok(out);
     }
-    let mut m = DMatrix::from_fn(k, k, |i, j| a[(rest[i], rest[j])]);
-    balance(&mut m);
-    let mut h = if k > 2 { Hessenberg::new(m).unpack_h() } else { m };
-    let found = hqr(&mut h, None).map_err(|iterations| LinalgError::NotConverged {
+    let mut job =
+        EigenJob { m: DMatrix::from_fn(k, k, |i, j| a[(rest[i], rest[j])]), found: Err(0) };
+    run_isa(Isa::best(), &eigen_flavours::kernels(), &mut job);
+    let found = job.found.map_err(|iterations| LinalgError::NotConverged {
         what: "eigenvalues (Hessenberg QR)",
         iterations,
         residual: f64::NAN,
     })?;
     out.extend(found);
     Ok(out)
+}
+
+/// The matrix whose eigenvalues [`eigen_pipeline`] finds (destroyed), and its result.
+struct EigenJob {
+    m: DMatrix<f64>,
+    found: Result<Vec<(f64, f64)>, usize>,
+}
+
+/// Balancing, Hessenberg reduction and QR of `job.m`, compiled into each ISA flavour.
+#[inline(always)]
+fn eigen_pipeline(job: &mut EigenJob) {
+    balance(&mut job.m);
+    if job.m.nrows() > 2 {
+        hessenberg(&mut job.m);
+    }
+    job.found = hqr(&mut job.m, None);
+}
+
+isa_flavours!(eigen_flavours, EigenJob, eigen_pipeline);
+
+/// In-place reduction of a square matrix to upper Hessenberg form H = Qᵀ A Q by Householder
+/// reflections (EISPACK `orthes`; below the subdiagonal the result is exactly 0). On the
+/// column-major storage both halves of each reflection run down columns: the left half takes
+/// a dot product per column (four partial sums, a fixed order in every ISA flavour), the
+/// right half builds A v as a sum of columns (so each row's sum keeps column order).
+#[inline(always)]
+fn hessenberg(a: &mut DMatrix<f64>) {
+    let n = a.nrows();
+    let mut v = vec![0.0; n];
+    let mut w = vec![0.0; n];
+    for m in 1..n.saturating_sub(1) {
+        let scale: f64 = (m..n).map(|i| a[(i, m - 1)].abs()).sum();
+        if scale == 0.0 {
+            continue;
+        }
+        let mut h = 0.0;
+        for i in (m..n).rev() {
+            v[i] = a[(i, m - 1)] / scale;
+            h += v[i] * v[i];
+        }
+        let g = -sign(h.sqrt(), v[m]);
+        h -= v[m] * g;
+        v[m] -= g;
+        let (vm, cols) = (&v[m..n], a.as_mut_slice());
+        // Left: every column j ≥ m gets a_j −= (vᵀ a_j / h) v (columns before m are zero
+        // below row m but for column m − 1, which becomes (…, scale·g, 0, …) below).
+        for col in cols[m * n..].chunks_exact_mut(n) {
+            let f = dot4(vm, &col[m..]) / h;
+            for (c, &vi) in col[m..].iter_mut().zip(vm) {
+                *c -= f * vi;
+            }
+        }
+        // Right: every row gets a_i −= ((a_i · v) / h) vᵀ, with a_i · v summed over columns.
+        w.fill(0.0);
+        for (j, col) in cols.chunks_exact(n).enumerate().skip(m) {
+            let vj = v[j];
+            for (wi, &c) in w.iter_mut().zip(col) {
+                *wi += c * vj;
+            }
+        }
+        for wi in &mut w {
+            *wi /= h;
+        }
+        for (j, col) in cols.chunks_exact_mut(n).enumerate().skip(m) {
+            let vj = v[j];
+            for (c, &wi) in col.iter_mut().zip(&w) {
+                *c -= wi * vj;
+            }
+        }
+        a[(m, m - 1)] = scale * g;
+        for i in (m + 1)..n {
+            a[(i, m - 1)] = 0.0;
+        }
+    }
+}
+
+/// x · y with four partial sums (element i into sum i mod 4, then (s0 + s1) + (s2 + s3)): a
+/// fixed order, which vectorises in every ISA flavour with the same result.
+#[inline(always)]
+fn dot4(x: &[f64], y: &[f64]) -> f64 {
+    let mut s = [0.0; 4];
+    let (xc, yc) = (x.chunks_exact(4), y.chunks_exact(4));
+    let (xr, yr) = (xc.remainder(), yc.remainder());
+    for (a, b) in xc.zip(yc) {
+        for k in 0..4 {
+            s[k] += a[k] * b[k];
+        }
+    }
+    for (k, (a, b)) in xr.iter().zip(yr).enumerate() {
+        s[k] += a * b;
+    }
+    (s[0] + s[1]) + (s[2] + s[3])
 }
 
 /// The eigenvalues a permutation isolates (the first step of EISPACK `balanc`, LAPACK
@@ -160,6 +256,7 @@ pub(crate) fn sort_eigenvalues(e: &mut [(f64, f64)]) {
 /// and column pair has comparable 1-norms (Parlett & Reinsch 1969; EISPACK `balanc`). Powers of
 /// two make the scaling exact, so eigenvalues are unchanged. The sweep count is capped; the
 /// classical algorithm converges in a handful of sweeps.
+#[inline(always)]
 fn balance(a: &mut DMatrix<f64>) {
     const RADIX: f64 = 2.0;
     const MAX_SWEEPS: usize = 100;
@@ -230,6 +327,7 @@ fn sign(a: f64, b: f64) -> f64 {
 /// `Z = z_in · (accumulated rotations)`. Without it only the active window is updated, which
 /// is all the eigenvalues need.
 #[allow(clippy::float_cmp)] // Exact comparisons are the deflation tests; see above.
+#[inline(always)]
 fn hqr(h: &mut DMatrix<f64>, mut acc: Option<&mut DMatrix<f64>>) -> Result<Vec<(f64, f64)>, usize> {
     let schur = acc.is_some();
     let n = h.nrows();
@@ -564,6 +662,41 @@ mod tests {
         }
         let sum: f64 = e.iter().map(|p| p.0).sum();
         assert!(sum.abs() < 1e-13);
+    }
+
+    #[test]
+    fn hessenberg_reduction_is_an_orthogonal_similarity() {
+        // A dense 9×9 of mixed signs (an LCG, reproducible).
+        let mut state = 7u64;
+        let a = DMatrix::from_fn(9, 9, |_, _| {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        });
+        let mut h = a.clone();
+        hessenberg(&mut h);
+        for j in 0..9 {
+            for i in (j + 2)..9 {
+                assert!(h[(i, j)].to_bits() == 0, "H[{i}, {j}] below the subdiagonal");
+            }
+        }
+        // An orthogonal similarity keeps the Frobenius norm, the trace and the spectrum
+        // (here against nalgebra's Householder Hessenberg form, through the same QR).
+        assert!((h.norm() - a.norm()).abs() < 1e-14 * a.norm());
+        assert!((h.trace() - a.trace()).abs() < 1e-14 * a.norm());
+        let mut theirs = Hessenberg::new(a.clone()).unpack_h();
+        let mut ours = hqr(&mut h, None).expect("converges");
+        let mut want = hqr(&mut theirs, None).expect("converges");
+        sort_eigenvalues(&mut ours);
+        sort_eigenvalues(&mut want);
+        assert_close(&ours, &want, 1e-13);
+        // The four partial sums of its dot products, with a remainder.
+        let (x, y) = ([1.0; 5], [1e16, 1.0, 1.0, 1.0, 1.0]);
+        // Sums 1e16 + 1, 1, 1 and 1, then paired: 1e16 + 2, where the sequential order
+        // loses every 1 to rounding.
+        let want: f64 = ((1e16 + 1.0) + 1.0) + (1.0 + 1.0);
+        assert_eq!(dot4(&x, &y).to_bits(), want.to_bits());
+        let sequential: f64 = x.iter().zip(&y).map(|(a, b)| a * b).sum();
+        assert_ne!(sequential.to_bits(), want.to_bits());
     }
 
     #[test]

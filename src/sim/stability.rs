@@ -13,6 +13,7 @@ use nalgebra::{DMatrix, DVector};
 use super::plan::Variant;
 use crate::control::{Controller, Estimator};
 use crate::linalg;
+use crate::simd::{Isa, isa_flavours, run_isa};
 
 /// The monodromy matrix of `controller` closing `variant` in a simulation with
 /// `simulation_delay` steps of transport delay (the controller's own delay instead, when it
@@ -26,6 +27,53 @@ pub fn monodromy(
     controller: &Controller,
     simulation_delay: usize,
 ) -> DMatrix<f64> {
+    let mut job = MonodromyJob { variant, controller, simulation_delay, m: DMatrix::zeros(0, 0) };
+    run_isa(Isa::best(), &monodromy_flavours::kernels(), &mut job);
+    job.m
+}
+
+/// What [`monodromy`] builds from, and the matrix.
+struct MonodromyJob<'a> {
+    variant: &'a Variant,
+    controller: &'a Controller,
+    simulation_delay: usize,
+    m: DMatrix<f64>,
+}
+
+isa_flavours!(monodromy_flavours, MonodromyJob<'a>, monodromy_of);
+
+/// y = A x by nalgebra's `gemv` arithmetic (y = A₀ x₀, then y = Aⱼ xⱼ + y column by column),
+/// the arithmetic of `&A * &x`, compiled into each ISA flavour of [`monodromy`].
+#[inline(always)]
+fn gemv(y: &mut DVector<f64>, a: &DMatrix<f64>, x: &DVector<f64>) {
+    let n = a.nrows();
+    let (y, x) = (y.as_mut_slice(), x.as_slice());
+    if n == 0 {
+        return;
+    }
+    if a.ncols() == 0 {
+        y.fill(0.0);
+        return;
+    }
+    for (j, col) in a.as_slice().chunks_exact(n).enumerate() {
+        let xj = x[j];
+        if j == 0 {
+            for (yi, &aij) in y.iter_mut().zip(col) {
+                *yi = aij * xj;
+            }
+        } else {
+            for (yi, &aij) in y.iter_mut().zip(col) {
+                *yi += aij * xj;
+            }
+        }
+    }
+}
+
+/// The body of [`monodromy`].
+#[inline(always)]
+fn monodromy_of(job: &mut MonodromyJob<'_>) {
+    let (variant, controller, simulation_delay) =
+        (job.variant, job.controller, job.simulation_delay);
     let delay_steps = controller.loop_delay(simulation_delay);
     let p = &variant.plant;
     let (nx, nu) = (p.nx(), p.nu());
@@ -55,8 +103,8 @@ pub fn monodromy(
             DMatrix::from_fn(meas.len(), nu, |i, j| im.d[(meas[i], j)]),
         ]
     });
-    // Every product below is nalgebra's `gemv` into a buffer kept across columns and steps
-    // (the arithmetic of `&A * &x`, which is that gemv into a new vector), and every sum and
+    // Every product below is `gemv` into a buffer kept across columns and steps (the
+    // arithmetic of `&A * &x`, which is nalgebra's gemv into a new vector), and every sum and
     // difference the same element-wise operation in the same order as the expressions in
     // the comments: the matrix is the one those expressions give, bit for bit, with no
     // allocation per step. The delay line and the committed moves are rings (oldest at
@@ -99,16 +147,16 @@ pub fn monodromy(
                         for r in 0..du {
                             flat.rows_mut(r * nu, nu).copy_from(&ring[(ring_at + r) % du]);
                         }
-                        schedule.gemv(1.0, &kx, est, 0.0);
-                        sched_u.gemv(1.0, &kup, &u_hold, 0.0);
-                        sched_c.gemv(1.0, &kc, &flat, 0.0);
+                        gemv(&mut schedule, &kx, est);
+                        gemv(&mut sched_u, &kup, &u_hold);
+                        gemv(&mut sched_c, &kc, &flat);
                         schedule += &sched_u;
                         schedule += &sched_c;
                     }
                     u_hold.copy_from(&schedule.rows(tick * nu, nu));
                 }
                 // u_app = alloc u_hold; the delay line's oldest entry reaches the plant.
-                u_app.gemv(1.0, &alloc, &u_hold, 0.0);
+                gemv(&mut u_app, &alloc, &u_hold);
                 if delay_steps == 0 {
                     u_plant.copy_from(&u_app);
                 } else {
@@ -124,17 +172,17 @@ pub fn monodromy(
                         // y = cm x + dm u_plant; innov = y − cmi x̂ − dmi u_est;
                         // x̂ = Ai x̂ + Bi u_est + L innov
                         let im = &k.model;
-                        y.gemv(1.0, cm, &x, 0.0);
-                        y_u.gemv(1.0, dm, &u_plant, 0.0);
+                        gemv(&mut y, cm, &x);
+                        gemv(&mut y_u, dm, &u_plant);
                         y += &y_u;
-                        pred.gemv(1.0, cmi, &xe, 0.0);
+                        gemv(&mut pred, cmi, &xe);
                         innov.copy_from(&y);
                         innov -= &pred;
-                        pred.gemv(1.0, dmi, u_est, 0.0);
+                        gemv(&mut pred, dmi, u_est);
                         innov -= &pred;
-                        xe_next.gemv(1.0, &im.a, &xe, 0.0);
-                        xe_u.gemv(1.0, &im.b, u_est, 0.0);
-                        xe_l.gemv(1.0, &k.l, &innov, 0.0);
+                        gemv(&mut xe_next, &im.a, &xe);
+                        gemv(&mut xe_u, &im.b, u_est);
+                        gemv(&mut xe_l, &k.l, &innov);
                         xe_next += &xe_u;
                         xe_next += &xe_l;
                         std::mem::swap(&mut xe, &mut xe_next);
@@ -145,8 +193,8 @@ pub fn monodromy(
                     }
                 }
                 // x = A x + B u_plant
-                x_next.gemv(1.0, &p.a, &x, 0.0);
-                x_in.gemv(1.0, &p.b, &u_plant, 0.0);
+                gemv(&mut x_next, &p.a, &x);
+                gemv(&mut x_in, &p.b, &u_plant);
                 x_next += &x_in;
                 std::mem::swap(&mut x, &mut x_next);
             }
@@ -162,7 +210,7 @@ pub fn monodromy(
             out.rows_mut(o_ring + i * nu, nu).copy_from(&ring[(ring_at + i) % du]);
         }
     }
-    m
+    job.m = m;
 }
 
 /// The loop's growth factor per controller period: the spectral radius of the monodromy
@@ -174,5 +222,35 @@ pub fn spectral_radius(variant: &Variant, controller: &Controller, simulation_de
     match controller.layout.moves() {
         1 => rho,
         moves => rho.powf(1.0 / moves as f64),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn gemv_is_nalgebras_product_bit_for_bit() {
+        // Mixed magnitudes and signs, a −0 and a non-finite entry: every rounding and sign
+        // of `&A * &x` must come out the same.
+        let mut state = 11u64;
+        let mut next = || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((state >> 11) as f64 / (1u64 << 53) as f64 - 0.5) * 10f64.powi((state % 9) as i32)
+        };
+        let mut a = DMatrix::from_fn(7, 5, |_, _| next());
+        a[(3, 2)] = -0.0;
+        a[(6, 4)] = f64::INFINITY;
+        let x = DVector::from_fn(5, |_, _| next());
+        let mut y = DVector::from_element(7, 3.0);
+        gemv(&mut y, &a, &x);
+        let want = &a * &x;
+        assert_eq!(
+            y.iter().map(|v| v.to_bits()).collect::<Vec<_>>(),
+            want.iter().map(|v| v.to_bits()).collect::<Vec<_>>()
+        );
+        let mut none = DVector::from_element(7, 3.0);
+        gemv(&mut none, &DMatrix::zeros(7, 0), &DVector::zeros(0));
+        assert_eq!(none, DVector::zeros(7));
     }
 }

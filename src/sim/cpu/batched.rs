@@ -2,7 +2,7 @@
 //! lane, in `f64` or `f32`. It is the step function of [`super::closed_loop`] — the same
 //! operations in the same order (see the reference arithmetic there) — applied lane by lane
 //! to interleaved per-lane data (`[T; L]` per matrix entry and state), so the compiler turns
-//! every lane loop into vector instructions; [`super::simd`] picks the widest flavour the CPU
+//! every lane loop into vector instructions; [`crate::simd`] picks the widest flavour the CPU
 //! has at run time. In `f64` a lane equals the scalar reference bit for bit; `f32` lanes are
 //! the same loop in single precision, each product's multiply-adds fused
 //! ([`Real::add_mul`]).
@@ -61,7 +61,6 @@ use std::sync::Arc;
 use nalgebra::DVector;
 
 use super::closed_loop::{CLIP_ULPS, limit_scales, limit_tolerances};
-use super::simd::{Isa, IsaKernels, run_isa};
 use crate::sim::loop_data::{LoopData, LoopLaw};
 use crate::sim::outcome::{LaneTotals, MetricTotals};
 use crate::sim::plan::{
@@ -73,6 +72,7 @@ use crate::sim::signal::MetricKind;
 use crate::sim::trajectory::{Recorder, Trajectory};
 use crate::sim::verdict::{Reason, Segments, Track};
 use crate::sim::{QpCounters, SampleOutcome, SolveTimes};
+use crate::simd::{Isa, IsaKernels, run_isa};
 
 /// The element type of the batched kernels.
 pub trait Real:

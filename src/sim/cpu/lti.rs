@@ -197,7 +197,7 @@ type PortableMadd = Fused;
 #[cfg(not(any(target_arch = "aarch64", target_feature = "fma")))]
 type PortableMadd = Unfused;
 
-use super::simd::{Isa, IsaKernels, run_isa};
+use crate::simd::{Isa, IsaKernels, run_isa};
 use private::{GroupJob, Lanes};
 
 /// `S` dense systems with `n` states, one disturbance input and `p` outputs, stored in the

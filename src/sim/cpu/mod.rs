@@ -15,7 +15,6 @@
 pub mod batched;
 pub mod closed_loop;
 pub mod lti;
-pub mod simd;
 
 use std::sync::Arc;
 

@@ -1,6 +1,11 @@
 //! Run-time selection of the CPU kernels' instruction set, shared by the batched kernels
-//! ([`super::batched`], [`super::lti`]): each kernel is compiled once per flavour as a
+//! ([`crate::sim::cpu::batched`], [`crate::sim::cpu::lti`]) and the exact stability test
+//! (the loop monodromy of [`crate::sim::stability`] and the eigenvalues of
+//! [`crate::linalg::eigenvalues`]): each kernel is compiled once per flavour as a
 //! `#[target_feature]` function, and [`run_isa`] calls the flavour the running CPU supports.
+//! A flavour changes how wide the vectors are, never the arithmetic: Rust neither fuses a
+//! multiply and an add nor reorders a sum unless the source says so, so the flavours of a
+//! kernel give the same bits (the batched `f32` products fuse in every flavour alike).
 //! The binary stays portable (no `target-cpu=native`); the only `unsafe` of the crate is the
 //! call in [`run_isa`], after the feature check that created the [`Isa`].
 
@@ -88,8 +93,8 @@ pub fn run_isa<J>(isa: Isa, kernels: &IsaKernels<J>, job: &mut J) {
         // SAFETY: an `Isa` of kind `Avx512` is only created by `Isa::available` after
         // `is_x86_feature_detected!` confirmed `avx512f` and `fma`, and `kernels.avx512` is
         // always a function compiled with exactly `#[target_feature(enable = "avx512f,fma")]`
-        // (every constructor — `lti`'s kernels and `batched`'s — takes it from a function
-        // declared with that attribute). It takes only safe references.
+        // (every constructor — `lti`'s kernels, `batched`'s and [`isa_flavours`]' — takes it
+        // from a function declared with that attribute). It takes only safe references.
         IsaKind::Avx512 => unsafe { (kernels.avx512)(job) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above, for `avx2` + `fma` and `kernels.avx2`.
@@ -99,3 +104,40 @@ pub fn run_isa<J>(isa: Isa, kernels: &IsaKernels<J>, job: &mut J) {
         IsaKind::Portable => (kernels.portable)(job),
     }
 }
+
+/// `mod $name` with `kernels()`: the [`IsaKernels`] of `$body` (a `fn(&mut $job)`, which
+/// should be `#[inline(always)]` so that each flavour compiles all of it for its ISA).
+macro_rules! isa_flavours {
+    ($name:ident, $job:ident $(<$lt:lifetime>)?, $body:path) => {
+        mod $name {
+            use super::*;
+
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx512f,fma")]
+            fn avx512$(<$lt>)?(job: &mut $job$(<$lt>)?) {
+                $body(job)
+            }
+
+            #[cfg(target_arch = "x86_64")]
+            #[target_feature(enable = "avx2,fma")]
+            fn avx2$(<$lt>)?(job: &mut $job$(<$lt>)?) {
+                $body(job)
+            }
+
+            fn portable$(<$lt>)?(job: &mut $job$(<$lt>)?) {
+                $body(job)
+            }
+
+            pub(super) fn kernels$(<$lt>)?() -> $crate::simd::IsaKernels<$job$(<$lt>)?> {
+                $crate::simd::IsaKernels {
+                    #[cfg(target_arch = "x86_64")]
+                    avx512,
+                    #[cfg(target_arch = "x86_64")]
+                    avx2,
+                    portable,
+                }
+            }
+        }
+    };
+}
+pub(crate) use isa_flavours;
