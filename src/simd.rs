@@ -93,8 +93,9 @@ pub fn run_isa<J>(isa: Isa, kernels: &IsaKernels<J>, job: &mut J) {
         // SAFETY: an `Isa` of kind `Avx512` is only created by `Isa::available` after
         // `is_x86_feature_detected!` confirmed `avx512f` and `fma`, and `kernels.avx512` is
         // always a function compiled with exactly `#[target_feature(enable = "avx512f,fma")]`
-        // (every constructor — `lti`'s kernels, `batched`'s and [`isa_flavours`]' — takes it
-        // from a function declared with that attribute). It takes only safe references.
+        // (every constructor — `lti`'s kernels and [`isa_flavours`], which builds the others —
+        // takes it from a function declared with that attribute). It takes only safe
+        // references.
         IsaKind::Avx512 => unsafe { (kernels.avx512)(job) },
         #[cfg(target_arch = "x86_64")]
         // SAFETY: as above, for `avx2` + `fma` and `kernels.avx2`.
@@ -105,30 +106,37 @@ pub fn run_isa<J>(isa: Isa, kernels: &IsaKernels<J>, job: &mut J) {
     }
 }
 
-/// `mod $name` with `kernels()`: the [`IsaKernels`] of `$body` (a `fn(&mut $job)`, which
-/// should be `#[inline(always)]` so that each flavour compiles all of it for its ISA).
+/// `mod $name` with `kernels()`: the [`IsaKernels`] of `$body` (a function of `&mut $job`,
+/// which should be `#[inline(always)]` so that each flavour compiles all of it for its ISA),
+/// with the job's lifetime, if it has one, named first: `isa_flavours!(m, 'a, Job<'a>, f)`.
 macro_rules! isa_flavours {
-    ($name:ident, $job:ident $(<$lt:lifetime>)?, $body:path) => {
+    ($name:ident, $lt:lifetime, $job:ty, $body:expr) => {
+        isa_flavours!(@ $name, [$lt], $job, $body);
+    };
+    ($name:ident, $job:ty, $body:expr) => {
+        isa_flavours!(@ $name, [], $job, $body);
+    };
+    (@ $name:ident, [$($lt:lifetime)?], $job:ty, $body:expr) => {
         mod $name {
             use super::*;
 
             #[cfg(target_arch = "x86_64")]
             #[target_feature(enable = "avx512f,fma")]
-            fn avx512$(<$lt>)?(job: &mut $job$(<$lt>)?) {
-                $body(job)
+            fn avx512$(<$lt>)?(job: &mut $job) {
+                ($body)(job)
             }
 
             #[cfg(target_arch = "x86_64")]
             #[target_feature(enable = "avx2,fma")]
-            fn avx2$(<$lt>)?(job: &mut $job$(<$lt>)?) {
-                $body(job)
+            fn avx2$(<$lt>)?(job: &mut $job) {
+                ($body)(job)
             }
 
-            fn portable$(<$lt>)?(job: &mut $job$(<$lt>)?) {
-                $body(job)
+            fn portable$(<$lt>)?(job: &mut $job) {
+                ($body)(job)
             }
 
-            pub(super) fn kernels$(<$lt>)?() -> $crate::simd::IsaKernels<$job$(<$lt>)?> {
+            pub(super) fn kernels$(<$lt>)?() -> $crate::simd::IsaKernels<$job> {
                 $crate::simd::IsaKernels {
                     #[cfg(target_arch = "x86_64")]
                     avx512,

@@ -40,7 +40,7 @@ struct MonodromyJob<'a> {
     m: DMatrix<f64>,
 }
 
-isa_flavours!(monodromy_flavours, MonodromyJob<'a>, monodromy_of);
+isa_flavours!(monodromy_flavours, 'a, MonodromyJob<'a>, monodromy_of);
 
 /// y = A x by nalgebra's `gemv` arithmetic (y = A₀ x₀, then y = Aⱼ xⱼ + y column by column),
 /// the arithmetic of `&A * &x`, compiled into each ISA flavour of [`monodromy`].

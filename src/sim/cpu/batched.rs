@@ -72,7 +72,7 @@ use crate::sim::signal::MetricKind;
 use crate::sim::trajectory::{Recorder, Trajectory};
 use crate::sim::verdict::{Reason, Segments, Track};
 use crate::sim::{QpCounters, SampleOutcome, SolveTimes};
-use crate::simd::{Isa, IsaKernels, run_isa};
+use crate::simd::{Isa, isa_flavours, run_isa};
 
 /// The element type of the batched kernels.
 pub trait Real:
@@ -1878,35 +1878,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
 /// Flavours of [`run_lanes`] for one (T, L).
 macro_rules! lane_kernels {
     ($name:ident, $t:ty, $l:literal) => {
-        mod $name {
-            use super::*;
-
-            #[cfg(target_arch = "x86_64")]
-            #[target_feature(enable = "avx512f,fma")]
-            pub(super) fn avx512(job: &mut LaneJob<'_, $l>) {
-                run_lanes::<$t, $l>(job)
-            }
-
-            #[cfg(target_arch = "x86_64")]
-            #[target_feature(enable = "avx2,fma")]
-            pub(super) fn avx2(job: &mut LaneJob<'_, $l>) {
-                run_lanes::<$t, $l>(job)
-            }
-
-            pub(super) fn portable(job: &mut LaneJob<'_, $l>) {
-                run_lanes::<$t, $l>(job)
-            }
-
-            pub(super) fn kernels<'a>() -> IsaKernels<LaneJob<'a, $l>> {
-                IsaKernels {
-                    #[cfg(target_arch = "x86_64")]
-                    avx512,
-                    #[cfg(target_arch = "x86_64")]
-                    avx2,
-                    portable,
-                }
-            }
-        }
+        isa_flavours!($name, 'a, LaneJob<'a, $l>, run_lanes::<$t, $l>);
     };
 }
 
