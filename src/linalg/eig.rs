@@ -7,8 +7,9 @@
 //! exceptional shifts). Balancing matters for flight-dynamics models, whose entries span many
 //! orders of magnitude: it reduces ‖A‖ without changing eigenvalues, and the QR errors scale
 //! with ‖A‖. The last three run in the widest ISA flavour the CPU has ([`crate::simd`]; the
-//! same bits in every flavour): they are a fifth of a Monte Carlo's time on the transport
-//! model, where every sample's loop has its spectral radius computed.
+//! same bits in every flavour): with the loop monodromy they took a fifth of
+//! `gla_monte_carlo`'s time in f32 before (perf), as every sample's loop has its spectral
+//! radius computed.
 //!
 //! nalgebra's own `Schur` is not used because it has no exceptional shifts, so it can cycle on
 //! matrices such as permutations; here every loop has an explicit iteration cap, so the routines
@@ -167,9 +168,8 @@ fn dot4(x: &[f64], y: &[f64]) -> f64 {
 /// are exactly 0 over the indices left, or such a column, makes the matrix over those indices
 /// block triangular once j is moved to the end (the front): a_jj is an eigenvalue, exactly,
 /// and the others are the eigenvalues of the matrix over the indices without j. The loop
-/// monodromy of a plant with states no other state drives (the gust and lag states of
-/// `transport_gla`: 6 of its 82 loop states) so has a smaller problem for the Hessenberg QR,
-/// whose cost grows as n³.
+/// monodromies of the `transport_gla` laws so lose 6 of their 82–94 states (counted on
+/// `gla_monte_carlo`'s nominal plant) before the Hessenberg QR, whose cost grows as n³.
 #[allow(clippy::float_cmp, reason = "an exact zero entry isolates")]
 fn isolate(a: &DMatrix<f64>) -> (Vec<(f64, f64)>, Vec<usize>) {
     let mut rest: Vec<usize> = (0..a.nrows()).collect();
