@@ -128,6 +128,15 @@ pub struct GustTable {
     stations: Vec<Option<(usize, Vec<f64>)>>,
 }
 
+impl GustTable {
+    /// The steps station `si`'s values are held for, `first..end` (exactly 0 outside them);
+    /// None where the station is evaluated step by step instead.
+    pub fn span(&self, si: usize) -> Option<std::ops::Range<usize>> {
+        let (first, v) = self.stations.get(si)?.as_ref()?;
+        Some(*first..first + v.len())
+    }
+}
+
 /// The longest support a [`GustTable`] holds per station (steps); a longer one (a very slow
 /// penetration) is evaluated step by step instead.
 const GUST_TABLE_MAX: usize = 1 << 16;

@@ -319,17 +319,27 @@ pub struct LaneJob<'a, const L: usize> {
 /// A gust preview whose rule ([`preview_plan`]) is the same for every lane of a job: per
 /// lane a gust with its table, on stations of the same channels and leads, with the same
 /// hold.
-struct LaneGusts<'a, const L: usize> {
+struct LaneGusts<'a, T: Real, const L: usize> {
     /// The stations' channels and leads (whole periods).
     leads: Vec<(usize, usize)>,
     /// Per lane: the gust and its table.
     gusts: [(&'a GustInput, &'a GustTable); L],
+    /// Per station, where every lane's table holds it: the steps from the lanes' first held
+    /// one and each step's value in every lane, as the preview enters it (`0.0 +` the gust,
+    /// rounded to `T`), so an entry is one read instead of one table lookup per lane.
+    /// Exactly 0 in every lane outside them.
+    interleaved: Vec<Option<(usize, Vec<V<T, L>>)>>,
 }
 
-impl<'a, const L: usize> LaneGusts<'a, L> {
+impl<'a, T: Real, const L: usize> LaneGusts<'a, T, L> {
     /// The lanes' shared rule, if they have one, for `stations` (per lane) and controller
     /// periods of `period_s`.
-    fn of(job: &LaneJob<'a, L>, stations: &[Vec<GustStation>], period_s: f64) -> Option<Self> {
+    fn of(
+        job: &LaneJob<'a, L>,
+        stations: &[Vec<GustStation>],
+        period_s: f64,
+        dt: f64,
+    ) -> Option<Self> {
         let leads_of = |l: usize| -> Vec<(usize, usize)> {
             stations[l].iter().map(|s| (s.channel, s.lead_periods(period_s))).collect()
         };
@@ -342,7 +352,36 @@ impl<'a, const L: usize> LaneGusts<'a, L> {
         if gusts.iter().any(Option::is_none) {
             return None;
         }
-        Some(LaneGusts { leads, gusts: gusts.map(|g| g.expect("every lane has one")) })
+        let gusts = gusts.map(|g| g.expect("every lane has one"));
+        let interleaved = (0..leads.len())
+            .map(|si| {
+                let spans: Vec<_> = gusts.iter().map(|(_, t)| t.span(si)).collect::<Option<_>>()?;
+                let first = spans.iter().map(|r| r.start).min()?;
+                let end = spans.iter().map(|r| r.end).max()?;
+                let at = |m: usize| {
+                    lanes(|l| {
+                        let (g, table) = gusts[l];
+                        T::of(0.0 + g.at_step(table, si, &stations[l][si], m, dt))
+                    })
+                };
+                Some((first, (first..end).map(at).collect()))
+            })
+            .collect();
+        Some(LaneGusts { leads, gusts, interleaved })
+    }
+
+    /// Station `si`'s gust at step `m` in every lane, as the preview enters it.
+    #[inline(always)]
+    fn at(&self, si: usize, m: usize, stations: &[Vec<GustStation>], dt: f64) -> V<T, L> {
+        match &self.interleaved[si] {
+            Some((first, values)) => {
+                m.checked_sub(*first).and_then(|i| values.get(i)).copied().unwrap_or([T::ZERO; L])
+            }
+            None => lanes(|l| {
+                let (g, table) = self.gusts[l];
+                T::of(0.0 + g.at_step(table, si, &stations[l][si], m, dt))
+            }),
+        }
     }
 }
 
@@ -1284,7 +1323,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let lane_gusts = if lay.preview == 0 || any_turbulence {
         None
     } else {
-        LaneGusts::of(job, &stations, period as f64 * dt)
+        LaneGusts::<T, L>::of(job, &stations, period as f64 * dt, dt)
     };
 
     for k in 0..steps {
@@ -1437,18 +1476,16 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                 if moved < blocks {
                     ws.copy_within(spreview.at + moved * nw..spreview.end(), spreview.at);
                 }
-                if let Some(LaneGusts { leads, gusts }) = &lane_gusts {
+                if let Some(lg) = &lane_gusts {
                     // One rule for every lane, each entry read from the lanes' gust tables.
                     let (hold, at, w_at) = (job.loops[0].preview_hold, spreview.at, sw.at);
-                    preview_plan(leads, nw, k, period, hold, blocks, moved, |i, c, src| {
+                    preview_plan(&lg.leads, nw, k, period, hold, blocks, moved, |i, c, src| {
                         ws[at + i * nw + c] = match src {
                             PreviewSource::Zero => [T::ZERO; L],
                             PreviewSource::Held => ws[w_at + c],
-                            PreviewSource::Gust { station, step } => lanes(|l| {
-                                let (g, table) = gusts[l];
-                                let st = &stations[l][station];
-                                T::of(0.0 + g.at_step(table, station, st, step, dt))
-                            }),
+                            PreviewSource::Gust { station, step } => {
+                                lg.at(station, step, &stations, dt)
+                            }
                         };
                     });
                 } else {
