@@ -21,7 +21,7 @@ use squall::control::{
     self, AfterHorizon, ControllerSpec, EstimatorSpec, Law, LawSpec, MpcSettings, Terminal,
 };
 use squall::run::{self, Quiet, Results, RunOptions};
-use squall::sim::cpu::{BatchedBackend, CpuBackend};
+use squall::sim::cpu::{BatchedBackend, CpuBackend, batched};
 use squall::sim::qp::QpSettings;
 use squall::sim::{
     Backend, BackendChoice, ControllerSet, FixedSource, MetricKind, MetricSpec, NoProgress, Plan,
@@ -611,5 +611,72 @@ fn batched_lane_whose_qp_fails_holds_its_command_like_the_reference() {
             }
         }
         assert!(held > 0, "sample {s}: no tick above the ceiling");
+    }
+}
+
+#[test]
+fn batched_runs_without_verdict_tracks_equal_runs_with_them() {
+    // The Citation MPC as an unconstrained (affine) law, limits on: lanes starting far below
+    // the reference altitude saturate the elevator (the tracks judge them), near ones do not
+    // (ρ judges). A group runs first without tracks and runs again, with them, the samples
+    // that need them; every outcome must be the tracked run's in every bit, in f64 and f32,
+    // both for a mixed group and for one whose every sample is limited (which stops early).
+    let plant = common::citation();
+    let dt = 0.05;
+    let spec = ControllerSpec {
+        name: "mpc".into(),
+        period_steps: 10,
+        estimator: EstimatorSpec::FullState,
+        law: LawSpec::Mpc(MpcSettings {
+            q_outputs: vec![],
+            prediction_horizon: 20,
+            control_horizon: 5,
+            q: common::diag(&[1.0, 50.0, 10.0, 1.0, 1.0]),
+            r: common::diag(&[1e4]),
+            terminal: Terminal::Lqr,
+            after: AfterHorizon::Hold,
+            constrained: false,
+            preview: false,
+            preview_hold: false,
+            delay_compensation: 0,
+        }),
+        delay_steps: None,
+    };
+    let ctrl = control::design(&spec, &plant, dt).expect("design");
+    assert!(matches!(ctrl.law, Law::Affine(_)));
+    let h0 = [-1.0, -2500.0, -0.5, -2.0, -4000.0, -0.1];
+    let plan = citation_lanes(ctrl, dt, 1200, &h0);
+    let n = h0.len();
+    let block = squall::sim::cpu::build_block(&plan, &[0], 0..n).expect("block");
+    let loops: Vec<_> = block.loops.iter().map(|l| l[0].as_ref()).collect();
+    let scenarios: Vec<_> = block.scenarios.iter().map(|s| s.as_ref()).collect();
+    for f32 in [false, true] {
+        let mut times = squall::sim::SolveTimes::new();
+        let run = |l: &[_], s: &[_], times: &mut _| {
+            batched::run_samples(f32, &plan, l, s, &[], None, times, None).0
+        };
+        let tracked = run(&loops, &scenarios, &mut times);
+        let limited: Vec<usize> = (0..n).filter(|&s| tracked[s].limited).collect();
+        assert!(
+            !limited.is_empty() && limited.len() < n,
+            "f32 {f32}: a mix of limited and linear samples: {limited:?}"
+        );
+        for first_tracked in [false, true] {
+            let (o, needed) =
+                batched::run_samples_untracked(f32, &plan, &loops, &scenarios, &[], first_tracked);
+            assert_eq!(needed, limited.len(), "f32 {f32}, tracked {first_tracked}");
+            for (s, (x, y)) in tracked.iter().zip(&o).enumerate() {
+                assert!(same_bits(x, y), "f32 {f32}, sample {s}: {x:?}\nvs {y:?}");
+            }
+        }
+        // Every sample limited: the run without tracks stops early and all run again.
+        let (l, s): (Vec<_>, Vec<_>) = limited.iter().map(|&i| (loops[i], scenarios[i])).unzip();
+        let all = run(&l, &s, &mut times);
+        let (o, needed) = batched::run_samples_untracked(f32, &plan, &l, &s, &[], false);
+        assert_eq!(needed, l.len());
+        for (i, (x, y)) in all.iter().zip(&o).enumerate() {
+            assert!(same_bits(x, y), "f32 {f32}, limited sample {i}: {x:?}\nvs {y:?}");
+            assert!(!matches!(x.status, SampleStatus::Stable | SampleStatus::Unstable));
+        }
     }
 }

@@ -99,6 +99,17 @@ impl LaneTotals {
         self.outcome_with(plan, None)
     }
 
+    /// Whether the status comes from the verdict tracks ([`judge_tail`]): a run that did not
+    /// stop, is not judged by ρ (a limiter acted, a QP law, or ρ unknown), had no solver
+    /// failure and no persistent excitation. Nothing else reads the tracks, and nothing the
+    /// loop computes depends on them, so a kernel may leave them out of a run that turns out
+    /// not to need them and run again the lanes that do (see `batched::run_samples_untracked`).
+    pub fn needs_tracks(&self, qp: Option<&QpCounters>) -> bool {
+        let linear = !self.limited && qp.is_none() && self.rho.is_finite();
+        let failures = qp.map_or(0, |q| q.failures);
+        self.stopped.is_none() && !linear && failures == 0 && !self.persistent
+    }
+
     /// The same, for any law: `qp` holds a `Qp` law's solver counters (such a loop is never
     /// judged by ρ, and a solver failure is its status).
     pub fn outcome_with(&self, plan: &Plan, qp: Option<QpCounters>) -> SampleOutcome {
@@ -119,7 +130,10 @@ impl LaneTotals {
                 (SampleStatus::SolverFailed, Evidence::of(Reason::SolverFailure))
             }
             None if self.persistent => (SampleStatus::Bounded, Evidence::of(Reason::Bounded)),
-            None => judge_tail(&self.tracks, &plan.settings.verdict),
+            None => {
+                debug_assert!(self.needs_tracks(qp.as_ref()), "the tracks judge exactly here");
+                judge_tail(&self.tracks, &plan.settings.verdict)
+            }
         };
         let complete = stop.is_none();
         let count = self.steps;

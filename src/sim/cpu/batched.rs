@@ -37,6 +37,14 @@
 //! lane ([`crate::sim::plan::Scenario::preview_entries`]; with turbulence, the whole block).
 //! The divergence tests take one pass over x with per-lane maxima in registers.
 //!
+//! Verdict tracks: only a run that a limiter acted on (or a QP law, or ρ unknown) is judged
+//! by them ([`LaneTotals::needs_tracks`]), and the loop never reads them, so an `Affine` or
+//! `Zero` law's group runs first without them and runs again, with them, just the samples
+//! that turn out to need them ([`run_samples_untracked`]); a group whose every sample has
+//! been limited stops there. The outcomes are those of a tracked run bit for bit; the runner
+//! starts a law's next group tracked when most of the last one needed the tracks (the
+//! `gla_monte_carlo` du = 3 law, whose every run saturates), which changes only the time.
+//!
 //! Products: a matrix every lane shares bit for bit (the nominal law and estimator, and the
 //! plant when the lanes are runs of one plant variant) is broadcast entry by entry. In the
 //! narrow kernels ([`PLANT_LANES_F64`], [`PLANT_LANES_F32`]: 64 bytes per lane vector) its
@@ -310,8 +318,16 @@ pub struct LaneJob<'a, const L: usize> {
     pub qp: Option<LaneQp<'a>>,
     /// Record lane 0's first n steps.
     pub record: Option<usize>,
+    /// Keep the verdict tracks (false: leave them out, see [`run_samples_untracked`]; only
+    /// for `Affine` and `Zero` laws without a recording).
+    pub tracks: bool,
     /// Results per lane (filled by the kernel).
     pub out: Vec<SampleOutcome>,
+    /// Lanes (of the samples) whose outcome needs the tracks ([`LaneTotals::needs_tracks`]),
+    /// filled by the kernel. A run without tracks that finds every sample needing them
+    /// stops early (their outcomes are then void); either way they must be run again with
+    /// tracks.
+    pub needs_tracks: Vec<usize>,
     /// Lane 0's histories, when recorded.
     pub trajectory: Option<Trajectory>,
 }
@@ -965,6 +981,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let mixer = ld0.mixer;
     let zero_law = matches!(ld0.law, LoopLaw::Zero);
     let qp_law = matches!(ld0.law, LoopLaw::Qp(_));
+    let keep_tracks = job.tracks || qp_law || job.record.is_some();
     let mut qp = job.qp.take();
     let samples = job.samples.clamp(1, L);
     let kalman = ld0.kalman.as_ref();
@@ -1056,8 +1073,10 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let ke_y = kal(|k| &k.m_y);
     let ke_l = kal(|k| &k.l);
     let est_at = [sxe.at, su_est.at, sw.at];
-    let ke_tiles =
-        (dense_tiles(&ke_y, &plant_parts, &est_at), dense_tiles(&ke_x, &plant_parts, &est_at));
+    let ke_y_tiles = dense_tiles(&ke_y, &plant_parts, &est_at);
+    // The predictor's update in full, tiled: only for a step where x̂ is not finite in some
+    // lane, so built when one first comes.
+    let mut ke_x_dense: Option<Option<Tiles<T>>> = None;
     // The predictor's state update on a step where x̂ is finite in every lane leaves out the
     // entries that are zero in every lane (in modal coordinates its state matrix is block
     // diagonal, see `LoopKalman`); x̂ is not one of the tested states, so the kernel checks
@@ -1295,6 +1314,9 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     // (`vmaskmovpd`), which AMD Zen microcodes (llvm/llvm-project#213195, fixed after LLVM
     // 22). Different address expressions keep it a plain load, min/max or blend, and store.
     let zero = std::hint::black_box(0usize);
+    // A run without tracks stopped because every sample needs them.
+    let mut untracked_void = false;
+    let persistent: V<bool, L> = lanes(|l| job.scenarios[l].persistent());
 
     // Per-lane work that most steps skip: the earliest pending reference step of any lane,
     // the steps where some lane's gust can be non-zero (outside them it is exactly 0, as `w`
@@ -1606,6 +1628,15 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
             limited[l] |= any[l] != 0 && alive[l];
             any_at[l] += any_at_now[l];
         }
+        // Without tracks: once every sample still running has been limited (and is not
+        // judged as persistently excited), each needs the tracks and will run again.
+        if !keep_tracks
+            && (0..samples).all(|l| !alive[l] || (limited[l] && !persistent[l]))
+            && (0..samples).any(|l| alive[l])
+        {
+            untracked_void = true;
+            break;
+        }
         if mixer {
             for j in 0..na {
                 for l in 0..L {
@@ -1647,7 +1678,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         }
         if tick && kalman.is_some() {
             let ze: [&[V<T, L>]; 3] = [sxe.of(&ws), su_est.of(&ws), sw.of(&ws)];
-            match &ke_tiles.0 {
+            match &ke_y_tiles {
                 Some(t) => affine_tiles(t, &ws, None, &mut pred),
                 None => with_coefs!(&ke_y, |m| affine_parts(m, &ze, None, &mut pred)),
             }
@@ -1677,7 +1708,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                     )),
                 }
             } else {
-                match &ke_tiles.1 {
+                match ke_x_dense.get_or_insert_with(|| dense_tiles(&ke_x, &plant_parts, &est_at)) {
                     Some(t) => affine_tiles(t, &ws, None, &mut xe_pred),
                     None => with_coefs!(&ke_x, |m| affine_parts(m, &ze, None, &mut xe_pred)),
                 }
@@ -1804,7 +1835,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         count += 1;
         // Verdict tracks on [x; a_cmd] (the reference's `Track::push`, per lane).
         let phase = segments.phase(k);
-        for i in 0..tracks.len() {
+        for i in 0..if keep_tracks { tracks.len() } else { 0 } {
             let v = if i < nx { &ws[sx.at + i] } else { &a_cmd[i - nx] };
             // Each accumulator is read at `i` and written at `i + zero` (see `zero`).
             update(&mut tracks, i, zero, |t| &mut t.lo, |l, a| sel_min(a, v[l]));
@@ -1859,6 +1890,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     }
 
     // Per lane: the totals, turned into status and metrics as every backend does.
+    let mut needs_tracks = Vec::new();
     job.out = (0..L)
         .map(|l| {
             let totals = LaneTotals {
@@ -1906,9 +1938,17 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                 persistent: job.scenarios[l].persistent(),
                 mixer,
             };
-            totals.outcome_with(plan, qp_law.then(|| qp_scratch.counters[l].clone()))
+            let counters = qp_law.then(|| qp_scratch.counters[l].clone());
+            if l < samples && (untracked_void || totals.needs_tracks(counters.as_ref())) {
+                needs_tracks.push(l);
+            }
+            totals.outcome_with(plan, counters)
         })
         .collect();
+    if untracked_void {
+        needs_tracks = (0..samples).collect();
+    }
+    job.needs_tracks = needs_tracks;
     job.trajectory = recorder.map(Recorder::finish);
 }
 
@@ -1945,6 +1985,7 @@ pub const PLANT_LANES_F32: usize = 16;
 
 /// Runs up to `L` samples (loops and scenarios; fewer are padded by repeating the last) in
 /// `kernel`; returns one outcome per given sample and lane 0's trajectory.
+#[allow(clippy::too_many_arguments, reason = "the group and what it reads")]
 fn run_group<'a, const L: usize>(
     kernel: impl FnOnce(&mut LaneJob<'a, L>),
     plan: &'a Plan,
@@ -1953,7 +1994,8 @@ fn run_group<'a, const L: usize>(
     gusts: &'a [Option<Arc<GustTable>>],
     qp: Option<LaneQp<'a>>,
     record: Option<usize>,
-) -> (Vec<SampleOutcome>, Option<Trajectory>) {
+    tracks: bool,
+) -> Group {
     let n = loops.len();
     assert!((1..=L).contains(&n), "a group holds 1..={L} samples, not {n}");
     let pick = |i: usize| i.min(n - 1);
@@ -1965,12 +2007,22 @@ fn run_group<'a, const L: usize>(
         samples: n,
         qp,
         record,
+        tracks,
         out: Vec::new(),
+        needs_tracks: Vec::new(),
         trajectory: None,
     };
     kernel(&mut job);
     job.out.truncate(n);
-    (job.out, job.trajectory)
+    Group { out: job.out, trajectory: job.trajectory, needs_tracks: job.needs_tracks }
+}
+
+/// What one kernel call returns: the samples' outcomes, lane 0's trajectory when recorded,
+/// and the samples whose outcome needs the verdict tracks (`LaneJob::needs_tracks`).
+struct Group {
+    out: Vec<SampleOutcome>,
+    trajectory: Option<Trajectory>,
+    needs_tracks: Vec<usize>,
 }
 
 /// Runs a group of 1 to [`LANES_F64`] (f64) or [`LANES_F32`] (f32) samples in the batched
@@ -1990,6 +2042,54 @@ pub fn run_samples<'a>(
     solve_times: &'a mut SolveTimes,
     record: Option<usize>,
 ) -> (Vec<SampleOutcome>, Option<Trajectory>) {
+    let g = run_kernel(f32_lanes, plan, loops, scenarios, gusts, qp, solve_times, record, true);
+    (g.out, g.trajectory)
+}
+
+/// [`run_samples`] of an `Affine` or `Zero` law, first without the verdict tracks: they
+/// cost about a tenth of the kernel's time, and they judge only the samples a limiter
+/// acted on. The samples whose outcome needs them ([`LaneTotals::needs_tracks`]) run again
+/// with them, so every outcome is the one [`run_samples`] gives, bit for bit (the loop does
+/// not read its tracks); a run in which every sample has been limited stops as soon as that
+/// is so. `tracked` chooses the order instead (run once with the tracks; for laws whose
+/// samples mostly need them). Returns the outcomes and how many of the samples needed the
+/// tracks, from which the caller chooses `tracked` for the next group (the choice changes
+/// only the time taken).
+pub fn run_samples_untracked<'a>(
+    f32_lanes: bool,
+    plan: &'a Plan,
+    loops: &[&'a LoopData],
+    scenarios: &[&'a Scenario],
+    gusts: &'a [Option<Arc<GustTable>>],
+    tracked: bool,
+) -> (Vec<SampleOutcome>, usize) {
+    let mut times = SolveTimes::new();
+    let g = run_kernel(f32_lanes, plan, loops, scenarios, gusts, None, &mut times, None, tracked);
+    let (mut out, again) = (g.out, g.needs_tracks);
+    if !tracked && !again.is_empty() {
+        let pick = |i: &usize| (loops[*i], scenarios[*i], gusts.get(*i).cloned().flatten());
+        let (l, s, g): (Vec<_>, Vec<_>, Vec<_>) = again.iter().map(pick).collect();
+        let (redo, _) = run_samples(f32_lanes, plan, &l, &s, &g, None, &mut times, None);
+        for (&i, o) in again.iter().zip(redo) {
+            out[i] = o;
+        }
+    }
+    (out, again.len())
+}
+
+/// The kernel call of [`run_samples`], with or without the verdict tracks.
+#[allow(clippy::too_many_arguments, reason = "the group and what it reads")]
+fn run_kernel<'a>(
+    f32_lanes: bool,
+    plan: &'a Plan,
+    loops: &[&'a LoopData],
+    scenarios: &[&'a Scenario],
+    gusts: &'a [Option<Arc<GustTable>>],
+    qp: Option<&'a mut QpSolver>,
+    solve_times: &'a mut SolveTimes,
+    record: Option<usize>,
+    tracks: bool,
+) -> Group {
     let isa = Isa::best();
     let qp = qp.map(|solver| LaneQp { solver, times: solve_times });
     let one_plant = loops.iter().all(|d| std::ptr::eq(*d, loops[0]));
@@ -1998,32 +2098,32 @@ pub fn run_samples<'a>(
         (false, 1) => {
             let kernels = f64_one_lane::kernels();
             let kernel = |job: &mut LaneJob<'a, 1>| run_isa(isa, &kernels, job);
-            run_group(kernel, plan, loops, scenarios, gusts, qp, record)
+            run_group(kernel, plan, loops, scenarios, gusts, qp, record, tracks)
         }
         (true, 1) => {
             let kernels = f32_one_lane::kernels();
             let kernel = |job: &mut LaneJob<'a, 1>| run_isa(isa, &kernels, job);
-            run_group(kernel, plan, loops, scenarios, gusts, qp, record)
+            run_group(kernel, plan, loops, scenarios, gusts, qp, record, tracks)
         }
         (false, n) if one_plant && n <= small => {
             let kernels = f64_plant_lanes::kernels();
             let kernel = |job: &mut LaneJob<'a, PLANT_LANES_F64>| run_isa(isa, &kernels, job);
-            run_group(kernel, plan, loops, scenarios, gusts, qp, record)
+            run_group(kernel, plan, loops, scenarios, gusts, qp, record, tracks)
         }
         (true, n) if one_plant && n <= small => {
             let kernels = f32_plant_lanes::kernels();
             let kernel = |job: &mut LaneJob<'a, PLANT_LANES_F32>| run_isa(isa, &kernels, job);
-            run_group(kernel, plan, loops, scenarios, gusts, qp, record)
+            run_group(kernel, plan, loops, scenarios, gusts, qp, record, tracks)
         }
         (false, _) => {
             let kernels = f64_lanes::kernels();
             let kernel = |job: &mut LaneJob<'a, LANES_F64>| run_isa(isa, &kernels, job);
-            run_group(kernel, plan, loops, scenarios, gusts, qp, record)
+            run_group(kernel, plan, loops, scenarios, gusts, qp, record, tracks)
         }
         (true, _) => {
             let kernels = f32_lanes::kernels();
             let kernel = |job: &mut LaneJob<'a, LANES_F32>| run_isa(isa, &kernels, job);
-            run_group(kernel, plan, loops, scenarios, gusts, qp, record)
+            run_group(kernel, plan, loops, scenarios, gusts, qp, record, tracks)
         }
     }
 }

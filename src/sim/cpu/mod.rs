@@ -103,12 +103,19 @@ pub struct CpuBackend {
 }
 
 /// A worker's reusable solvers: per asked controller, the last design it solved for.
-pub(crate) struct Solvers(Vec<Option<(usize, QpSolver)>>);
+pub(crate) struct Solvers {
+    /// Per asked controller: the design its solver was set up for, and the solver.
+    qp: Vec<Option<(usize, QpSolver)>>,
+    /// Per asked controller: whether its next group of an `Affine` or `Zero` law runs with
+    /// the verdict tracks from the start (its last group's samples mostly needed them; see
+    /// [`batched::run_samples_untracked`]). A choice of speed only: the outcomes are the same.
+    tracked: Vec<bool>,
+}
 
 impl Solvers {
     /// No solver yet, for `controllers` asked controllers.
     pub(crate) fn new(controllers: usize) -> Self {
-        Solvers((0..controllers).map(|_| None).collect())
+        Solvers { qp: (0..controllers).map(|_| None).collect(), tracked: vec![false; controllers] }
     }
 
     /// The solver of asked controller `slot` for `design` (None unless a `Qp` law), set up
@@ -121,13 +128,13 @@ impl Solvers {
     ) -> Result<Option<&mut QpSolver>, SimError> {
         let Law::Qp(q) = &design.law else { return Ok(None) };
         let key = Arc::as_ptr(design) as usize;
-        if self.0[slot].as_ref().is_none_or(|(k, _)| *k != key) {
+        if self.qp[slot].as_ref().is_none_or(|(k, _)| *k != key) {
             let solver = QpSolver::new(q, settings)
                 .map_err(|message| SimError::QpSetup { controller: design.name.clone(), message })?
                 .with_explicit(design.explicit.clone());
-            self.0[slot] = Some((key, solver));
+            self.qp[slot] = Some((key, solver));
         }
-        Ok(self.0[slot].as_mut().map(|(_, s)| s))
+        Ok(self.qp[slot].as_mut().map(|(_, s)| s))
     }
 }
 
@@ -343,16 +350,15 @@ impl BatchedBackend {
                     let same = block.designs[start..end].iter();
                     end = start + same.take_while(|d| Arc::ptr_eq(&d[slot], design)).count();
                 }
-                let (o, _) = batched::run_samples(
-                    f32,
-                    plan,
-                    &loops[start..end],
-                    &scenarios[start..end],
-                    &gusts[start..end],
-                    solver,
-                    slot_times,
-                    None,
-                );
+                let (l, s, g) = (&loops[start..end], &scenarios[start..end], &gusts[start..end]);
+                let o = if solver.is_none() && !loops[start].is_qp() {
+                    let tracked = solvers.tracked[slot];
+                    let (o, needed) = batched::run_samples_untracked(f32, plan, l, s, g, tracked);
+                    solvers.tracked[slot] = 2 * needed > end - start;
+                    o
+                } else {
+                    batched::run_samples(f32, plan, l, s, g, solver, slot_times, None).0
+                };
                 outcomes.extend(o);
                 start = end;
             }
