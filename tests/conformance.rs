@@ -534,17 +534,10 @@ fn same_bits(a: &SampleOutcome, b: &SampleOutcome) -> bool {
         && a.metrics.iter().zip(&b.metrics).all(|(x, y)| x.to_bits() == y.to_bits())
 }
 
-#[test]
-fn batched_lane_whose_qp_fails_holds_its_command_like_the_reference() {
-    // The Citation MPC (|δe| ≤ 0.5 rad on every move) with two rows more, |m₁| ≤ T − h: the
-    // QP is infeasible while the altitude h is above T = −10 m, Clarabel certifies it, the
-    // step fails and the lane holds its previous command. The lanes start at different
-    // altitudes, so they fail at different ticks; the lane starting above T fails from its
-    // first tick (holding 0). Each lane must equal the scalar reference in every bit,
-    // counters included, and a failed tick must leave the command as it was.
-    let plant = common::citation();
-    let dt = 0.05;
-    let spec = ControllerSpec {
+/// The Citation MPC of these tests (every 10 steps, N = 20, N_c = 5, full state), as a `Qp`
+/// law when `constrained`, else as its unconstrained `Affine` law.
+fn citation_mpc(constrained: bool) -> ControllerSpec {
+    ControllerSpec {
         name: "mpc".into(),
         period_steps: 10,
         estimator: EstimatorSpec::FullState,
@@ -556,13 +549,26 @@ fn batched_lane_whose_qp_fails_holds_its_command_like_the_reference() {
             r: common::diag(&[1e4]),
             terminal: Terminal::Lqr,
             after: AfterHorizon::Hold,
-            constrained: true,
+            constrained,
             preview: false,
             preview_hold: false,
             delay_compensation: 0,
         }),
         delay_steps: None,
-    };
+    }
+}
+
+#[test]
+fn batched_lane_whose_qp_fails_holds_its_command_like_the_reference() {
+    // The Citation MPC (|δe| ≤ 0.5 rad on every move) with two rows more, |m₁| ≤ T − h: the
+    // QP is infeasible while the altitude h is above T = −10 m, Clarabel certifies it, the
+    // step fails and the lane holds its previous command. The lanes start at different
+    // altitudes, so they fail at different ticks; the lane starting above T fails from its
+    // first tick (holding 0). Each lane must equal the scalar reference in every bit,
+    // counters included, and a failed tick must leave the command as it was.
+    let plant = common::citation();
+    let dt = 0.05;
+    let spec = citation_mpc(true);
     let mut ctrl = control::design(&spec, &plant, dt).expect("design");
     let ceiling = -10.0;
     let Law::Qp(q) = &mut ctrl.law else { panic!("a constrained MPC is a QP law") };
@@ -623,25 +629,7 @@ fn batched_runs_without_verdict_tracks_equal_runs_with_them() {
     // both for a mixed group and for one whose every sample is limited (which stops early).
     let plant = common::citation();
     let dt = 0.05;
-    let spec = ControllerSpec {
-        name: "mpc".into(),
-        period_steps: 10,
-        estimator: EstimatorSpec::FullState,
-        law: LawSpec::Mpc(MpcSettings {
-            q_outputs: vec![],
-            prediction_horizon: 20,
-            control_horizon: 5,
-            q: common::diag(&[1.0, 50.0, 10.0, 1.0, 1.0]),
-            r: common::diag(&[1e4]),
-            terminal: Terminal::Lqr,
-            after: AfterHorizon::Hold,
-            constrained: false,
-            preview: false,
-            preview_hold: false,
-            delay_compensation: 0,
-        }),
-        delay_steps: None,
-    };
+    let spec = citation_mpc(false);
     let ctrl = control::design(&spec, &plant, dt).expect("design");
     assert!(matches!(ctrl.law, Law::Affine(_)));
     let h0 = [-1.0, -2500.0, -0.5, -2.0, -4000.0, -0.1];

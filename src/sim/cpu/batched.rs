@@ -2048,13 +2048,13 @@ pub fn run_samples<'a>(
 
 /// [`run_samples`] of an `Affine` or `Zero` law, first without the verdict tracks, which
 /// judge only the samples a limiter acted on (leaving them out took 9% off the simulate
-/// time of `gla_monte_carlo`'s LQG in f32 on the 2-core AMD EPYC VM). The samples whose outcome needs them ([`LaneTotals::needs_tracks`]) run again
-/// with them, so every outcome is the one [`run_samples`] gives, bit for bit (the loop does
-/// not read its tracks); a run in which every sample has been limited stops as soon as that
-/// is so. `tracked` chooses the order instead (run once with the tracks; for laws whose
-/// samples mostly need them). Returns the outcomes and how many of the samples needed the
-/// tracks, from which the caller chooses `tracked` for the next group (the choice changes
-/// only the time taken).
+/// time of `gla_monte_carlo`'s LQG in f32 on the 2-core AMD EPYC VM). The samples whose
+/// outcome needs them ([`LaneTotals::needs_tracks`]) run again with them, so every outcome
+/// is the one [`run_samples`] gives, bit for bit (the loop does not read its tracks); a run
+/// in which every sample has been limited stops as soon as that is so. `tracked` runs the
+/// group once, with the tracks, instead (for laws whose samples mostly need them). Returns
+/// the outcomes and how many of the samples needed the tracks, from which the caller
+/// chooses `tracked` for the next group (the choice changes only the time taken).
 pub fn run_samples_untracked<'a>(
     f32_lanes: bool,
     plan: &'a Plan,
