@@ -99,21 +99,10 @@ impl LaneTotals {
         self.outcome_with(plan, None)
     }
 
-    /// Whether the status comes from the verdict tracks ([`judge_tail`]): a run that did not
-    /// stop, is not judged by ρ (a limiter acted, a QP law, or ρ unknown), had no solver
-    /// failure and no persistent excitation. Nothing else reads the tracks, and nothing the
-    /// loop computes depends on them, so a kernel may leave them out of a run that turns out
-    /// not to need them and run again the lanes that do (see `batched::run_samples_untracked`).
-    pub fn needs_tracks(&self, qp: Option<&QpCounters>) -> bool {
-        let linear = !self.limited && qp.is_none() && self.rho.is_finite();
-        let failures = qp.map_or(0, |q| q.failures);
-        self.stopped.is_none() && !linear && failures == 0 && !self.persistent
-    }
-
     /// The same, for any law: `qp` holds a `Qp` law's solver counters (such a loop is never
     /// judged by ρ, and a solver failure is its status).
     pub fn outcome_with(&self, plan: &Plan, qp: Option<QpCounters>) -> SampleOutcome {
-        let linear = !self.limited && qp.is_none() && self.rho.is_finite();
+        let linear = self.linear(qp.is_some());
         let failures = qp.as_ref().map_or(0, |q| q.failures);
         let stop = self.stopped;
         let (status, evidence) = match stop {
@@ -182,5 +171,21 @@ impl LaneTotals {
             metrics,
             qp: qp.unwrap_or_default(),
         }
+    }
+
+    /// Whether the status comes from the verdict tracks ([`judge_tail`]): a run that did not
+    /// stop, is not judged by ρ (a limiter acted, a QP law, or ρ unknown), had no solver
+    /// failure and no persistent excitation. Nothing else reads the tracks, and nothing the
+    /// loop computes depends on them, so a kernel may leave them out of a run that turns out
+    /// not to need them and run again the lanes that do (see `batched::run_samples_untracked`).
+    pub fn needs_tracks(&self, qp: Option<&QpCounters>) -> bool {
+        let failures = qp.map_or(0, |q| q.failures);
+        self.stopped.is_none() && !self.linear(qp.is_some()) && failures == 0 && !self.persistent
+    }
+
+    /// Whether the loop is judged by ρ: an affine law (not `qp`) that no limiter acted on,
+    /// with ρ known.
+    fn linear(&self, qp: bool) -> bool {
+        !self.limited && !qp && self.rho.is_finite()
     }
 }
