@@ -144,6 +144,7 @@
 //!   mass (stiffness × freq_scale_i²).
 
 use std::f64::consts::PI;
+use std::sync::{Arc, Mutex};
 
 use nalgebra::{DMatrix, DVector};
 
@@ -206,12 +207,48 @@ const MODES: [Shape; 7] = [
 pub struct TransportGla {
     aero: Aero,
     params: Vec<ParamInfo>,
+    /// The mode shapes' integrals of the geometries built last ([`Shapes`]; at most
+    /// [`SHAPES_KEPT`]), so that builds differing only in Mach, altitude or the frequency
+    /// scales (a Monte Carlo over the flight point) compute them once.
+    shapes: Mutex<Vec<(Aircraft, Arc<Shapes>)>>,
 }
+
+/// Geometries whose [`Shapes`] a family keeps.
+const SHAPES_KEPT: usize = 8;
 
 impl TransportGla {
     /// The family with the given aerodynamic model.
     pub fn new(aero: Aero) -> Self {
-        TransportGla { aero, params: parameters() }
+        TransportGla { aero, params: parameters(), shapes: Mutex::new(Vec::new()) }
+    }
+
+    /// `air`'s modes, their integrals from the family's cache when a build of the same
+    /// geometry and masses computed them. They are a function of those alone, computed the
+    /// same way either way, so the model does not depend on what was built before.
+    fn mode_set(&self, air: &Aircraft) -> ModeSet {
+        let key = air.shape_key();
+        let kept = |c: &[(Aircraft, Arc<Shapes>)]| {
+            c.iter().find(|(k, _)| *k == key).map(|(_, s)| s.clone())
+        };
+        let lock = || self.shapes.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+        // The guard of this look-up ends with its statement, before the insertion below.
+        let known = kept(&lock());
+        let shapes = match known {
+            Some(s) => s,
+            None => {
+                // Computed outside the lock: other threads' builds go on meanwhile.
+                let s = Arc::new(Shapes::of(air));
+                let mut cache = lock();
+                if kept(&cache).is_none() {
+                    if cache.len() == SHAPES_KEPT {
+                        cache.remove(0);
+                    }
+                    cache.push((key, s.clone()));
+                }
+                s
+            }
+        };
+        ModeSet::with_shapes(air, &shapes)
     }
 }
 
@@ -287,7 +324,7 @@ impl ModelFamily for TransportGla {
 
     fn build(&self, values: &[f64]) -> Result<Plant, ModelError> {
         let air = Aircraft::from_values(self.name(), &self.params, values)?;
-        let modes = ModeSet::new(&air);
+        let modes = self.mode_set(&air);
         let model = assemble(&air, &modes, self.aero);
         model.validate()?;
         let mut actuation = Actuation::direct(&model.inputs);
@@ -360,7 +397,7 @@ fn units(model: &StateSpace) -> Units {
 }
 
 /// Validated numbers of one build: geometry, masses and the flight condition.
-#[derive(Debug, Clone)]
+#[derive(Debug, Clone, PartialEq)]
 struct Aircraft {
     mach: f64,
     altitude: f64,
@@ -502,6 +539,20 @@ impl Aircraft {
         Ok(air)
     }
 
+    /// What the mode shapes' integrals ([`Shapes`]) depend on: the aircraft without its
+    /// flight point (Mach, altitude and what follows from them) and frequency scales.
+    fn shape_key(&self) -> Aircraft {
+        Aircraft {
+            mach: 0.0,
+            altitude: 0.0,
+            v: 0.0,
+            qbar: 0.0,
+            rho: 0.0,
+            freq_scale: [0.0; 7],
+            ..self.clone()
+        }
+    }
+
     /// Wing aerodynamic-centre position (x aft of the cg), m.
     fn wing_ac_x(&self) -> f64 {
         -self.wing_ac_ahead
@@ -602,7 +653,28 @@ struct ModeSet {
     rotation: [f64; 7],
     /// 1/√(generalised mass) of each free–free shape.
     scale: [f64; 7],
+    /// Per mode, ∫ m h y and ∫ i_α θ over one wing per unit η_i (normalised shape with its
+    /// counter-motion): the root bending moment and torsion over ω_i².
+    root: [(f64, f64); 7],
     air: Aircraft,
+}
+
+/// The part of a [`ModeSet`] that is a function of the geometry and the masses alone (every
+/// quadrature over the mode shapes: hyperbolic and circular functions at 400 intervals per
+/// component), not of the flight point or the frequencies.
+#[derive(Debug)]
+struct Shapes {
+    translation: [f64; 7],
+    rotation: [f64; 7],
+    scale: [f64; 7],
+    root: [(f64, f64); 7],
+}
+
+impl Shapes {
+    fn of(air: &Aircraft) -> Self {
+        let m = ModeSet::new(air);
+        Shapes { translation: m.translation, rotation: m.rotation, scale: m.scale, root: m.root }
+    }
 }
 
 /// Composite Simpson rule on [a, b] with `n` (even) intervals.
@@ -644,6 +716,7 @@ impl ModeSet {
             translation: [0.0; 7],
             rotation: [0.0; 7],
             scale: [1.0; 7],
+            root: [(0.0, 0.0); 7],
             air: air.clone(),
         };
         for i in 0..7 {
@@ -655,7 +728,14 @@ impl ModeSet {
             set.rotation[i] = r;
             set.scale[i] = 1.0 / mu.sqrt();
         }
+        set.root = std::array::from_fn(|i| set.root_integrals(i));
         set
+    }
+
+    /// `air`'s modes with the integrals `shapes` of its geometry (see [`Shapes`]).
+    fn with_shapes(air: &Aircraft, shapes: &Shapes) -> Self {
+        let Shapes { translation, rotation, scale, root } = *shapes;
+        ModeSet { omega: air.omega(), translation, rotation, scale, root, air: air.clone() }
     }
 
     /// The component shape of mode `i` at `site`: (plunge up, twist nose up), unnormalised.
@@ -723,12 +803,18 @@ impl ModeSet {
 
     /// Root bending moment and root torsion per unit η_i (one wing, mode-displacement method).
     fn root_loads(&self, i: usize) -> (f64, f64) {
-        let air = &self.air;
         let w2 = self.omega[i] * self.omega[i];
+        let (bend, tors) = self.root[i];
+        (w2 * bend, w2 * tors)
+    }
+
+    /// [`ModeSet::root`] of mode `i`, by quadrature.
+    fn root_integrals(&self, i: usize) -> (f64, f64) {
+        let air = &self.air;
         let wing = Sampled::new(0.0, air.wing_span, QUADRATURE, |y| (self.at(i, Site::Wing(y)), y));
         let bend = wing.integral(|&(at, y)| air.wing_mass * at.0 * y);
         let tors = wing.integral(|&(at, _)| air.wing_inertia * at.1);
-        (w2 * bend, w2 * tors)
+        (bend, tors)
     }
 }
 
@@ -1452,6 +1538,36 @@ mod tests {
         assert!(e.contains("`mach`"), "{e}");
         let e = f.build(&values(&f, &[("wing_strips", 2.5)])).expect_err("strips").to_string();
         assert!(e.contains("`wing_strips`"), "{e}");
+    }
+
+    /// The family's cache of mode-shape integrals changes no build: one family building a
+    /// sequence of flight points, frequency scales and geometries (each geometry twice, so the
+    /// second build reads the cache) gives every model bit for bit as a fresh family does, and
+    /// a geometry or mass change is not served from another geometry's entry.
+    #[test]
+    fn shapes_cache_gives_every_build_bit_for_bit() {
+        let cases: [&[(&str, f64)]; 6] = [
+            &[],
+            &[("mach", 0.31), ("freq_scale_1", 0.8)],
+            &[("mass_scale", 1.2)],
+            &[("mass_scale", 1.2), ("mach", 0.45), ("altitude_m", 3000.0)],
+            &[("wing_semispan_m", 9.0), ("freq_scale_3", 1.3)],
+            &[("mach", 0.5)],
+        ];
+        let shared = family(Aero::Unsteady);
+        let matrices = |p: &Plant| {
+            let m = &p.model;
+            [&m.a, &m.b, &m.bw, &m.c, &m.d, &m.dw].map(|x| x.iter().map(|v| v.to_bits()).collect())
+        };
+        for (round, overrides) in cases.iter().chain(&cases).enumerate() {
+            let fresh = family(Aero::Unsteady);
+            let want: [Vec<u64>; 6] =
+                matrices(&fresh.build(&values(&fresh, overrides)).expect("fresh"));
+            let got = matrices(&shared.build(&values(&shared, overrides)).expect("cached"));
+            assert!(got == want, "build {round} ({overrides:?}) differs from a fresh family's");
+        }
+        // Three geometries (the nominal, mass_scale 1.2, the longer wing), each kept once.
+        assert_eq!(shared.shapes.lock().expect("lock").len(), 3);
     }
 
     /// Open-loop peak |M_bend| per CS-25.341(a) gust gradient H (m, N m) at 5 km, F_g = 1: ZOH
