@@ -340,11 +340,46 @@ struct LaneGusts<'a, T: Real, const L: usize> {
     leads: Vec<(usize, usize)>,
     /// Per lane: the gust and its table.
     gusts: [(&'a GustInput, &'a GustTable); L],
-    /// Per station, where every lane's table holds it: the steps from the lanes' first held
-    /// one and each step's value in every lane, as the preview enters it (`0.0 +` the gust,
-    /// rounded to `T`), so an entry is one read instead of one table lookup per lane.
-    /// Exactly 0 in every lane outside them.
-    interleaved: Vec<Option<(usize, Vec<V<T, L>>)>>,
+    /// The lanes' [`station_tables`] (every lane has a gust here): an entry is one read
+    /// instead of one table lookup per lane.
+    interleaved: Vec<Option<StationTable<T, L>>>,
+}
+
+/// One gust station's values in every lane from the lanes' first held step on (see
+/// [`station_tables`]).
+type StationTable<T, const L: usize> = (usize, Vec<V<T, L>>);
+
+/// Per gust station, where every lane with a gust has it tabulated ([`GustTable::held`]): the
+/// steps from the lanes' first held one to their last, and each step's value in every lane as
+/// the loop enters it, `T::of(0.0 + g)` (the plant's disturbance and the preview both start
+/// from `0.0` in `f64` and add the station's gust), so `GustInput::at_step`'s value, read from
+/// the lanes' tables in one pass each. Exactly 0 in a lane outside its own held steps (the
+/// gust is 0 there) and in a lane without a gust. None for a station some lane evaluates step
+/// by step.
+fn station_tables<T: Real, const L: usize>(
+    job: &LaneJob<'_, L>,
+    stations: &[Vec<GustStation>],
+) -> Vec<Option<StationTable<T, L>>> {
+    let count = stations.iter().map(Vec::len).max().unwrap_or(0);
+    let table = |si: usize| -> Option<StationTable<T, L>> {
+        let mut held: [Option<(usize, &[f64])>; L] = [None; L];
+        for (l, h) in held.iter_mut().enumerate() {
+            if !stations[l].is_empty() {
+                (si < stations[l].len()).then_some(())?;
+                *h = Some(job.gusts[l]?.held(si)?);
+            }
+        }
+        let first = held.iter().flatten().map(|h| h.0).min()?;
+        let end = held.iter().flatten().map(|h| h.0 + h.1.len()).max()?;
+        let mut values = vec![[T::ZERO; L]; end - first];
+        for (l, (start, g)) in held.iter().enumerate().filter_map(|(l, h)| Some((l, (*h)?))) {
+            for (v, &x) in values[start - first..].iter_mut().zip(g) {
+                v[l] = T::of(0.0 + x);
+            }
+        }
+        Some((first, values))
+    };
+    (0..count).map(table).collect()
 }
 
 impl<'a, T: Real, const L: usize> LaneGusts<'a, T, L> {
@@ -353,8 +388,8 @@ impl<'a, T: Real, const L: usize> LaneGusts<'a, T, L> {
     fn of(
         job: &LaneJob<'a, L>,
         stations: &[Vec<GustStation>],
+        tables: &[Option<StationTable<T, L>>],
         period_s: f64,
-        dt: f64,
     ) -> Option<Self> {
         let leads_of = |l: usize| -> Vec<(usize, usize)> {
             stations[l].iter().map(|s| (s.channel, s.lead_periods(period_s))).collect()
@@ -369,20 +404,7 @@ impl<'a, T: Real, const L: usize> LaneGusts<'a, T, L> {
             return None;
         }
         let gusts = gusts.map(|g| g.expect("every lane has one"));
-        let interleaved = (0..leads.len())
-            .map(|si| {
-                let spans: Vec<_> = gusts.iter().map(|(_, t)| t.span(si)).collect::<Option<_>>()?;
-                let first = spans.iter().map(|r| r.start).min()?;
-                let end = spans.iter().map(|r| r.end).max()?;
-                let at = |m: usize| {
-                    lanes(|l| {
-                        let (g, table) = gusts[l];
-                        T::of(0.0 + g.at_step(table, si, &stations[l][si], m, dt))
-                    })
-                };
-                Some((first, (first..end).map(at).collect()))
-            })
-            .collect();
+        let interleaved = (0..leads.len()).map(|si| tables.get(si).cloned().flatten()).collect();
         Some(LaneGusts { leads, gusts, interleaved })
     }
 
@@ -1342,11 +1364,28 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         .collect();
     let mut gust_w = vec![0.0f64; nw];
     let mut any_stopped = false;
+    let tables = station_tables::<T, L>(job, &stations);
     let lane_gusts = if lay.preview == 0 || any_turbulence {
         None
     } else {
-        LaneGusts::<T, L>::of(job, &stations, period as f64 * dt, dt)
+        LaneGusts::<T, L>::of(job, &stations, &tables, period as f64 * dt)
     };
+    // The plant's gust read from the station tables: where every lane with a gust has its
+    // stations on the same channels, one station per channel, and every station tabulated,
+    // channel c's entry is station c's table value (the `f64` sum from 0.0 is that one term).
+    let channels = stations
+        .iter()
+        .find(|s| !s.is_empty())
+        .map(|s| -> Vec<usize> { s.iter().map(|st| st.channel).collect() });
+    let plant_gust: Option<Vec<(usize, &StationTable<T, L>)>> = channels
+        .filter(|ch| (0..ch.len()).all(|i| !ch[..i].contains(&ch[i])))
+        .filter(|ch| {
+            let same = |s: &Vec<GustStation>| s.iter().map(|st| st.channel).eq(ch.iter().copied());
+            stations.iter().all(|s| s.is_empty() || same(s))
+        })
+        .and_then(|ch| {
+            ch.iter().zip(&tables).map(|(&c, t)| Some((sw.at + c, t.as_ref()?))).collect()
+        });
 
     for k in 0..steps {
         let t = k as f64 * dt;
@@ -1367,7 +1406,13 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
         }
         let gust_now = gust_range.as_ref().is_some_and(|r| r.contains(&k));
         let quiet = !gust_now && !any_turbulence && reference_inputs.is_empty();
-        if gust_now {
+        if let (true, Some(plant_gust)) = (gust_now, &plant_gust) {
+            for &(c, (first, values)) in plant_gust {
+                if let Some(v) = k.checked_sub(*first).and_then(|i| values.get(i)) {
+                    ws[c] = *v;
+                }
+            }
+        } else if gust_now {
             for (l, s) in job.scenarios.iter().enumerate() {
                 if let Some(g) = &s.gust {
                     gust_w.fill(0.0);
