@@ -29,7 +29,9 @@
 //! Gusts and turbulence are evaluated per lane in `f64` (as the reference does) and rounded
 //! to `T`; a 1-cos gust is read from the sample's [`crate::sim::plan::GustTable`] when the
 //! runner built one (each station's gust on the step grid, evaluated once for every
-//! controller flying the sample: the same values). The gust preview moves on from solve to
+//! controller flying the sample: the same values), and per job the stations' tables are
+//! interleaved by lane once (`station_tables`), so that each step reads the plant's gust,
+//! and the preview its entries, one vector per station. The gust preview moves on from solve to
 //! solve: from a law's second solve on, the block moves to the front by the periods since the
 //! last solve, one copy for every lane, and only the entries the move cannot supply are
 //! written ([`crate::sim::plan::preview_plan`]), for all lanes at once where the rule is the
