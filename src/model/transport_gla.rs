@@ -144,7 +144,7 @@
 //!   mass (stiffness × freq_scale_i²).
 
 use std::f64::consts::PI;
-use std::sync::{Arc, Mutex};
+use std::sync::Mutex;
 
 use nalgebra::{DMatrix, DVector};
 
@@ -210,7 +210,7 @@ pub struct TransportGla {
     /// The mode shapes' integrals of the geometries built last ([`Shapes`]; at most
     /// [`SHAPES_KEPT`]), so that builds differing only in Mach, altitude or the frequency
     /// scales (a Monte Carlo over the flight point) compute them once.
-    shapes: Mutex<Vec<(Aircraft, Arc<Shapes>)>>,
+    shapes: Mutex<Vec<(Aircraft, Shapes)>>,
 }
 
 /// Geometries whose [`Shapes`] a family keeps.
@@ -227,9 +227,7 @@ impl TransportGla {
     /// same way either way, so the model does not depend on what was built before.
     fn mode_set(&self, air: &Aircraft) -> ModeSet {
         let key = air.shape_key();
-        let kept = |c: &[(Aircraft, Arc<Shapes>)]| {
-            c.iter().find(|(k, _)| *k == key).map(|(_, s)| s.clone())
-        };
+        let kept = |c: &[(Aircraft, Shapes)]| c.iter().find(|(k, _)| *k == key).map(|(_, s)| *s);
         let lock = || self.shapes.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         // The guard of this look-up ends with its statement, before the insertion below.
         let known = kept(&lock());
@@ -237,18 +235,18 @@ impl TransportGla {
             Some(s) => s,
             None => {
                 // Computed outside the lock: other threads' builds go on meanwhile.
-                let s = Arc::new(Shapes::of(air));
+                let s = ModeSet::new(air).shapes;
                 let mut cache = lock();
                 if kept(&cache).is_none() {
                     if cache.len() == SHAPES_KEPT {
                         cache.remove(0);
                     }
-                    cache.push((key, s.clone()));
+                    cache.push((key, s));
                 }
                 s
             }
         };
-        ModeSet::with_shapes(air, &shapes)
+        ModeSet { omega: air.omega(), shapes, air: air.clone() }
     }
 }
 
@@ -647,6 +645,15 @@ enum Site {
 struct ModeSet {
     /// Circular frequencies, rad/s.
     omega: [f64; 7],
+    shapes: Shapes,
+    air: Aircraft,
+}
+
+/// The part of a [`ModeSet`] that is a function of the geometry and the masses alone (every
+/// quadrature over the mode shapes: hyperbolic and circular functions at 400 intervals per
+/// component), not of the flight point or the frequencies.
+#[derive(Debug, Clone, Copy)]
+struct Shapes {
     /// Rigid translation (up) per unit component shape.
     translation: [f64; 7],
     /// Rigid rotation (nose up) per unit component shape.
@@ -656,25 +663,6 @@ struct ModeSet {
     /// Per mode, ∫ m h y and ∫ i_α θ over one wing per unit η_i (normalised shape with its
     /// counter-motion): the root bending moment and torsion over ω_i².
     root: [(f64, f64); 7],
-    air: Aircraft,
-}
-
-/// The part of a [`ModeSet`] that is a function of the geometry and the masses alone (every
-/// quadrature over the mode shapes: hyperbolic and circular functions at 400 intervals per
-/// component), not of the flight point or the frequencies.
-#[derive(Debug)]
-struct Shapes {
-    translation: [f64; 7],
-    rotation: [f64; 7],
-    scale: [f64; 7],
-    root: [(f64, f64); 7],
-}
-
-impl Shapes {
-    fn of(air: &Aircraft) -> Self {
-        let m = ModeSet::new(air);
-        Shapes { translation: m.translation, rotation: m.rotation, scale: m.scale, root: m.root }
-    }
 }
 
 /// Composite Simpson rule on [a, b] with `n` (even) intervals.
@@ -711,31 +699,24 @@ const QUADRATURE: usize = 400;
 
 impl ModeSet {
     fn new(air: &Aircraft) -> Self {
-        let mut set = ModeSet {
-            omega: air.omega(),
+        let shapes = Shapes {
             translation: [0.0; 7],
             rotation: [0.0; 7],
             scale: [1.0; 7],
             root: [(0.0, 0.0); 7],
-            air: air.clone(),
         };
+        let mut set = ModeSet { omega: air.omega(), shapes, air: air.clone() };
         for i in 0..7 {
             let integrals = set.component_integrals(i);
             let t = -integrals.first_moment / air.mass;
             let r = integrals.pitch_moment / air.pitch_inertia;
             let mu = integrals.square - air.mass * t * t - air.pitch_inertia * r * r;
-            set.translation[i] = t;
-            set.rotation[i] = r;
-            set.scale[i] = 1.0 / mu.sqrt();
+            set.shapes.translation[i] = t;
+            set.shapes.rotation[i] = r;
+            set.shapes.scale[i] = 1.0 / mu.sqrt();
         }
-        set.root = std::array::from_fn(|i| set.root_integrals(i));
+        set.shapes.root = std::array::from_fn(|i| set.root_integrals(i));
         set
-    }
-
-    /// `air`'s modes with the integrals `shapes` of its geometry (see [`Shapes`]).
-    fn with_shapes(air: &Aircraft, shapes: &Shapes) -> Self {
-        let Shapes { translation, rotation, scale, root } = *shapes;
-        ModeSet { omega: air.omega(), translation, rotation, scale, root, air: air.clone() }
     }
 
     /// The component shape of mode `i` at `site`: (plunge up, twist nose up), unnormalised.
@@ -769,8 +750,9 @@ impl ModeSet {
             Site::Fuselage(x) => x,
         };
         let (h, th) = self.component(i, site);
-        let (t, r) = (self.translation[i], self.rotation[i]);
-        (self.scale[i] * (h + t - r * x), self.scale[i] * (th + r))
+        let Shapes { translation, rotation, scale, .. } = &self.shapes;
+        let (t, r) = (translation[i], rotation[i]);
+        (scale[i] * (h + t - r * x), scale[i] * (th + r))
     }
 
     /// ∫ m h, ∫ m x h − ∫ i_α θ and ∫ m h² + ∫ i_α θ² of component shape `i` over the whole
@@ -804,11 +786,11 @@ impl ModeSet {
     /// Root bending moment and root torsion per unit η_i (one wing, mode-displacement method).
     fn root_loads(&self, i: usize) -> (f64, f64) {
         let w2 = self.omega[i] * self.omega[i];
-        let (bend, tors) = self.root[i];
+        let (bend, tors) = self.shapes.root[i];
         (w2 * bend, w2 * tors)
     }
 
-    /// [`ModeSet::root`] of mode `i`, by quadrature.
+    /// [`Shapes::root`] of mode `i`, by quadrature.
     fn root_integrals(&self, i: usize) -> (f64, f64) {
         let air = &self.air;
         let wing = Sampled::new(0.0, air.wing_span, QUADRATURE, |y| (self.at(i, Site::Wing(y)), y));
@@ -1388,9 +1370,10 @@ mod tests {
             g += simpson(air.nose_x(), air.fuselage_end_x(), QUADRATURE, |x| {
                 pair(Site::Fuselage(x), air.fuselage_mass_per_m(), 0.0)
             });
-            let rigid = air.mass * m.translation[i] * m.translation[j]
-                + air.pitch_inertia * m.rotation[i] * m.rotation[j];
-            m.scale[i] * m.scale[j] * (g - rigid)
+            let s = &m.shapes;
+            let rigid = air.mass * s.translation[i] * s.translation[j]
+                + air.pitch_inertia * s.rotation[i] * s.rotation[j];
+            s.scale[i] * s.scale[j] * (g - rigid)
         })
     }
 

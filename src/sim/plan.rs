@@ -129,12 +129,6 @@ pub struct GustTable {
 }
 
 impl GustTable {
-    /// The steps station `si`'s values are held for, `first..end` (exactly 0 outside them);
-    /// None where the station is evaluated step by step instead.
-    pub fn span(&self, si: usize) -> Option<std::ops::Range<usize>> {
-        self.held(si).map(|(first, v)| first..first + v.len())
-    }
-
     /// Station `si`'s first held step and values, as [`GustInput::at_step`] reads them (it
     /// returns `values[m − first]` inside them and exactly 0 outside); None where the station
     /// is evaluated step by step instead.

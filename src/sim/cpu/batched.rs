@@ -337,14 +337,11 @@ pub struct LaneJob<'a, const L: usize> {
 /// A gust preview whose rule ([`preview_plan`]) is the same for every lane of a job: per
 /// lane a gust with its table, on stations of the same channels and leads, with the same
 /// hold.
-struct LaneGusts<'a, T: Real, const L: usize> {
+struct LaneGusts<'a, const L: usize> {
     /// The stations' channels and leads (whole periods).
     leads: Vec<(usize, usize)>,
     /// Per lane: the gust and its table.
     gusts: [(&'a GustInput, &'a GustTable); L],
-    /// The lanes' [`station_tables`] (every lane has a gust here): an entry is one read
-    /// instead of one table lookup per lane.
-    interleaved: Vec<Option<StationTable<T, L>>>,
 }
 
 /// One gust station's values in every lane from the lanes' first held step on (see
@@ -364,18 +361,19 @@ fn station_tables<T: Real, const L: usize>(
 ) -> Vec<Option<StationTable<T, L>>> {
     let count = stations.iter().map(Vec::len).max().unwrap_or(0);
     let table = |si: usize| -> Option<StationTable<T, L>> {
+        // Per lane with a gust: its held steps of the station (a lane without one stays 0).
         let mut held: [Option<(usize, &[f64])>; L] = [None; L];
         for (l, h) in held.iter_mut().enumerate() {
             if !stations[l].is_empty() {
-                (si < stations[l].len()).then_some(())?;
                 *h = Some(job.gusts[l]?.held(si)?);
             }
         }
         let first = held.iter().flatten().map(|h| h.0).min()?;
         let end = held.iter().flatten().map(|h| h.0 + h.1.len()).max()?;
         let mut values = vec![[T::ZERO; L]; end - first];
-        for (l, (start, g)) in held.iter().enumerate().filter_map(|(l, h)| Some((l, (*h)?))) {
-            for (v, &x) in values[start - first..].iter_mut().zip(g) {
+        for (l, h) in held.iter().enumerate() {
+            let Some((start, g)) = h else { continue };
+            for (v, &x) in values[start - first..].iter_mut().zip(*g) {
                 v[l] = T::of(0.0 + x);
             }
         }
@@ -384,15 +382,10 @@ fn station_tables<T: Real, const L: usize>(
     (0..count).map(table).collect()
 }
 
-impl<'a, T: Real, const L: usize> LaneGusts<'a, T, L> {
+impl<'a, const L: usize> LaneGusts<'a, L> {
     /// The lanes' shared rule, if they have one, for `stations` (per lane) and controller
     /// periods of `period_s`.
-    fn of(
-        job: &LaneJob<'a, L>,
-        stations: &[Vec<GustStation>],
-        tables: &[Option<StationTable<T, L>>],
-        period_s: f64,
-    ) -> Option<Self> {
+    fn of(job: &LaneJob<'a, L>, stations: &[Vec<GustStation>], period_s: f64) -> Option<Self> {
         let leads_of = |l: usize| -> Vec<(usize, usize)> {
             stations[l].iter().map(|s| (s.channel, s.lead_periods(period_s))).collect()
         };
@@ -406,14 +399,22 @@ impl<'a, T: Real, const L: usize> LaneGusts<'a, T, L> {
             return None;
         }
         let gusts = gusts.map(|g| g.expect("every lane has one"));
-        let interleaved = (0..leads.len()).map(|si| tables.get(si).cloned().flatten()).collect();
-        Some(LaneGusts { leads, gusts, interleaved })
+        Some(LaneGusts { leads, gusts })
     }
 
-    /// Station `si`'s gust at step `m` in every lane, as the preview enters it.
+    /// Station `si`'s gust at step `m` in every lane, as the preview enters it: one read of
+    /// the job's [`station_tables`] where they hold the station, else one table lookup per
+    /// lane.
     #[inline(always)]
-    fn at(&self, si: usize, m: usize, stations: &[Vec<GustStation>], dt: f64) -> V<T, L> {
-        match &self.interleaved[si] {
+    fn at<T: Real>(
+        &self,
+        tables: &[Option<StationTable<T, L>>],
+        si: usize,
+        m: usize,
+        stations: &[Vec<GustStation>],
+        dt: f64,
+    ) -> V<T, L> {
+        match &tables[si] {
             Some((first, values)) => {
                 m.checked_sub(*first).and_then(|i| values.get(i)).copied().unwrap_or([T::ZERO; L])
             }
@@ -1370,7 +1371,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
     let lane_gusts = if lay.preview == 0 || any_turbulence {
         None
     } else {
-        LaneGusts::<T, L>::of(job, &stations, &tables, period as f64 * dt)
+        LaneGusts::<L>::of(job, &stations, period as f64 * dt)
     };
     // The plant's gust read from the station tables: where every lane with a gust has its
     // stations on the same channels, one station per channel, and every station tabulated,
@@ -1553,7 +1554,7 @@ fn run_lanes<T: Real, const L: usize>(job: &mut LaneJob<'_, L>) {
                             PreviewSource::Zero => [T::ZERO; L],
                             PreviewSource::Held => ws[w_at + c],
                             PreviewSource::Gust { station, step } => {
-                                lg.at(station, step, &stations, dt)
+                                lg.at(&tables, station, step, &stations, dt)
                             }
                         };
                     });
